@@ -100,3 +100,24 @@ def test_estimate_many_local_and_dask(faulty, tmp_path):
         rows_d = estimate_many(paths[:1] + [str(bad)], scheduler=client, progress=False, method="inverse")
     assert [r["status"] for r in rows_d] == ["ok"] * 6 + ["failed"]
     assert rows_d[0]["imep_bar"] == pytest.approx(rows[0]["imep_bar"])
+
+
+def test_combustion_path_finds_every_misfire_without_false_alarm(faulty):
+    """The record-spectrum path (vsensor.estimators.cyclefit): the injected misfires, and
+    nothing else, at both speeds; per-cycle CA50 etc. written to the estimate file's arrays."""
+    from vsensor.pipeline.bench import estimate_bench
+
+    for rpm, (_, bench, truth) in faulty.items():
+        base = estimate_bench(bench, method="combustion", transducers=False)
+        res = per_cycle_bench(bench, base=base)
+        assert res.combustion is not None and res.method.startswith("combustion")
+        found = set(res.misfires["events"])
+        inside = {m for m in MISFIRES if m[1] in set(res.result.cycle[res.result.cylinder == m[0]])}
+        assert inside and found == inside, (rpm, found, inside)
+        ti = true_cycle_imep(truth, bench.spec)
+        flagged = res.result.imep_pa[res.misfires["flag"]]
+        assert np.all(flagged < 0.2 * np.median(res.result.imep_pa))
+        assert all(ti[c][j] < 0.5e5 for c, j in inside)
+        # misfired firings have no CA50
+        m = res.misfires["flag"]
+        assert np.all(np.isnan(res.result.metrics["ca50_deg"][m]))

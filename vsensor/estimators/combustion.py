@@ -103,6 +103,7 @@ __all__ = [
     "throw_torque",
     "engine_harmonics",
     "measure",
+    "record_speed",
     "Problem",
     "fit_working_point",
     "traces_on_engine_grid",
@@ -309,17 +310,8 @@ class Measurement:
     channels: object = None  # the vsensor.signals.channels.CycleChannels on grid_deg
 
 
-def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> Measurement:
-    """Flywheel-speed harmonics and the cycle-averaged manifold pressures, brake torque and
-    pegged transducer traces of a bench recording.
-
-    Speed: Eq. (4.14) per tooth interval (:func:`vsensor.signals.wheel.speed_from_edges`),
-    averaged over the complete cycles (:func:`vsensor.conventions.per_cycle`, first and last
-    cycles dropped) on a ``step_deg`` grid, Fourier transformed; the interval average is a
-    boxcar of the pitch Δ, corrected by dividing by sinc(m Δ/720). ``wheel``: ``"optical"``,
-    ``"inductive"`` (the nominal 60−2 wheel of the bench metadata) or a
-    :class:`~vsensor.signals.wheel.Wheel` (e.g. a calibrated inductive wheel).
-    """
+def _wheel_speed(bench, wheel):
+    """``(wheel, name, theta [rad], omega [rad/s])`` of the chosen wheel, Eq. (4.14)."""
     spec = bench.spec
     if wheel is None:
         wheel = default_wheel(bench)
@@ -337,6 +329,30 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
         kw = inductive_phase(bench, w, spec)  # cam pulses, the imported first-edge angle or the engine itself
         kw.pop("phase_from", None)
         _, _, th, om = speed_from_edges(bench.inductive_edge_times, w, **kw)
+    return w, name, th, om
+
+
+def record_speed(bench, wheel=None) -> tuple[np.ndarray, np.ndarray, float]:
+    """The whole record's flywheel speed: ``(theta [rad], omega [rad/s], pitch [deg])`` per
+    tooth interval of the chosen wheel (Eq. 4.14; ``wheel`` as in :func:`measure`), for the
+    per-cycle estimator (:mod:`vsensor.estimators.cyclefit`)."""
+    w, _, th, om = _wheel_speed(bench, wheel)
+    return th, om, float(w.pitch_deg)
+
+
+def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> Measurement:
+    """Flywheel-speed harmonics and the cycle-averaged manifold pressures, brake torque and
+    pegged transducer traces of a bench recording.
+
+    Speed: Eq. (4.14) per tooth interval (:func:`vsensor.signals.wheel.speed_from_edges`),
+    averaged over the complete cycles (:func:`vsensor.conventions.per_cycle`, first and last
+    cycles dropped) on a ``step_deg`` grid, Fourier transformed; the interval average is a
+    boxcar of the pitch Δ, corrected by dividing by sinc(m Δ/720). ``wheel``: ``"optical"``,
+    ``"inductive"`` (the nominal 60−2 wheel of the bench metadata) or a
+    :class:`~vsensor.signals.wheel.Wheel` (e.g. a calibrated inductive wheel).
+    """
+    spec = bench.spec
+    w, name, th, om = _wheel_speed(bench, wheel)
     grid, cycles, per = per_cycle(th, om, step_deg=step_deg)
     om_c = per.mean(axis=0)
     n = om_c.size

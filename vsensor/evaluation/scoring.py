@@ -78,6 +78,11 @@ def score_estimate(bench_path, estimate_path) -> dict:
 
         out["per_cycle"] = per_cycle_errors(est["percycle_cylinder"], est["percycle_cycle"],
                                             est["percycle_imep_pa"], true_cycle_imep(truth, spec))
+        if "percycle_ca50_deg" in est:  # the combustion path: CA50, peak pressure and location too
+            from vsensor.evaluation.percycle import flat_metric_errors
+
+            for c, e in flat_metric_errors(est, truth, spec).items():
+                out["per_cycle"].setdefault(c, {}).update(e)
     return out
 
 

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import glob
 import math
 import os
@@ -67,30 +68,44 @@ def imep_sigma(est, spec, cylinder: int) -> float:
 
 @dataclass
 class PerCycleBench:
-    """:func:`per_cycle_bench`'s result: ``result`` the per-firing estimates,
-    ``misfires`` and ``imbalance`` the detections, ``cov`` COV of IMEP per cylinder [-]."""
+    """:func:`per_cycle_bench`'s result: ``result`` the per-firing estimates (a
+    :class:`~vsensor.estimators.percycle.PerCycleResult`, or the flat view of the
+    combustion path's :class:`~vsensor.estimators.cyclefit.CycleCombustion`), ``misfires``
+    and ``imbalance`` the detections, ``cov`` COV of IMEP per cylinder [-], ``combustion``
+    the per-cycle combustion result (IMEP, CA50, peak pressure and location per firing) or
+    None, ``method`` which path made it."""
 
-    result: PerCycleResult
+    result: object
     misfires: dict
     imbalance: dict
     cov: dict
+    combustion: object = None
+    method: str = "segment work"
 
 
 def per_cycle_bench(bench, base=None, wheel: str = "optical", mean_imep_pa: dict | None = None,
-                    sigma_mean_pa: dict | None = None, **estimate_kwargs) -> PerCycleBench:
-    """Per-cycle IMEP of every cylinder of a bench recording, with misfire and imbalance flags.
+                    sigma_mean_pa: dict | None = None, cycle_options=None, **estimate_kwargs) -> PerCycleBench:
+    """Per-cycle estimates of every cylinder of a bench recording, with misfire and
+    imbalance flags.
 
-    The mean per cylinder comes from ``mean_imep_pa`` {cylinder: Pa} if given (any
-    cycle-averaged fit), else from ``base`` (a :class:`vsensor.pipeline.bench.BenchEstimate`),
-    else from :func:`vsensor.pipeline.bench.estimate_bench` run here with ``estimate_kwargs``.
+    With a combustion fit (``base`` made with ``method="combustion"``, or none given and the
+    combustion method chosen by ``estimate_kwargs`` or :func:`~vsensor.pipeline.bench.default_method`),
+    every firing's IMEP, CA50, peak pressure and location come from the record-spectrum
+    inversion of :mod:`vsensor.estimators.cyclefit` (``cycle_options`` its
+    :class:`~vsensor.estimators.cyclefit.CycleOptions`). Otherwise the per-firing IMEP comes
+    from the segment works of :mod:`vsensor.estimators.percycle` around the mean of
+    ``mean_imep_pa`` {cylinder: Pa} if given (any cycle-averaged fit), else of ``base``,
+    else of :func:`vsensor.pipeline.bench.estimate_bench` run here with ``estimate_kwargs``.
     """
+    from vsensor.pipeline.bench import estimate_bench
+
     spec = bench.spec
     source = "given"
     if mean_imep_pa is None:
         if base is None:
-            from vsensor.pipeline.bench import estimate_bench
-
             base = estimate_bench(bench, wheel=wheel, **estimate_kwargs)
+        if getattr(base, "combustion", None) is not None:
+            return _per_cycle_combustion(bench, base, wheel, cycle_options, estimate_kwargs.get("engine"))
         mean_imep_pa = {c: s["imep_pa"] for c, s in base.summary.items()}
         sigma_mean_pa = {c: imep_sigma(e, spec, c) for c, e in base.estimates.items()}
         source = f"estimate_bench ({next(iter(base.estimates.values())).method})"
@@ -101,19 +116,48 @@ def per_cycle_bench(bench, base=None, wheel: str = "optical", mean_imep_pa: dict
                          cov=res.cov())
 
 
+def _per_cycle_combustion(bench, base, wheel, cycle_options, engine) -> PerCycleBench:
+    from vsensor.estimators.combustion import engine_with_load
+    from vsensor.estimators.cyclefit import CycleOptions, per_cycle_combustion
+
+    spec, _ = engine_with_load(bench.spec if engine is None else engine)
+    meas = base.measurement
+    # the wheel the fit used (a calibrated Wheel object is passed on as it is)
+    cc = per_cycle_combustion(bench, base.combustion, spec, meas, cycle_options or CycleOptions(),
+                              wheel=wheel if isinstance(wheel, Wheel) else meas.wheel)
+    flat = cc.flat()
+    return PerCycleBench(result=flat, misfires=detect_misfires(flat), imbalance=detect_imbalance(flat),
+                         cov=flat.cov(), combustion=cc, method="combustion (record spectrum)")
+
+
 def per_cycle_arrays(bench, base, wheel: str = "optical"):
     """The estimate file's per-cycle keys and ``meta["per_cycle"]`` (book, data chapter):
-    ``(arrays, meta)`` for :func:`vsensor.io.estimate.save_estimate`'s ``extra_arrays``."""
+    ``(arrays, meta)`` for :func:`vsensor.io.estimate.save_estimate`'s ``extra_arrays``.
+
+    Always ``percycle_cylinder``, ``percycle_cycle``, ``percycle_imep_pa``,
+    ``percycle_sigma_pa`` (IMEP 1-σ), ``percycle_misfire``; the combustion path adds
+    ``percycle_ca50_deg``, ``percycle_p_max_pa``, ``percycle_theta_max_deg`` and their 1-σ
+    (``percycle_sigma_ca50_deg`` …), the segment-work path ``percycle_work_J``."""
     pcb = per_cycle_bench(bench, base=base, wheel=wheel)
     r = pcb.result
-    arrays = {"percycle_cylinder": r.cylinder.astype(np.int64), "percycle_cycle": r.cycle.astype(np.int64),
-              "percycle_imep_pa": r.imep_pa, "percycle_sigma_pa": r.sigma_pa, "percycle_work_J": r.work,
+    arrays = {"percycle_cylinder": np.asarray(r.cylinder).astype(np.int64),
+              "percycle_cycle": np.asarray(r.cycle).astype(np.int64),
+              "percycle_imep_pa": np.asarray(r.imep_pa, float), "percycle_sigma_pa": np.asarray(r.sigma_pa, float),
               "percycle_misfire": np.asarray(pcb.misfires["flag"], bool)}
-    meta = {"cov_imep": {str(c): v for c, v in pcb.cov.items()},
+    if pcb.combustion is not None:
+        for key in ("ca50_deg", "p_max_pa", "theta_max_deg"):
+            arrays[f"percycle_{key}"] = np.asarray(r.metrics[key], float)
+            arrays[f"percycle_sigma_{key}"] = np.asarray(r.sigma[key], float)
+        calibration = {"method": pcb.method, "options": dataclasses.asdict(pcb.combustion.options),
+                       "noise_nm": [float(x) for x in pcb.combustion.noise]}
+    else:
+        arrays["percycle_work_J"] = r.work
+        calibration = r.calibration.to_dict()
+    meta = {"method": pcb.method, "cov_imep": {str(c): v for c, v in pcb.cov.items()},
             "misfires": [list(m) for m in pcb.misfires["events"]],
             "imbalance": {"deviation": {str(c): v for c, v in pcb.imbalance["deviation"].items()},
                           "cylinders": pcb.imbalance["cylinders"], "threshold": pcb.imbalance["threshold"]},
-            "calibration": r.calibration.to_dict()}
+            "calibration": calibration}
     return arrays, meta
 
 

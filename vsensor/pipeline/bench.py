@@ -84,6 +84,9 @@ class BenchEstimate:
         ``separations`` empty).
     calibration : dict
         What was identified from this recording and from which inputs (JSON-ready).
+    measurement : vsensor.estimators.combustion.Measurement or None
+        The combustion fit's cycle-averaged inputs (``method="combustion"``; the per-cycle
+        estimator, :mod:`vsensor.estimators.cyclefit`, builds on it).
     """
 
     cad: object
@@ -95,6 +98,7 @@ class BenchEstimate:
     assumptions: dict = field(default_factory=dict)
     combustion: object = None
     calibration: dict = field(default_factory=dict)
+    measurement: object = None
 
 
 def summarize(est: PressureEstimate, spec: EngineSpec, cylinder: int) -> dict:
@@ -294,4 +298,4 @@ def _estimate_combustion(bench, spec, cylinders, wheel, transducers, fit_options
                 "wheel": meas.wheel, "n_cycles": meas.n_cycles},
     }
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
-                         combustion=fit, calibration=calib)
+                         combustion=fit, calibration=calib, measurement=meas)

@@ -33,7 +33,7 @@ from vsensor.estimators.percycle import (
 from vsensor.models.torques import inertia
 from vsensor.spec import EngineSpec
 
-__all__ = ["FiringResult", "StreamingPerCycle", "stream_edges"]
+__all__ = ["FiringResult", "StreamingPerCycle", "stream_edges", "StreamingCombustion", "stream_combustion"]
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,94 @@ def stream_edges(edge_times, spec: EngineSpec, calibration: PerCycleCalibration,
     """Feed a recorded edge sequence through :class:`StreamingPerCycle` in chunks of
     ``chunk`` edges (a replay of a recording as a live stream)."""
     s = StreamingPerCycle(spec, calibration, pitch_deg, first_edge_deg)
+    t = np.asarray(edge_times, float)
+    out = []
+    for i in range(0, t.size, chunk):
+        out.extend(s.feed(t[i:i + chunk]))
+    return out
+
+
+# ============================================================================ combustion
+class StreamingCombustion:
+    """Per-cycle IMEP, CA50, peak pressure and location of every cylinder from edge time
+    stamps as they arrive (issue 12, :mod:`vsensor.estimators.cyclefit`).
+
+    Consumes the edges of a wheel without a gap (edge k at ``first_edge_deg + k · pitch``)
+    in chunks of any size; the speed of each tooth interval (Eq. 4.14, at the interval's
+    mid-angle) is resampled onto the model's grid once a cycle is complete (two pitches
+    past its end), and the cycle goes to a :class:`~vsensor.estimators.cyclefit.BlockEstimator`.
+    A cycle's results are emitted when the next cycle is complete: one cycle of latency.
+    The arithmetic is that of :func:`vsensor.estimators.cyclefit.per_cycle_blocks` on the
+    batch path's speed (:func:`vsensor.conventions.per_cycle`), so the numbers are the same
+    (tested). Memory: the block's cycles and one cycle of edges.
+
+    ``model`` a :class:`~vsensor.estimators.cyclefit.CycleModel` prepared for the block
+    length (from a cycle-averaged fit made once, e.g. of an earlier recording);
+    ``mean_cycle`` the reference speed cycle (default each block's mean); ``detrend`` as
+    in :class:`~vsensor.estimators.cyclefit.BlockEstimator`.
+    """
+
+    def __init__(self, model, pitch_deg: float = 0.5, first_edge_deg: float = 0.0, mean_cycle=None,
+                 detrend: bool = True):
+        from vsensor.estimators.cyclefit import BlockEstimator
+
+        self.block = BlockEstimator(model, mean_cycle, detrend)
+        self.step = model.opt.step_deg
+        self.grid = np.arange(0.0, 720.0 - 1e-9, self.step)
+        self.pitch = math.radians(pitch_deg)
+        self.a0 = math.radians(first_edge_deg)
+        self._t = np.empty(0)  # buffered edge times
+        self._k0 = 0  # global index of the first buffered edge
+        self._next_cycle = None
+        self._last_t = -math.inf
+        self.max_buffer = 0
+
+    def feed(self, edge_times) -> list[dict]:
+        """A chunk of edge times [s] (increasing, continuing the previous chunk); returns the
+        results completed by it (:meth:`~vsensor.estimators.cyclefit.BlockEstimator.push`),
+        each with ``available_time`` [s], the time stamp of the edge that completed it."""
+        t_new = np.asarray(edge_times, float).ravel()
+        if t_new.size == 0:
+            return []
+        if t_new[0] <= self._last_t or (t_new.size > 1 and (t_new[1:] <= t_new[:-1]).any()):
+            raise VsensorError("edge times must be strictly increasing across chunks")
+        self._last_t = float(t_new[-1])
+        self._t = np.concatenate([self._t, t_new])
+        self.max_buffer = max(self.max_buffer, self._t.size)
+        out = []
+        while True:
+            k = self._k0 + np.arange(self._t.size)
+            ang = self.a0 + self.pitch * k
+            if self._t.size < 3:
+                return out
+            mid = 0.5 * (ang[1:] + ang[:-1])
+            if self._next_cycle is None:
+                # the batch path's first kept cycle: the first complete one after the record's first
+                self._next_cycle = math.floor(math.degrees(mid[0]) / 720.0 + 1e-9) + 1
+            c = self._next_cycle
+            end = math.radians(720.0 * (c + 1) - self.step) + 2 * self.pitch
+            if mid[-1] < end:
+                return out
+            omega = np.diff(ang) / np.diff(self._t)  # Eq. (4.14)
+            row = np.interp(np.deg2rad(720.0 * c + self.grid), mid, omega)
+            j = int(np.searchsorted(mid, end))
+            when = float(self._t[min(j + 1, self._t.size - 1)])
+            for res in self.block.push(c, row):
+                res["available_time"] = when
+                out.append(res)
+            self._next_cycle = c + 1
+            # keep the edges the next cycle needs (from two pitches before its start)
+            drop = int(np.searchsorted(mid, math.radians(720.0 * (c + 1)) - 2 * self.pitch)) - 1
+            if drop > 0:
+                self._t = self._t[drop:]
+                self._k0 += drop
+
+
+def stream_combustion(edge_times, model, chunk: int = 1000, pitch_deg: float = 0.5, first_edge_deg: float = 0.0,
+                      mean_cycle=None, detrend: bool = True) -> list[dict]:
+    """Feed a recorded edge sequence through :class:`StreamingCombustion` in chunks of
+    ``chunk`` edges (a replay of a recording as a live stream)."""
+    s = StreamingCombustion(model, pitch_deg, first_edge_deg, mean_cycle, detrend)
     t = np.asarray(edge_times, float)
     out = []
     for i in range(0, t.size, chunk):

@@ -1,0 +1,613 @@
+"""Per-cycle combustion of every cylinder from the crank-angle sensor (beyond the thesis,
+issue 12): IMEP, CA50, peak pressure and its location for each firing, with 1-σ.
+
+The cycle-averaged combustion fit (:func:`vsensor.estimators.combustion.fit_working_point`)
+gives every cylinder's mean heat release. Each firing differs from that mean by a small
+change of its start of combustion and of its released energy, δx_{k,j} = (δφ_s, δQ) of
+cylinder k in cycle j. This module estimates every δx_{k,j} of a record at once from the
+flywheel speed's deviation from its mean cycle, by the linear model of the mean fit:
+
+1. **Record spectrum.** The speed on a uniform crank-angle grid over N complete cycles
+   (length L = 720 N deg), minus the record's mean cycle, times a Tukey window w(θ)
+   (:attr:`CycleOptions.taper_cycles` at each end: the record is not periodic), Fourier
+   transformed at record harmonics r (ν_r = r / N cycles per 720°) with the tooth-interval
+   boxcar corrected by sinc(ν_r Δ/720), as in :func:`~vsensor.estimators.combustion.measure`.
+2. **Linear model.** A firing's torque change is δT_k(φ) = Σ_p τ_{k,p}(φ) δx_{k,p,j}, with
+   τ = ∂T/∂p (thesis Eq. 2.1 + 2.21 of the fitted single-zone trace, by finite differences)
+   on the cylinder's own angle φ, placed at its firing TDC tdc_k + 720 j. Because every
+   cycle's firing is the same waveform shifted by 720°, the record's spectrum separates into
+   N independent problems, one per cycle-frequency bin s = r mod N::
+
+       D(r) = Σ_k G_k(f_r) e^{−i2π ν_r tdc_k/720} Σ_p τ̂_{k,p}(ν_r) X_{k,p}(s),
+       X_{k,p}(s) = Σ_j w_j δx_{k,p,j} e^{−i2π s j/N},
+       τ̂(ν) = (1/720N) ∫ τ(φ) e^{−i2πνφ/720} dφ,
+
+   G_k the throw-k → flywheel-speed response of the engine and its load side (Eq. 2.26,
+   :func:`~vsensor.estimators.combustion.flywheel_response`), f_r = ν_r ω̄/4π. Only orders
+   :attr:`CycleOptions.order_min` … ``order_max`` are used (below order ½ the speed follows
+   the dynamometer's control and the record's drift, not the firings); bin s collects the
+   harmonics r ≡ s and, conjugated, r ≡ −s (mod N).
+3. **Per-bin solve.** A regularised weighted least squares per bin (2 n_cyl complex unknowns,
+   about 2·order_max equations): weights from the residual scatter per frequency band
+   (two passes, the noise is estimated from the data), and a white prior on δx with the
+   spreads :attr:`CycleOptions.sigma_soc_deg`, ``sigma_energy_rel`` (a cycle the data do not
+   resolve falls back to the mean). The inverse DFT over the bins gives w_j δx_{k,j}; divided
+   by the window at the firing, δx_{k,j}. Its variance follows from the per-bin posterior
+   covariances.
+4. **Metrics.** Each firing's trace is the fit's trace with (φ_s + δφ_s, Q + δQ); its IMEP,
+   CA50, peak pressure and location are :func:`vsensor.analysis.combustion_metrics`' (the
+   batched :func:`~vsensor.estimators.combustion.metrics_batch`). The 1-σ adds the mean fit's
+   1-σ and the per-cycle posterior's, propagated by the metric gradients (delta method).
+
+The trace is affine in Q, so a misfire (Q → 0) is still inside the linear model; its CA50
+and peak location are undefined (NaN) when no heat is released. Nothing here imports the
+test cell.
+
+Units: SI (Pa, J, rad/s, N m, s); angles [deg] of the cylinder's own crank angle (0 = its
+firing TDC) in names ending ``_deg``; energy [kJ] as in the combustion fit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsensor.conventions import per_cycle
+from vsensor.errors import VsensorError
+from vsensor.estimators.combustion import (
+    METRIC_KEYS,
+    NG,
+    CombustionFit,
+    PressureSettings,
+    flywheel_response,
+    make_grid,
+    metrics_batch,
+    pressure_traces,
+    record_speed,
+    throw_torque,
+)
+from vsensor.spec import EngineSpec
+
+__all__ = ["CycleOptions", "CycleCombustion", "FlatPerCycle", "CycleModel", "tukey", "record_spectrum", "record_cycles",
+           "per_cycle_combustion", "BlockEstimator", "per_cycle_blocks", "stack_results", "PER_CYCLE_KEYS",
+           "WEAK_FRACTION"]
+
+#: The per-cycle metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`).
+PER_CYCLE_KEYS = ("imep_net_pa", "ca50_deg", "p_max_pa", "theta_max_deg")
+#: A firing releasing less than this fraction of its cylinder's mean energy has no CA50, peak
+#: pressure or peak location in the linearised metrics (a misfire, or nearly one).
+WEAK_FRACTION = 0.25
+_PARAMS = (0, 3)  # Wiebe start [deg] and energy [kJ] of the combustion fit's parameters
+
+
+@dataclass(frozen=True)
+class CycleOptions:
+    """Options of :func:`per_cycle_combustion` (the priors are assumed spreads, 1-σ).
+
+    ``sigma_soc_deg`` [deg] and ``sigma_energy_rel`` [-] the prior cycle-to-cycle spread of
+    the start of combustion and of the released energy; ``order_min``, ``order_max`` the
+    engine orders used; ``taper_cycles`` the Tukey taper at each record end [cycles];
+    ``step_deg`` the speed grid [deg]; ``n_bands`` frequency bands of the noise estimate;
+    ``min_window`` firings where the window is below this are not reported (NaN);
+    ``exact_metrics`` analyse every firing's trace instead of linearising the metrics about
+    the mean (same figures within 0.05° and 0.1 %, five times the cost); ``metrics`` the
+    metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`; the net IMEP is
+    always among them; :data:`PER_CYCLE_KEYS` for the fastest streaming)."""
+
+    sigma_soc_deg: float = 2.0
+    sigma_energy_rel: float = 0.15
+    order_min: float = 0.5
+    order_max: float = 12.0
+    taper_cycles: float = 1.0
+    step_deg: float = 0.5
+    n_bands: int = 6
+    min_window: float = 0.3
+    exact_metrics: bool = False
+    metrics: tuple = METRIC_KEYS
+
+
+@dataclass
+class FlatPerCycle:
+    """Per-firing results as flat arrays: ``cylinder``, ``cycle``, ``imep_pa`` and
+    ``sigma_pa`` [Pa], every metric in ``metrics`` and its 1-σ in ``sigma`` (same order)."""
+
+    cylinder: np.ndarray
+    cycle: np.ndarray
+    imep_pa: np.ndarray
+    sigma_pa: np.ndarray
+    metrics: dict
+    sigma: dict
+
+    def table(self, cylinder: int):
+        """(cycles, imep_pa, sigma_pa) of one cylinder."""
+        m = self.cylinder == cylinder
+        return self.cycle[m], self.imep_pa[m], self.sigma_pa[m]
+
+    def cov(self) -> dict:
+        """Coefficient of variation of IMEP per cylinder [-]."""
+        out = {}
+        for c in np.unique(self.cylinder):
+            v = self.imep_pa[self.cylinder == c]
+            out[int(c)] = float(np.std(v, ddof=1) / np.mean(v)) if v.size > 2 else float("nan")
+        return out
+
+
+@dataclass
+class CycleCombustion:
+    """Per-cycle result of :func:`per_cycle_combustion`.
+
+    ``cycles`` (N,) the engine cycles (cylinder k's firing j at tdc_k + 720 j deg);
+    ``delta`` (n_cyl, N, 2) the estimated (δφ_s [deg], δQ [kJ]) and ``delta_sigma`` their
+    1-σ; ``metrics`` {key: (n_cyl, N)} of :data:`PER_CYCLE_KEYS` and more, ``sigma`` their
+    1-σ; ``window`` (n_cyl, N) the taper at each firing (reported where ≥ ``min_window``,
+    else NaN); ``noise`` the residual scale per band; ``mean`` the cycle-averaged fit's
+    metrics per cylinder."""
+
+    cycles: np.ndarray
+    delta: np.ndarray
+    delta_sigma: np.ndarray
+    metrics: dict
+    sigma: dict
+    window: np.ndarray
+    noise: np.ndarray
+    mean: list
+    options: CycleOptions
+
+    def cov_imep(self) -> dict:
+        """Coefficient of variation of the net IMEP per cylinder [-] over the reported cycles."""
+        out = {}
+        v = self.metrics["imep_net_pa"]
+        for k in range(v.shape[0]):
+            x = v[k][np.isfinite(v[k])]
+            out[k + 1] = float(np.std(x, ddof=1) / np.mean(x)) if x.size > 2 else float("nan")
+        return out
+
+    def flat(self) -> "FlatPerCycle":
+        """The reported firings as flat arrays (cylinder-major), the interface of
+        :mod:`vsensor.estimators.misfire`."""
+        k, j = np.nonzero(np.isfinite(self.metrics["imep_net_pa"]))
+        return FlatPerCycle(cylinder=k + 1, cycle=np.asarray(self.cycles)[j],
+                            imep_pa=self.metrics["imep_net_pa"][k, j], sigma_pa=self.sigma["imep_net_pa"][k, j],
+                            metrics={key: v[k, j] for key, v in self.metrics.items()},
+                            sigma={key: v[k, j] for key, v in self.sigma.items()})
+
+    def rows(self):
+        """One dict per cylinder and cycle (a table's rows): cylinder, cycle, the metrics and
+        their 1-σ (``sigma_<key>``)."""
+        out = []
+        for k in range(self.delta.shape[0]):
+            for j, c in enumerate(self.cycles):
+                if not np.isfinite(self.metrics["imep_net_pa"][k, j]):
+                    continue
+                row = {"cylinder": k + 1, "cycle": int(c)}
+                for key in self.metrics:
+                    row[key] = float(self.metrics[key][k, j])
+                    row[f"sigma_{key}"] = float(self.sigma[key][k, j])
+                out.append(row)
+        return out
+
+
+def tukey(n_cycles: int, n_per: int, taper_cycles: float) -> np.ndarray:
+    """The record window w (n_cycles · n_per,) [-]: 1 inside, a half-cosine over
+    ``taper_cycles`` cycles at each end (step 1 of the module docstring)."""
+    ns = n_cycles * n_per
+    u = (np.arange(ns) + 0.5) / n_per  # position in cycles
+    tap = max(float(taper_cycles), 1e-9)
+    w = np.ones(ns)
+    lo = u < tap
+    hi = u > n_cycles - tap
+    w[lo] = 0.5 * (1 - np.cos(np.pi * u[lo] / tap))
+    w[hi] = 0.5 * (1 - np.cos(np.pi * (n_cycles - u[hi]) / tap))
+    return w
+
+
+def record_spectrum(per, wheel_pitch_deg: float, taper_cycles: float = 1.0, mean_cycle=None,
+                    detrend: bool = False, window=None):
+    """The windowed spectrum of a record's speed deviation from its mean cycle (step 1).
+
+    ``per`` (N, n) the speed [rad/s] of N consecutive complete cycles on a uniform grid of
+    n samples per cycle (:func:`vsensor.conventions.per_cycle`); ``mean_cycle`` (n,) the
+    reference cycle (default the record's own mean); ``detrend`` removes the deviation's
+    least-squares straight line over the record first (a short block's drift); ``window``
+    a precomputed :func:`tukey` window. Returns ``(D (R,) complex [rad/s], window)`` with
+    D(r) = (1/N n) Σ d w e^{−i2π r n'/N n}, corrected by the tooth boxcar sinc(ν_r Δ/720),
+    ν_r = r/N."""
+    per = np.asarray(per, float)
+    n_c, n = per.shape
+    ref = per.mean(axis=0) if mean_cycle is None else np.asarray(mean_cycle, float)
+    dev = (per - ref[None, :]).ravel()
+    if detrend:
+        x = np.arange(dev.size, dtype=float) - 0.5 * (dev.size - 1)
+        dev = dev - dev.mean() - x * (float(x @ dev) / float(x @ x))
+    w = tukey(n_c, n, taper_cycles) if window is None else window
+    D = np.fft.rfft(dev * w) / dev.size
+    nu = np.arange(D.size) / n_c
+    return D / np.sinc(nu * wheel_pitch_deg / 720.0), w
+
+
+def _torque_sensitivities(fit: CombustionFit, spec: EngineSpec, omega_mean: float, p_int: float, p_exh: float,
+                          settings: PressureSettings):
+    """τ_{k,p}(φ) = ∂T_k/∂p [N m per deg, per kJ] on the fit's own-angle grid: (n_cyl, 2, G)."""
+    grid = make_grid(spec, settings)
+    n = spec.n_cyl
+    P = fit.params
+    hs = (0.05, 0.005 * max(1.0, float(np.mean(P[:, 3]))))
+    PP = np.repeat(P[None], 3, axis=0)
+    for i, (col, h) in enumerate(zip(_PARAMS, hs)):
+        PP[i + 1, :, col] += h
+    p = pressure_traces(PP.reshape(3 * n, 4), np.broadcast_to(fit.glob, (3 * n, NG)), p_int, p_exh, spec, grid,
+                        settings).reshape(3, n, -1)
+    t = throw_torque(p.reshape(3 * n, -1), grid, spec, omega_mean).reshape(3, n, -1)
+    tau = np.stack([(t[i + 1] - t[0]) / hs[i] for i in range(2)], axis=1)
+    return grid, tau
+
+
+class CycleModel:
+    """The linear per-cycle model of one cycle-averaged fit for records of ``n_cycles``
+    cycles (steps 2–3 of the module docstring), prepared once: the equations of every
+    cycle-frequency bin, the prior, the window at the firings. :meth:`estimate` then costs
+    one FFT and one small solve per bin.
+
+    ``fit``, ``spec`` (with the load side the fit used), ``meas`` (the fit's
+    :class:`~vsensor.estimators.combustion.Measurement`), ``pitch_deg`` the wheel's tooth
+    pitch [deg]; ``noise`` (n_bands,) a residual scale to use instead of estimating it from
+    each record (the streaming path's)."""
+
+    def __init__(self, fit: CombustionFit, spec: EngineSpec, meas, n_cycles: int, pitch_deg: float,
+                 options: CycleOptions = CycleOptions(), noise=None):
+        opt = options
+        N = int(n_cycles)
+        if N < 4:
+            raise VsensorError(f"per-cycle combustion needs at least 4 complete cycles, got {N}")
+        self.fit, self.spec, self.meas, self.N, self.pitch, self.opt = fit, spec, meas, N, float(pitch_deg), opt
+        self.n_per = int(round(720.0 / opt.step_deg))
+        n = spec.n_cyl
+        settings = dataclasses.replace(PressureSettings(), step_deg=2.0)
+        grid, tau = _torque_sensitivities(fit, spec, meas.omega_mean, meas.p_int, meas.p_exh, settings)
+        r_max = N * self.n_per // 2
+        r = np.arange(int(math.ceil(2 * opt.order_min * N)), min(int(math.floor(2 * opt.order_max * N)), r_max) + 1)
+        nu = r / N
+        f = nu * meas.omega_mean / (4 * math.pi)
+        G = flywheel_response(spec, f)  # (n, R)
+        # tau-hat at nu_r = r/N: the own-angle waveform (from -360 deg) zero-padded to the
+        # record length, one FFT; the factor e^{i pi nu} moves its origin to the firing TDC
+        F = np.fft.fft(tau, n=N * tau.shape[-1], axis=-1)[..., r]  # (n, 2, R)
+        that = (F * np.exp(1j * np.pi * nu)[None, None, :]).transpose(0, 2, 1) * (settings.step_deg / (720.0 * N))
+        tdc = np.asarray(spec.tdc_deg, float)
+        A = (G * np.exp(-2j * np.pi * nu[None, :] * tdc[:, None] / 720.0))[:, :, None] * that  # (n, R, 2)
+        A = A.transpose(1, 0, 2).reshape(r.size, 2 * n)  # columns (k, p)
+        J_tot = float(np.sum(spec.node_inertias))
+        self.eq = 1j * 2 * math.pi * f * J_tot  # equivalent-torque scale: low and high orders alike
+        self.A = A * self.eq[:, None]
+        self.r, self.s = r, np.mod(r, N)
+        sig_prior = np.empty(2 * n)
+        sig_prior[0::2] = opt.sigma_soc_deg
+        sig_prior[1::2] = opt.sigma_energy_rel * np.maximum(fit.params[:, 3], 1e-3)
+        w = tukey(N, self.n_per, opt.taper_cycles)
+        self._w = w
+        self._x = np.arange(w.size, dtype=float) - 0.5 * (w.size - 1)
+        self._xx = float(self._x @ self._x)
+        self._sinc = np.sinc(nu * self.pitch / 720.0)  # the tooth-interval boxcar at nu_r
+        self.window = _firing_window(w, tdc, N, self.n_per, opt.step_deg)  # (n, N)
+        self.prior_var = N * float(np.mean(w**2)) * sig_prior**2
+        self.band = np.minimum((np.arange(r.size) * opt.n_bands) // max(r.size, 1), opt.n_bands - 1)
+        self.noise = None if noise is None else np.asarray(noise, float)
+        self._gains = None  # per-bin gains, made on first use when the noise is given
+        self._grad = _metric_gradients(fit, spec, meas)
+        self._keys = tuple(dict.fromkeys(("imep_net_pa",) + tuple(opt.metrics)))
+        unknown = set(self._keys) - set(METRIC_KEYS)
+        if unknown:
+            raise VsensorError(f"unknown per-cycle metrics {sorted(unknown)}: choose from {', '.join(METRIC_KEYS)}")
+
+    def solve(self, D):
+        """Per-bin solution of one record spectrum ``D`` (:func:`record_spectrum`): returns
+        ``(delta (n, N, 2), delta_sigma (n, N, 2), noise (n_bands,))``."""
+        opt, N, n = self.opt, self.N, self.spec.n_cyl
+        y = np.asarray(D)[self.r] * self.eq
+        if self.noise is not None:
+            noise = self.noise
+            if self._gains is None:
+                self._gains = _bin_gains(self.A, self.s, N, 1.0 / noise[self.band], self.prior_var)
+            X, V = _apply_gains(self._gains, y, N, self.A.shape[1])
+        else:
+            scale = np.ones(self.r.size)
+            noise = np.full(opt.n_bands, np.nan)
+            for _ in range(2):  # pass 1: unit weights; pass 2: weights from the residual per band
+                X, V, res = _solve_bins(self.A, y, self.s, N, scale, self.prior_var)
+                for b in range(opt.n_bands):
+                    m = self.band == b
+                    if np.any(m):
+                        noise[b] = float(np.sqrt(np.mean(np.abs(res[m]) ** 2)))
+                scale = 1.0 / np.maximum(noise[self.band], 1e-12 * np.nanmax(noise))
+        xw = np.fft.ifft(X, axis=0).real  # (N, 2n): w_j δx_j
+        vx = (V[0] + 2 * V[1:(N + 1) // 2].sum(axis=0) + (V[N // 2] if N % 2 == 0 else 0.0)) / N**2
+        xw = xw.reshape(N, n, 2).transpose(1, 0, 2)
+        vx = vx.reshape(n, 2)
+        w_f = self.window
+        ok = w_f >= opt.min_window
+        with np.errstate(divide="ignore", invalid="ignore"):
+            delta = np.where(ok[..., None], xw / w_f[..., None], np.nan)
+            dsig = np.where(ok[..., None], np.sqrt(vx)[:, None, :] / w_f[..., None], np.nan)
+        return delta, dsig, noise
+
+    def estimate(self, cycles, per, mean_cycle=None, detrend: bool = False, columns=None) -> CycleCombustion:
+        """:class:`CycleCombustion` of the N consecutive ``cycles`` whose speed is ``per``
+        (N, n) [rad/s] (``mean_cycle``, ``detrend``: :func:`record_spectrum`); ``columns``
+        restricts the result to those cycles of the record (indices 0…N−1)."""
+        per = np.asarray(per, float)
+        if per.shape != (self.N, self.n_per):
+            raise VsensorError(f"per-cycle model prepared for {self.N} cycles x {self.n_per} samples, "
+                               f"got speed of shape {per.shape}")
+        ref = per.mean(axis=0) if mean_cycle is None else np.asarray(mean_cycle, float)
+        dev = (per - ref[None, :]).ravel()
+        if detrend:
+            x = self._x
+            dev = dev - dev.mean() - x * (float(x @ dev) / self._xx)
+        D = np.zeros(self.r[-1] + 1, complex)
+        D[self.r] = np.fft.rfft(dev * self._w)[self.r] / (dev.size * self._sinc)
+        delta, dsig, noise = self.solve(D)
+        window = self.window
+        cycles = np.asarray(cycles)
+        if columns is not None:
+            cols = np.asarray(columns, int)
+            delta, dsig, window, cycles = delta[:, cols], dsig[:, cols], window[:, cols], cycles[cols]
+        metrics, sigma = _cycle_metrics(self.fit, self.spec, self.meas, delta, dsig, self.opt.exact_metrics,
+                                        self._grad, self._keys)
+        return CycleCombustion(cycles=cycles, delta=delta, delta_sigma=dsig, metrics=metrics,
+                               sigma=sigma, window=window, noise=noise, mean=self.fit.metrics, options=self.opt)
+
+
+def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 0.5):
+    """``(cycles (N,), per (N, n) [rad/s], pitch [deg])``: a record's complete cycles'
+    speed on the ``step_deg`` grid (first and last cycles dropped,
+    :func:`vsensor.conventions.per_cycle`). ``bench_or_speed`` a bench recording or
+    ``(theta_rad, omega, pitch_deg)`` of :func:`~vsensor.estimators.combustion.record_speed`."""
+    if isinstance(bench_or_speed, tuple):
+        th, om, pitch = bench_or_speed
+    else:
+        th, om, pitch = record_speed(bench_or_speed, wheel)
+    _, cycles, per = per_cycle(th, om, step_deg=step_deg)
+    if np.any(np.diff(cycles) != 1):
+        raise VsensorError("per-cycle combustion needs consecutive complete cycles")
+    return cycles, per, pitch
+
+
+def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, meas,
+                         options: CycleOptions = CycleOptions(), wheel=None) -> CycleCombustion:
+    """Every firing's IMEP, CA50, peak pressure and location, with 1-σ (module docstring),
+    over the whole record at once.
+
+    Parameters
+    ----------
+    bench_or_speed : vsensor.io.bench.BenchData or tuple
+        The recording (its wheel's edges are read again), or ``(theta_rad, omega, pitch_deg)``
+        of :func:`vsensor.estimators.combustion.record_speed`.
+    fit : CombustionFit
+        The cycle-averaged fit of the same recording (:func:`~vsensor.estimators.combustion.fit_working_point`).
+    spec : EngineSpec
+        The engine with the load side the fit used
+        (:func:`~vsensor.estimators.combustion.engine_with_load`).
+    meas : vsensor.estimators.combustion.Measurement
+        The fit's measurement (mean speed, manifold pressures, wheel).
+    options : CycleOptions
+    wheel : str or Wheel, optional
+        Default the measurement's wheel.
+
+    Returns
+    -------
+    CycleCombustion
+    """
+    cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg)
+    return CycleModel(fit, spec, meas, cycles.size, pitch, options).estimate(cycles, per)
+
+
+def _firing_window(w_rec, tdc, N, n_per, step_deg):
+    """The record window at every firing's TDC + 30° (the heat release's centre), (n, N)."""
+    pos = (np.mod(tdc + 30.0, 720.0)[:, None] + 720.0 * np.arange(N)[None, :]) / step_deg
+    idx = np.clip(np.round(pos).astype(int), 0, w_rec.size - 1)
+    return w_rec[idx]
+
+
+def _bin_gains(A, s, N, scale, prior_var):
+    """Per-bin gain matrices of :func:`_solve_bins` for a fixed noise: a list of
+    ``(b, direct rows, conjugated rows, K, V)`` with X_b = K [y_direct; conj(y_conj)]."""
+    Aw = A * scale[:, None]
+    Linv = np.diag(1.0 / prior_var)
+    gains = []
+    for b in range(N // 2 + 1):
+        direct = np.flatnonzero(s == b)
+        conj = np.flatnonzero(s == (N - b) % N) if b != 0 and 2 * b != N else np.array([], int)
+        M = np.concatenate([Aw[direct], np.conj(Aw[conj])])
+        if M.shape[0] == 0:
+            continue
+        C = np.linalg.inv(M.conj().T @ M + Linv)
+        K = C @ M.conj().T * np.concatenate([scale[direct], scale[conj]])[None, :]
+        gains.append((b, direct, conj, K, 2.0 * np.real(np.diag(C))))
+    return gains
+
+
+def _apply_gains(gains, y, N, P):
+    X = np.zeros((N, P), complex)
+    V = np.zeros((N, P))
+    for b, direct, conj, K, var in gains:
+        x = K @ np.concatenate([y[direct], np.conj(y[conj])])
+        X[b], V[b] = x, var
+        if conj.size:
+            X[N - b], V[N - b] = np.conj(x), var
+    return X, V
+
+
+def _solve_bins(A, y, s, N, scale, prior_var):
+    """Regularised LS per cycle-frequency bin: returns X (N, P) complex, its posterior
+    variance of real+imag parts (N, P), and the scaled residual per equation."""
+    P = A.shape[1]
+    X = np.zeros((N, P), complex)
+    V = np.zeros((N, P))
+    res = np.zeros(y.size, complex)
+    Aw = A * scale[:, None]
+    yw = y * scale
+    Linv = np.diag(1.0 / prior_var)
+    for b in range(N // 2 + 1):
+        direct = np.flatnonzero(s == b)
+        conj = np.flatnonzero(s == (N - b) % N) if b != 0 and 2 * b != N else np.array([], int)
+        M = np.concatenate([Aw[direct], np.conj(Aw[conj])])
+        v = np.concatenate([yw[direct], np.conj(yw[conj])])
+        if M.shape[0] == 0:
+            continue
+        H = M.conj().T @ M + Linv
+        C = np.linalg.inv(H)
+        x = C @ (M.conj().T @ v)
+        X[b] = x
+        V[b] = 2.0 * np.real(np.diag(C))  # E|X|^2 = var(re) + var(im) for a complex Gaussian
+        res[direct] = yw[direct] - Aw[direct] @ x
+        if conj.size:
+            res[conj] = yw[conj] - Aw[conj] @ np.conj(x)
+            X[N - b] = np.conj(x)
+            V[N - b] = V[b]
+    return X, V, res / np.where(scale > 0, scale, 1.0)
+
+
+def _metric_gradients(fit: CombustionFit, spec: EngineSpec, meas):
+    """Metrics of the mean traces, their forward-difference gradients with respect to
+    (φ_s, Q) and the mean fit's 1-σ: ``(m0 {key: (n,)}, g {key: (2, n)}, s_mean {key: (n,)},
+    grid, settings)``."""
+    n = spec.n_cyl
+    settings = dataclasses.replace(PressureSettings(), step_deg=float(fit.phi_deg[1] - fit.phi_deg[0]))
+    grid = make_grid(spec, settings)
+    hs = np.array([0.2, 0.01 * max(1.0, float(np.mean(fit.params[:, 3])))])
+    P0 = fit.params[None].repeat(3, axis=0)
+    for i, col in enumerate(_PARAMS):
+        P0[i + 1, :, col] += hs[i]
+    p0 = pressure_traces(P0.reshape(-1, 4), np.broadcast_to(fit.glob, (3 * n, NG)), meas.p_int, meas.p_exh, spec,
+                         grid, settings)
+    m = {k: v.reshape(3, n) for k, v in metrics_batch(p0, grid, spec).items()}
+    m0 = {k: v[0] for k, v in m.items()}
+    g = {k: np.nan_to_num((v[1:] - v[:1]) / hs[:, None]) for k, v in m.items()}
+    s_mean = {k: np.nan_to_num(np.array([fit.sigma[i].get(k, np.nan) if fit.sigma[i] else np.nan
+                                         for i in range(n)])) for k in m}
+    return m0, g, s_mean, grid, settings
+
+
+#: Metrics that have no value when a firing releases (almost) no heat.
+_TIMING_KEYS = ("ca10_deg", "ca50_deg", "ca90_deg", "burn_duration_deg", "theta_max_deg", "p_max_pa")
+
+
+def _cycle_metrics(fit: CombustionFit, spec: EngineSpec, meas, delta, dsig, exact: bool, grad=None,
+                   keys=METRIC_KEYS):
+    """Metrics of every firing's trace and their 1-σ (delta method, mean fit's σ added).
+
+    The gradients ∂metric/∂(φ_s, Q) are taken at each cylinder's mean parameters (forward
+    differences). ``exact``: every firing's trace is computed and analysed; otherwise the
+    metrics are linearised about the mean, metric_j = metric + ∇metric · δx_j (IMEP is exactly
+    linear in Q; a firing whose energy falls below :data:`WEAK_FRACTION` of the mean has no
+    CA50, peak pressure or peak location then)."""
+    n, N = delta.shape[:2]
+    m0, grads, s_mean, grid, settings = grad if grad is not None else _metric_gradients(fit, spec, meas)
+    bad = ~np.isfinite(delta[..., 0])
+    d = np.where(bad[..., None], 0.0, delta)
+    if exact:
+        P = np.repeat(fit.params[:, None, :], N, axis=1).copy()  # (n, N, 4)
+        P[..., 0] += d[..., 0]
+        P[..., 3] = np.maximum(P[..., 3] + d[..., 1], 0.0)
+        p = pressure_traces(P.reshape(-1, 4), np.broadcast_to(fit.glob, (n * N, NG)), meas.p_int, meas.p_exh,
+                            spec, grid, settings)
+        mx = {k: v.reshape(n, N) for k, v in metrics_batch(p, grid, spec).items()}
+    q = fit.params[:, 3][:, None]
+    weak = (q + d[..., 1]) < WEAK_FRACTION * q
+    metrics, sigma = {}, {}
+    for key in keys:
+        g = grads[key]
+        if exact:
+            val = mx[key]
+        else:
+            val = m0[key][:, None] + g[0][:, None] * d[..., 0] + g[1][:, None] * d[..., 1]
+            if key in _TIMING_KEYS:
+                val[weak] = np.nan
+        sig = np.sqrt(s_mean[key][:, None] ** 2 + (g[0][:, None] * dsig[..., 0]) ** 2
+                      + (g[1][:, None] * dsig[..., 1]) ** 2)
+        val[bad] = np.nan
+        sig[bad] = np.nan
+        metrics[key], sigma[key] = val, sig
+    return metrics, sigma
+
+
+# ============================================================================ block by block
+class BlockEstimator:
+    """Per-cycle combustion over a sliding block of the last ``model.N`` cycles, for results
+    that must come while the engine runs (:class:`vsensor.pipeline.streaming.StreamingCombustion`,
+    and offline :func:`per_cycle_blocks`, the same arithmetic).
+
+    :meth:`push` takes one complete cycle's speed on the model's grid. Once ``N`` cycles are
+    held, every push solves the block (its deviation from ``mean_cycle``, the reference
+    cycle — default the block's own mean — with its straight line removed, ``detrend``) and
+    returns the results of the block's second-to-last cycle: the last one still lies in the
+    window's taper. A cycle's results are therefore out when the *next* cycle is complete.
+    The first full block also returns its earlier cycles whose window reaches
+    ``options.min_window``. Memory: ``N`` cycles of speed, whatever the record's length.
+    """
+
+    def __init__(self, model: CycleModel, mean_cycle=None, detrend: bool = True):
+        self.model = model
+        self.mean_cycle = None if mean_cycle is None else np.asarray(mean_cycle, float)
+        self.detrend = detrend
+        self._rows: list = []
+        self._cycles: list = []
+        self._first = True
+
+    def push(self, cycle: int, row) -> list[dict]:
+        """Add cycle ``cycle``'s speed ``row`` (n,) [rad/s]; return the completed results,
+        one dict per cycle: ``cycle`` and per metric an (n_cyl,) array, ``sigma_<key>`` its
+        1-σ."""
+        row = np.asarray(row, float)
+        if row.shape != (self.model.n_per,):
+            raise VsensorError(f"a cycle's speed needs {self.model.n_per} samples, got {row.shape}")
+        if self._cycles and cycle != self._cycles[-1] + 1:
+            raise VsensorError(f"cycles must be consecutive: got {cycle} after {self._cycles[-1]}")
+        self._rows.append(row)
+        self._cycles.append(int(cycle))
+        N = self.model.N
+        if len(self._rows) > N:
+            self._rows.pop(0)
+            self._cycles.pop(0)
+        if len(self._rows) < N:
+            return []
+        first = 0 if self._first else N - 2
+        self._first = False
+        cols = [i for i in range(first, N - 1) if np.all(self.model.window[:, i] >= self.model.opt.min_window)]
+        if not cols:
+            return []
+        cc = self.model.estimate(np.array(self._cycles), np.array(self._rows), self.mean_cycle, self.detrend,
+                                 columns=cols)
+        out = []
+        for i in range(len(cols)):
+            res = {"cycle": int(cc.cycles[i])}
+            for key in cc.metrics:
+                res[key] = cc.metrics[key][:, i].copy()
+                res[f"sigma_{key}"] = cc.sigma[key][:, i].copy()
+            out.append(res)
+        return out
+
+
+def per_cycle_blocks(cycles, per, model: CycleModel, mean_cycle=None, detrend: bool = True) -> dict:
+    """Offline run of :class:`BlockEstimator` over a record's cycles (``cycles`` (M,),
+    ``per`` (M, n) [rad/s], :func:`record_cycles`): ``{"cycles": (K,), key: (n_cyl, K), …}``
+    of every cycle the blocks report, in order."""
+    be = BlockEstimator(model, mean_cycle, detrend)
+    got = []
+    for c, row in zip(cycles, per):
+        got.extend(be.push(int(c), row))
+    return stack_results(got)
+
+
+def stack_results(results: list[dict]) -> dict:
+    """Stack :meth:`BlockEstimator.push` results: ``{"cycles": (K,), key: (n_cyl, K)}``."""
+    if not results:
+        return {"cycles": np.empty(0, int)}
+    out = {"cycles": np.array([r["cycle"] for r in results])}
+    for key in results[0]:
+        if key != "cycle":
+            out[key] = np.stack([r[key] for r in results], axis=1)
+    return out
