@@ -111,3 +111,41 @@ def test_estimate_with_the_dynamic_crankshaft_records_it_and_stays_finite(wp, tm
     assert est["meta"]["crankshaft"] == "dynamic" and est["cylinders"] == [1, 6]
     for c in (1, 6):
         assert np.all(np.isfinite(est[f"pressure_cyl{c}"])) and np.all(np.isfinite(est[f"sigma_cyl{c}"]))
+
+
+def test_per_cycle_combustion_is_written_read_and_scored(wp, tmp_path, capsys):
+    """``estimate --per-cycle`` after the combustion fit writes every firing's IMEP, CA50, peak
+    pressure and location with 1-σ; ``score`` reads them back and reports their errors."""
+    out = tmp_path / "pc.npz"
+    assert main(["estimate", str(wp), "-o", str(out), "--per-cycle", "--no-transducers", "-q"]) == 0
+    est = load_estimate(out)
+    n = est["percycle_cylinder"].size
+    assert n > 6 * 40 and est["meta"]["per_cycle"]["method"].startswith("combustion")
+    for key in ("percycle_imep_pa", "percycle_ca50_deg", "percycle_p_max_pa", "percycle_theta_max_deg",
+                "percycle_sigma_ca50_deg"):
+        assert est[key].shape == (n,)
+    assert np.all(est["percycle_sigma_ca50_deg"][np.isfinite(est["percycle_ca50_deg"])] > 0)
+    assert 0 < np.nanmedian(est["percycle_ca50_deg"]) < 30
+    capsys.readouterr()
+    assert main(["score", str(wp), str(out), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    pc = res["per_cycle"]
+    assert set(pc) == {str(c) for c in range(1, 7)}
+    for e in pc.values():
+        assert math.isfinite(e["ca50_rms_deg"]) and e["ca50_rms_deg"] < 5
+        assert e["imep_corr"] > 0.5  # the cycle-to-cycle variation is followed
+        assert abs(e["cov_est_pct"] - e["cov_true_pct"]) < 1.0
+
+
+def test_a_malformed_per_cycle_array_is_refused(wp, tmp_path):
+    from vsensor.errors import DataError
+
+    out = tmp_path / "pc.npz"
+    assert main(["estimate", str(wp), "-o", str(out), "--per-cycle", "--no-transducers", "-q"]) == 0
+    with np.load(out) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["percycle_ca50_deg"] = arrays["percycle_ca50_deg"][:-3]
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(DataError, match="percycle_ca50_deg"):
+        load_estimate(bad)

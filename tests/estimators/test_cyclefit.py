@@ -76,7 +76,8 @@ def _synthetic_record(spec, fit, meas, d_soc, d_q, noise=0.0, seed=0):
     n_per = int(720 / STEP)
     rec = np.zeros((n, N * n_per))
     for k in range(n):
-        start = int(round((spec.tdc_deg[k] - 360.0) / STEP))
+        # the analysed cycles start CycleOptions.offset_deg from the engine cycle
+        start = int(round((spec.tdc_deg[k] - CycleOptions().offset_deg - 360.0) / STEP))
         for j in range(N):
             idx = (start + j * n_per + np.arange(n_per)) % rec.shape[1]
             rec[k, idx] += t[k, j]
@@ -247,7 +248,7 @@ def test_streaming_combustion_equals_the_blocks(cell_point):
             np.testing.assert_allclose(got[c]["imep_net_pa"], off["imep_net_pa"][:, i], rtol=1e-9)
             np.testing.assert_allclose(got[c]["ca50_deg"], off["ca50_deg"][:, i], atol=1e-9)
         assert s.max_buffer < 2 * 1440 + chunk  # about a cycle of edges, not the record
-    # latency: cycle c's results are out when cycle c + 1 is complete (plus a few teeth)
+    # latency: engine cycle c's results are out before engine cycle c + 1 has ended
     out = stream_combustion(t, model, chunk=50, pitch_deg=pitch, first_edge_deg=bench.optical_first_edge_deg,
                             mean_cycle=ref)
     from vsensor.signals.wheel import OPTICAL, edge_angles_from_times
@@ -255,4 +256,4 @@ def test_streaming_combustion_equals_the_blocks(cell_point):
     ang = np.degrees(edge_angles_from_times(t, OPTICAL, first_edge_deg=bench.optical_first_edge_deg))
     first = out[0]["available_time"]  # the first full block reports its earlier cycles at once
     lag = [np.interp(r["available_time"], t, ang) - 720.0 * (r["cycle"] + 1) for r in out if r["available_time"] > first]
-    assert len(lag) > 30 and max(lag) <= 720.0 + 25.0 + 1e-6
+    assert len(lag) > 30 and max(lag) <= 720.0 - 25.0 + 0.5 * 50

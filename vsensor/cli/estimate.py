@@ -242,6 +242,13 @@ def cmd_score(args) -> int:
         for c, e in res["per_cycle"].items():
             print(f"{c:>3} {e['n']:4d} {e['rms_pct']:6.2f} {e['max_pct']:6.2f} {e['cov_est_pct']:7.2f} "
                   f"{e['cov_true_pct']:8.2f}")
+        rows = [(c, e) for c, e in res["per_cycle"].items() if "ca50_rms_deg" in e]
+        if rows:  # the combustion path: CA50, peak pressure and its location per cycle too
+            print("\nper-cycle combustion against the truth (rms over the cycles)")
+            print(f"{'cyl':>3s} {'CA50 [deg]':>10s} {'Pmax [%]':>9s} {'loc [deg]':>9s} {'r IMEP':>7s} {'r CA50':>7s}")
+            for c, e in rows:
+                print(f"{c:>3} {e['ca50_rms_deg']:10.2f} {e['p_max_rms_pct']:9.2f} {e['theta_max_rms_deg']:9.2f} "
+                      f"{e['imep_corr']:7.2f} {e['ca50_corr']:7.2f}")
     for ref in ("measured", "truth"):
         rows = [(f"cylinder {c}", r[ref]) for c, r in res["cylinders"].items() if r[ref] is not None]
         if rows:
@@ -294,7 +301,9 @@ def register(subparsers) -> None:
                    help="separation model: 'rigid' (the thesis, Eq. 5.3) or 'dynamic' (harmonic inversion "
                         "of the 9-DOF model, beyond the thesis)")
     p.add_argument("--per-cycle", action="store_true",
-                   help="also per-cycle IMEP of every cylinder, COV, misfire and imbalance flags (percycle_* keys)")
+                   help="also per-cycle results of every cylinder (percycle_* keys): with the combustion method "
+                        "IMEP, CA50, peak pressure and its location with 1-sigma, else IMEP; COV, misfire and "
+                        "imbalance flags")
     p.add_argument("--force", action="store_true", help="overwrite an existing OUT (never an input)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_estimate)

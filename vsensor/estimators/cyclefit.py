@@ -95,7 +95,12 @@ class CycleOptions:
     ``exact_metrics`` analyse every firing's trace instead of linearising the metrics about
     the mean (same figures within 0.05° and 0.1 %, five times the cost); ``metrics`` the
     metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`; the net IMEP is
-    always among them; :data:`PER_CYCLE_KEYS` for the fastest streaming)."""
+    always among them; :data:`PER_CYCLE_KEYS` for the fastest streaming); ``offset_deg``
+    [deg] where the analysed cycles start relative to the engine cycle (cycle j spans
+    720 j + offset … 720 (j + 1) + offset: 30° before cylinder 1's firing TDC by default,
+    so that every firing's combustion lies inside its own cycle and a cycle's results are
+    out, in the streaming path, before the next cycle has ended; every firing TDC must lie
+    in [offset, offset + 720))."""
 
     sigma_soc_deg: float = 2.0
     sigma_energy_rel: float = 0.15
@@ -107,6 +112,7 @@ class CycleOptions:
     min_window: float = 0.3
     exact_metrics: bool = False
     metrics: tuple = METRIC_KEYS
+    offset_deg: float = -30.0
 
 
 @dataclass
@@ -274,15 +280,19 @@ class CycleModel:
         G = flywheel_response(spec, f)  # (n, R)
         # tau-hat at nu_r = r/N: the own-angle waveform (from -360 deg) zero-padded to the
         # record length, one FFT; the factor e^{i pi nu} moves its origin to the firing TDC
-        F = np.fft.fft(tau, n=N * tau.shape[-1], axis=-1)[..., r]  # (n, 2, R)
+        F = np.fft.rfft(tau, n=N * tau.shape[-1], axis=-1)[..., r]  # (n, 2, R); tau is real
         that = (F * np.exp(1j * np.pi * nu)[None, None, :]).transpose(0, 2, 1) * (settings.step_deg / (720.0 * N))
-        tdc = np.asarray(spec.tdc_deg, float)
+        tdc = np.asarray(spec.tdc_deg, float) - opt.offset_deg  # TDCs from the analysed cycle's start
+        if np.any(tdc < 0) or np.any(tdc >= 720.0):
+            raise VsensorError(f"per-cycle combustion: every firing TDC must lie in [{opt.offset_deg:g}, "
+                               f"{opt.offset_deg + 720:g}) deg (CycleOptions.offset_deg), got {list(spec.tdc_deg)}")
         A = (G * np.exp(-2j * np.pi * nu[None, :] * tdc[:, None] / 720.0))[:, :, None] * that  # (n, R, 2)
         A = A.transpose(1, 0, 2).reshape(r.size, 2 * n)  # columns (k, p)
         J_tot = float(np.sum(spec.node_inertias))
         self.eq = 1j * 2 * math.pi * f * J_tot  # equivalent-torque scale: low and high orders alike
         self.A = A * self.eq[:, None]
         self.r, self.s = r, np.mod(r, N)
+        self._idx = _bin_layout(self.s, N)
         sig_prior = np.empty(2 * n)
         sig_prior[0::2] = opt.sigma_soc_deg
         sig_prior[1::2] = opt.sigma_energy_rel * np.maximum(fit.params[:, 3], 1e-3)
@@ -310,13 +320,13 @@ class CycleModel:
         if self.noise is not None:
             noise = self.noise
             if self._gains is None:
-                self._gains = _bin_gains(self.A, self.s, N, 1.0 / noise[self.band], self.prior_var)
-            X, V = _apply_gains(self._gains, y, N, self.A.shape[1])
+                self._gains = _bin_gains(self.A, self._idx, 1.0 / noise[self.band], self.prior_var)
+            X, V = _apply_gains(self._gains, y, self._idx, N)
         else:
             scale = np.ones(self.r.size)
             noise = np.full(opt.n_bands, np.nan)
             for _ in range(2):  # pass 1: unit weights; pass 2: weights from the residual per band
-                X, V, res = _solve_bins(self.A, y, self.s, N, scale, self.prior_var)
+                X, V, res = _solve_bins(self.A, y, self._idx, N, scale, self.prior_var)
                 for b in range(opt.n_bands):
                     m = self.band == b
                     if np.any(m):
@@ -360,16 +370,17 @@ class CycleModel:
                                sigma=sigma, window=window, noise=noise, mean=self.fit.metrics, options=self.opt)
 
 
-def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 0.5):
+def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 0.5, offset_deg: float = -30.0):
     """``(cycles (N,), per (N, n) [rad/s], pitch [deg])``: a record's complete cycles'
-    speed on the ``step_deg`` grid (first and last cycles dropped,
-    :func:`vsensor.conventions.per_cycle`). ``bench_or_speed`` a bench recording or
-    ``(theta_rad, omega, pitch_deg)`` of :func:`~vsensor.estimators.combustion.record_speed`."""
+    speed on the ``step_deg`` grid, cycle j spanning 720 j + ``offset_deg`` … 720 (j + 1) +
+    ``offset_deg`` (first and last cycles dropped, :func:`vsensor.conventions.per_cycle`).
+    ``bench_or_speed`` a bench recording or ``(theta_rad, omega, pitch_deg)`` of
+    :func:`~vsensor.estimators.combustion.record_speed`."""
     if isinstance(bench_or_speed, tuple):
         th, om, pitch = bench_or_speed
     else:
         th, om, pitch = record_speed(bench_or_speed, wheel)
-    _, cycles, per = per_cycle(th, om, step_deg=step_deg)
+    _, cycles, per = per_cycle(np.asarray(th, float) - np.radians(offset_deg), om, step_deg=step_deg)
     if np.any(np.diff(cycles) != 1):
         raise VsensorError("per-cycle combustion needs consecutive complete cycles")
     return cycles, per, pitch
@@ -400,74 +411,92 @@ def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, m
     -------
     CycleCombustion
     """
-    cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg)
+    cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg,
+                                       options.offset_deg)
     return CycleModel(fit, spec, meas, cycles.size, pitch, options).estimate(cycles, per)
 
 
 def _firing_window(w_rec, tdc, N, n_per, step_deg):
     """The record window at every firing's TDC + 30° (the heat release's centre), (n, N)."""
-    pos = (np.mod(tdc + 30.0, 720.0)[:, None] + 720.0 * np.arange(N)[None, :]) / step_deg
+    pos = (np.asarray(tdc)[:, None] + 30.0 + 720.0 * np.arange(N)[None, :]) / step_deg
     idx = np.clip(np.round(pos).astype(int), 0, w_rec.size - 1)
     return w_rec[idx]
 
 
-def _bin_gains(A, s, N, scale, prior_var):
-    """Per-bin gain matrices of :func:`_solve_bins` for a fixed noise: a list of
-    ``(b, direct rows, conjugated rows, K, V)`` with X_b = K [y_direct; conj(y_conj)]."""
-    Aw = A * scale[:, None]
-    Linv = np.diag(1.0 / prior_var)
-    gains = []
+def _bin_layout(s, N: int) -> np.ndarray:
+    """Equations of every cycle-frequency bin b = 0 … N//2: indices (B, E) into the stacked
+    vector [y; conj(y); 0] of the R record harmonics — bin b takes r ≡ b directly and
+    r ≡ −b conjugated (mod N); shorter rows are padded with the trailing zero (index 2R)."""
+    R = s.size
+    rows = []
     for b in range(N // 2 + 1):
         direct = np.flatnonzero(s == b)
         conj = np.flatnonzero(s == (N - b) % N) if b != 0 and 2 * b != N else np.array([], int)
-        M = np.concatenate([Aw[direct], np.conj(Aw[conj])])
-        if M.shape[0] == 0:
-            continue
-        C = np.linalg.inv(M.conj().T @ M + Linv)
-        K = C @ M.conj().T * np.concatenate([scale[direct], scale[conj]])[None, :]
-        gains.append((b, direct, conj, K, 2.0 * np.real(np.diag(C))))
-    return gains
+        rows.append(np.concatenate([direct, R + conj]))
+    idx = np.full((len(rows), max(1, max(r.size for r in rows))), 2 * R)
+    for i, r in enumerate(rows):
+        idx[i, :r.size] = r
+    return idx
 
 
-def _apply_gains(gains, y, N, P):
+def _stack(x):
+    """[x; conj(x); 0] along the first axis (the layout of :func:`_bin_layout`)."""
+    zero = np.zeros((1,) + x.shape[1:], complex)
+    return np.concatenate([x, np.conj(x), zero])
+
+
+def _posterior(A, scale, prior_var, idx):
+    """Batched per-bin normal equations: ``(M (B, E, P), C (B, P, P))`` with the weighted
+    equations M and the posterior covariance C = (Mᴴ M + Λ⁻¹)⁻¹."""
+    M = _stack(A * scale[:, None])[idx]
+    H = np.einsum("bep,beq->bpq", M.conj(), M) + np.diag(1.0 / prior_var)[None]
+    return M, np.linalg.inv(H)
+
+
+def _to_bins(xb, Cb, N):
+    """Bin solutions b = 0 … N//2 to all N bins (X(N−b) = conj X(b), a real sequence) and the
+    per-bin variance of real + imaginary parts."""
+    P = xb.shape[1]
     X = np.zeros((N, P), complex)
     V = np.zeros((N, P))
-    for b, direct, conj, K, var in gains:
-        x = K @ np.concatenate([y[direct], np.conj(y[conj])])
-        X[b], V[b] = x, var
-        if conj.size:
-            X[N - b], V[N - b] = np.conj(x), var
+    var = 2.0 * np.real(np.einsum("bpp->bp", Cb))  # E|X|^2 = var(re) + var(im), a complex Gaussian
+    nb = xb.shape[0]
+    X[:nb], V[:nb] = xb, var
+    hi = np.arange(1, nb)
+    hi = hi[2 * hi != N]
+    X[N - hi], V[N - hi] = np.conj(xb[hi]), var[hi]
     return X, V
 
 
-def _solve_bins(A, y, s, N, scale, prior_var):
-    """Regularised LS per cycle-frequency bin: returns X (N, P) complex, its posterior
-    variance of real+imag parts (N, P), and the scaled residual per equation."""
-    P = A.shape[1]
-    X = np.zeros((N, P), complex)
-    V = np.zeros((N, P))
-    res = np.zeros(y.size, complex)
-    Aw = A * scale[:, None]
-    yw = y * scale
-    Linv = np.diag(1.0 / prior_var)
-    for b in range(N // 2 + 1):
-        direct = np.flatnonzero(s == b)
-        conj = np.flatnonzero(s == (N - b) % N) if b != 0 and 2 * b != N else np.array([], int)
-        M = np.concatenate([Aw[direct], np.conj(Aw[conj])])
-        v = np.concatenate([yw[direct], np.conj(yw[conj])])
-        if M.shape[0] == 0:
-            continue
-        H = M.conj().T @ M + Linv
-        C = np.linalg.inv(H)
-        x = C @ (M.conj().T @ v)
-        X[b] = x
-        V[b] = 2.0 * np.real(np.diag(C))  # E|X|^2 = var(re) + var(im) for a complex Gaussian
-        res[direct] = yw[direct] - Aw[direct] @ x
-        if conj.size:
-            res[conj] = yw[conj] - Aw[conj] @ np.conj(x)
-            X[N - b] = np.conj(x)
-            V[N - b] = V[b]
-    return X, V, res / np.where(scale > 0, scale, 1.0)
+def _bin_gains(A, idx, scale, prior_var):
+    """Per-bin gains for a fixed noise: K (B, P, E) with X_b = K_b [y; conj y; 0][idx_b], and
+    the posterior covariances (B, P, P)."""
+    M, C = _posterior(A, scale, prior_var, idx)
+    w = np.concatenate([scale, scale, [0.0]])[idx]  # the equations' weights
+    K = np.einsum("bpq,beq->bpe", C, M.conj()) * w[:, None, :]
+    return K, C
+
+
+def _apply_gains(gains, y, idx, N):
+    K, C = gains
+    xb = np.einsum("bpe,be->bp", K, _stack(y)[idx])
+    return _to_bins(xb, C, N)
+
+
+def _solve_bins(A, y, idx, N, scale, prior_var):
+    """Regularised weighted LS of every bin (batched): returns X (N, P) complex, its
+    posterior variance of real + imaginary parts (N, P), and the residual per equation
+    (R,) in the units of y."""
+    M, C = _posterior(A, scale, prior_var, idx)
+    v = _stack(y * scale)[idx]
+    xb = np.einsum("bpq,bq->bp", C, np.einsum("bep,be->bp", M.conj(), v))
+    e = np.abs(v - np.einsum("bep,bp->be", M, xb))
+    R = y.size
+    full = np.zeros(2 * R + 1)
+    full[idx] = e
+    res = (full[:R] + full[R:2 * R]) / np.where(scale > 0, scale, 1.0)
+    X, V = _to_bins(xb, C, N)
+    return X, V, res
 
 
 def _metric_gradients(fit: CombustionFit, spec: EngineSpec, meas):

@@ -3,11 +3,15 @@ pressures, and the per-cycle estimate's errors against it. Metrics may read the 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
+from tqdm.auto import tqdm
 
 from vsensor.analysis import combustion_metrics, imep
 
-__all__ = ["true_cycle_imep", "true_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors"]
+__all__ = ["true_cycle_imep", "true_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors",
+           "per_cycle_accuracy_map", "PER_CYCLE_TARGETS", "per_cycle_target_summary"]
 
 
 def true_cycle_imep(truth, spec) -> dict:
@@ -82,9 +86,11 @@ def true_cycle_metrics(truth, spec, cycles=None) -> dict:
 def cycle_metric_errors(est: dict, true: dict, keys=("imep_net_pa", "ca50_deg", "p_max_pa", "theta_max_deg")) -> dict:
     """Per-cylinder errors of per-cycle metrics ``est`` {key: (n_cyl, N)} against ``true``
     (same shape, :func:`true_cycle_metrics` of the same cycles): ``{cyl: {key: {"n",
-    "rms", "max", "rms_pct", "max_pct" (of the true mean, pressures and IMEP only),
-    "corr" (of the deviations from each series' mean)}}}`` plus, for IMEP,
-    ``"cov_est_pct"``, ``"cov_true_pct"``, ``"cov_error_pp"``. Angles in deg, pressures in Pa."""
+    "rms", "max", "bias" (mean error), "dev_rms" (rms error of the deviations from each
+    series' own mean: how well the cycle-to-cycle variation is followed), "corr" (of those
+    deviations), and for pressures and IMEP the same in % of the true mean ("rms_pct",
+    "max_pct", "bias_pct", "dev_rms_pct")}}}`` plus, for IMEP, ``"cov_est_pct"``,
+    ``"cov_true_pct"``, ``"cov_error_pp"``. Angles in deg, pressures in Pa."""
     out = {}
     n_cyl = est[keys[0]].shape[0]
     for k in range(n_cyl):
@@ -99,10 +105,11 @@ def cycle_metric_errors(est: dict, true: dict, keys=("imep_net_pa", "ca50_deg", 
             de, dt = e - e.mean(), t - t.mean()
             den = float(np.sqrt(np.sum(de**2) * np.sum(dt**2)))
             r = {"n": int(ok.sum()), "rms": float(np.sqrt(np.mean(err**2))), "max": float(np.max(np.abs(err))),
+                 "bias": float(np.mean(err)), "dev_rms": float(np.sqrt(np.mean((de - dt) ** 2))),
                  "corr": float(np.sum(de * dt) / den) if den > 0 else float("nan")}
             if not key.endswith("_deg"):
-                r["rms_pct"] = 100 * r["rms"] / abs(float(np.mean(t)))
-                r["max_pct"] = 100 * r["max"] / abs(float(np.mean(t)))
+                for q in ("rms", "max", "bias", "dev_rms"):
+                    r[f"{q}_pct"] = 100 * r[q] / abs(float(np.mean(t)))
             if key == "imep_net_pa":
                 ce, ct = float(np.std(e, ddof=1) / np.mean(e)), float(np.std(t, ddof=1) / np.mean(t))
                 r.update(cov_est_pct=100 * ce, cov_true_pct=100 * ct, cov_error_pp=100 * (ce - ct))
@@ -140,4 +147,85 @@ def flat_metric_errors(est: dict, truth, spec) -> dict:
         if "imep_net_pa" in row:
             r["imep_corr"] = row["imep_net_pa"]["corr"]
         out[c] = r
+    return out
+
+
+#: Issue 12's per-cycle targets (optical disk, 800–1900 RPM, worst cylinder): the
+#: :func:`per_cycle_accuracy_map` key, the limit and its unit.
+PER_CYCLE_TARGETS = (
+    ("per-cycle IMEP error (rms)", "imep_rms_pct", 3.0, "%"),
+    ("per-cycle CA50 error (rms)", "ca50_rms_deg", 1.5, "deg"),
+    ("COV of IMEP error", "cov_error_pp", 1.0, "pp"),
+)
+
+
+def per_cycle_accuracy_map(paths, transducers: bool = False, wheel: str | None = "optical", engine=None,
+                           cycle_options=None, progress: bool = True) -> list[dict]:
+    """Per-cycle accuracy of every cylinder at every working point (issue 12).
+
+    For each bench file: the combustion fit (:func:`vsensor.pipeline.bench.estimate_bench`,
+    ``method="combustion"``; ``transducers`` whether the recorded cylinders' pressures enter
+    it) and the per-cycle inversion with misfire detection
+    (:func:`vsensor.pipeline.batch.per_cycle_bench`), scored against the truth file beside
+    it (:func:`true_cycle_metrics`). One row per (working point, cylinder): ``rpm``,
+    ``load``, ``cylinder``, ``n`` firings; per metric (``imep`` [%], ``ca50`` [deg],
+    ``p_max`` [%], ``theta_max`` [deg]) the rms error ``<m>_rms_*``, the mean error
+    ``<m>_bias_*``, the rms error of the cycle-to-cycle deviations ``<m>_dev_rms_*`` and
+    their correlation ``<m>_corr``; ``cov_est_pct``, ``cov_true_pct``, ``cov_error_pp``;
+    ``misfires`` the firings flagged (none are injected in the grid: false alarms);
+    ``time_fit_s``, ``time_cycles_s`` the wall times [s] of the point's mean fit and of its
+    per-cycle inversion, ``n_cycles`` the cycles inverted."""
+    from vsensor.io.bench import load_bench, load_truth, truth_path_for
+    from vsensor.pipeline.batch import per_cycle_bench
+    from vsensor.pipeline.bench import estimate_bench
+
+    rows = []
+    units = {"imep_net_pa": ("imep", "pct"), "ca50_deg": ("ca50", "deg"), "p_max_pa": ("p_max", "pct"),
+             "theta_max_deg": ("theta_max", "deg")}
+    for path in tqdm(list(paths), desc="working points", disable=not progress):
+        bench = load_bench(path)
+        t0 = time.perf_counter()
+        base = estimate_bench(bench, method="combustion", wheel=wheel, transducers=transducers, engine=engine)
+        t1 = time.perf_counter()
+        pcb = per_cycle_bench(bench, base=base, wheel=wheel, cycle_options=cycle_options, engine=engine)
+        t2 = time.perf_counter()
+        cc = pcb.combustion
+        truth = load_truth(truth_path_for(path))
+        err = cycle_metric_errors(cc.metrics, true_cycle_metrics(truth, bench.spec, cc.cycles))
+        flags = pcb.misfires["events"]
+        for cyl, e in err.items():
+            row = {"rpm": bench.rpm, "load": bench.load, "cylinder": cyl, "n": e["imep_net_pa"]["n"],
+                   "misfires": sum(1 for c, _ in flags if c == cyl), "time_fit_s": t1 - t0,
+                   "time_cycles_s": t2 - t1, "n_cycles": int(cc.cycles.size)}
+            for key, (name, unit) in units.items():
+                if key not in e:
+                    continue
+                suf = "pct" if unit == "pct" else "deg"
+                get = (lambda q: e[key][f"{q}_pct"]) if unit == "pct" else (lambda q: e[key][q])
+                for q in ("rms", "bias", "dev_rms"):
+                    row[f"{name}_{q}_{suf}"] = float(get(q))
+                row[f"{name}_corr"] = float(e[key]["corr"])
+            for q in ("cov_est_pct", "cov_true_pct", "cov_error_pp"):
+                row[q] = float(e["imep_net_pa"][q])
+            rows.append(row)
+    return rows
+
+
+def per_cycle_target_summary(rows, targets=PER_CYCLE_TARGETS) -> list[dict]:
+    """Per target: the worst cylinder's figure at every working point of
+    :func:`per_cycle_accuracy_map` rows, summarised as ``median`` and ``max`` over the
+    points, ``points_met`` / ``points`` within the ``limit``."""
+    out = []
+    for name, key, limit, unit in targets:
+        worst: dict = {}
+        for r in rows:
+            v = r.get(key)
+            if v is None or not np.isfinite(v):
+                continue
+            k = (r["rpm"], r["load"])
+            worst[k] = max(worst.get(k, 0.0), abs(float(v)))
+        v = np.array(list(worst.values()))
+        out.append({"target": name, "key": key, "limit": limit, "unit": unit, "points": int(v.size),
+                    "points_met": int(np.sum(v <= limit)), "median": float(np.median(v)) if v.size else float("nan"),
+                    "max": float(np.max(v)) if v.size else float("nan")})
     return out

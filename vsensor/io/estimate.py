@@ -117,9 +117,50 @@ def load_estimate(path) -> dict:
                 if a.shape != data["theta_deg"].shape:
                     raise DataError(path, key, f"has {a.shape} samples, theta_deg {data['theta_deg'].shape}")
                 data[key] = a
+        _read_per_cycle(npz, path, data)
     data["meta"] = meta
     data["cylinders"] = cyls
     return data
+
+
+#: Per-cycle arrays of ``vsensor estimate --per-cycle`` (issue 12) and their kinds:
+#: ``i`` integer, ``b`` boolean, ``f`` finite float, ``n`` float with NaN for "no value".
+PER_CYCLE_ARRAYS = {"percycle_cylinder": "i", "percycle_cycle": "i", "percycle_imep_pa": "f",
+                    "percycle_sigma_pa": "f", "percycle_misfire": "b", "percycle_work_J": "f",
+                    "percycle_ca50_deg": "n", "percycle_sigma_ca50_deg": "n", "percycle_p_max_pa": "n",
+                    "percycle_sigma_p_max_pa": "n", "percycle_theta_max_deg": "n",
+                    "percycle_sigma_theta_max_deg": "n"}
+
+
+def _read_per_cycle(npz, path, data) -> None:
+    """The per-cycle arrays present in an estimate file, checked: 1-D, one entry per firing
+    (the length of ``percycle_cylinder``), of their kind."""
+    from vsensor.io.bench import _read_array
+
+    keys = [k for k in PER_CYCLE_ARRAYS if k in npz.files]
+    if not keys:
+        return
+    if "percycle_cylinder" not in keys or "percycle_cycle" not in keys:
+        raise DataError(path, "percycle_cylinder", "per-cycle arrays need percycle_cylinder and percycle_cycle")
+    n = None
+    for key in keys:
+        a = _read_array(npz, key, path)
+        kind = PER_CYCLE_ARRAYS[key]
+        if a.ndim != 1:
+            raise DataError(path, key, f"must be 1-D (one entry per firing), got shape {a.shape}")
+        n = a.size if n is None else n
+        if a.size != n:
+            raise DataError(path, key, f"has {a.size} entries, percycle_cylinder has {n}")
+        if kind == "i" and a.dtype.kind not in "iu":
+            raise DataError(path, key, f"must be an integer array, got dtype {a.dtype}")
+        if kind == "b" and a.dtype.kind != "b":
+            raise DataError(path, key, f"must be a boolean mask, got dtype {a.dtype}")
+        if kind in "fn":
+            if a.dtype.kind not in "fi":
+                raise DataError(path, key, f"must be a numeric array, got dtype {a.dtype}")
+            if (np.any(np.isinf(a)) if kind == "n" else not np.all(np.isfinite(a))):
+                raise DataError(path, key, "contains Inf" if kind == "n" else "contains NaN or Inf")
+        data[key] = a
 
 
 def _estimate_array(a, key, path, kind):

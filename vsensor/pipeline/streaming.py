@@ -153,7 +153,9 @@ class StreamingCombustion:
     in chunks of any size; the speed of each tooth interval (Eq. 4.14, at the interval's
     mid-angle) is resampled onto the model's grid once a cycle is complete (two pitches
     past its end), and the cycle goes to a :class:`~vsensor.estimators.cyclefit.BlockEstimator`.
-    A cycle's results are emitted when the next cycle is complete: one cycle of latency.
+    A cycle's results are emitted when the next cycle is complete; the analysed cycles start
+    ``CycleOptions.offset_deg`` (−30°) before the engine cycle, so the results of engine cycle
+    c are out 29° before engine cycle c + 1 ends.
     The arithmetic is that of :func:`vsensor.estimators.cyclefit.per_cycle_blocks` on the
     batch path's speed (:func:`vsensor.conventions.per_cycle`), so the numbers are the same
     (tested). Memory: the block's cycles and one cycle of edges.
@@ -173,6 +175,7 @@ class StreamingCombustion:
         self.grid = np.arange(0.0, 720.0 - 1e-9, self.step)
         self.pitch = math.radians(pitch_deg)
         self.a0 = math.radians(first_edge_deg)
+        self.off = math.radians(model.opt.offset_deg)  # the analysed cycles' start
         self._t = np.empty(0)  # buffered edge times
         self._k0 = 0  # global index of the first buffered edge
         self._next_cycle = None
@@ -189,24 +192,22 @@ class StreamingCombustion:
         if t_new[0] <= self._last_t or (t_new.size > 1 and (t_new[1:] <= t_new[:-1]).any()):
             raise VsensorError("edge times must be strictly increasing across chunks")
         self._last_t = float(t_new[-1])
-        self._t = np.concatenate([self._t, t_new])
+        self._t = np.concatenate([self._t, t_new]) if self._t.size else t_new
         self.max_buffer = max(self.max_buffer, self._t.size)
         out = []
-        while True:
-            k = self._k0 + np.arange(self._t.size)
-            ang = self.a0 + self.pitch * k
-            if self._t.size < 3:
-                return out
-            mid = 0.5 * (ang[1:] + ang[:-1])
+        while self._t.size >= 3:
             if self._next_cycle is None:
                 # the batch path's first kept cycle: the first complete one after the record's first
-                self._next_cycle = math.floor(math.degrees(mid[0]) / 720.0 + 1e-9) + 1
+                mid0 = self.a0 + self.pitch * (self._k0 + 0.5) - self.off
+                self._next_cycle = math.floor(math.degrees(mid0) / 720.0 + 1e-9) + 1
             c = self._next_cycle
-            end = math.radians(720.0 * (c + 1) - self.step) + 2 * self.pitch
-            if mid[-1] < end:
+            end = math.radians(720.0 * (c + 1) - self.step) + self.off + 2 * self.pitch
+            top = self.a0 + self.pitch * (self._k0 + self._t.size - 1.5)  # the last interval's mid-angle
+            if top < end:  # the cycle is not complete yet: just buffer (cheap)
                 return out
-            omega = np.diff(ang) / np.diff(self._t)  # Eq. (4.14)
-            row = np.interp(np.deg2rad(720.0 * c + self.grid), mid, omega)
+            mid = self.a0 + self.pitch * (self._k0 + 0.5 + np.arange(self._t.size - 1))
+            omega = self.pitch / np.diff(self._t)  # Eq. (4.14)
+            row = np.interp(np.deg2rad(720.0 * c + self.grid) + self.off, mid, omega)
             j = int(np.searchsorted(mid, end))
             when = float(self._t[min(j + 1, self._t.size - 1)])
             for res in self.block.push(c, row):
@@ -214,10 +215,11 @@ class StreamingCombustion:
                 out.append(res)
             self._next_cycle = c + 1
             # keep the edges the next cycle needs (from two pitches before its start)
-            drop = int(np.searchsorted(mid, math.radians(720.0 * (c + 1)) - 2 * self.pitch)) - 1
+            drop = int(np.searchsorted(mid, math.radians(720.0 * (c + 1)) + self.off - 2 * self.pitch)) - 1
             if drop > 0:
                 self._t = self._t[drop:]
                 self._k0 += drop
+        return out
 
 
 def stream_combustion(edge_times, model, chunk: int = 1000, pitch_deg: float = 0.5, first_edge_deg: float = 0.0,
