@@ -20,6 +20,7 @@ parts:
       - file: notebooks/ch5_pressure_estimation
       - file: notebooks/ch6_beyond_the_thesis
       - file: notebooks/ch7_combustion
+      - file: notebooks/ch8_cycle_by_cycle
   - caption: Back matter
     chapters:
       - file: notebooks/benchmarks

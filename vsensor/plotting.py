@@ -26,6 +26,7 @@ __all__ = [
     "accuracy_heatmap",
     "md_table",
     "data_path_diagram",
+    "per_cycle_series",
 ]
 
 
@@ -367,4 +368,21 @@ def accuracy_heatmap(ax, rpms, loads, values, label: str, fmt: str = "{:.2f}", c
                 ax.text(i, j, fmt.format(v[i, j]), ha="center", va="center", fontsize=fontsize,
                         color="white" if light else "black")
     ax.figure.colorbar(im, ax=ax, label=label)
+    return ax
+
+
+def per_cycle_series(ax, cycles, est, sigma, true=None, label: str = "", scale: float = 1.0, color: str = "C0"):
+    """One cylinder's per-cycle estimate with its 1-σ band against the truth (issue 12):
+    ``cycles`` (N,), ``est``, ``sigma`` and ``true`` (N,) in SI units, shown × ``scale``
+    (e.g. 1e-5 for bar); ``label`` the quantity with its unit."""
+    c = np.asarray(cycles)
+    e = np.asarray(est, float) * scale
+    s = np.asarray(sigma, float) * scale
+    ax.fill_between(c, e - s, e + s, color=color, alpha=0.25, lw=0, label="estimate ± 1σ")
+    ax.plot(c, e, "-o", color=color, ms=3, lw=1, label="estimate (crank only)")
+    if true is not None:
+        ax.plot(c, np.asarray(true, float) * scale, "k.--", ms=4, lw=0.8, label="truth")
+    ax.set_xlabel("engine cycle [-]")
+    ax.set_ylabel(label)
+    ax.grid(alpha=0.3)
     return ax

@@ -40,6 +40,7 @@ from vsensor.spec import dc13
 RPM = 1500.0
 N_CYC = 16
 STEP = 0.5
+OPT = CycleOptions(step_deg=STEP)  # the synthetic records' grid
 
 
 def _fit_and_meas(spec):
@@ -120,7 +121,7 @@ def test_inversion_recovers_every_firing(engine):
     """The estimator's own forward model, inverted: every firing's start and energy back
     (away from the tapered ends), and the metrics of the perturbed traces."""
     spec, fit, meas, d_soc, d_q, per = engine
-    model = CycleModel(fit, spec, meas, N_CYC, 0.5, CycleOptions(sigma_soc_deg=3.0, sigma_energy_rel=0.2))
+    model = CycleModel(fit, spec, meas, N_CYC, 0.5, CycleOptions(sigma_soc_deg=3.0, sigma_energy_rel=0.2, step_deg=STEP))
     cc = model.estimate(np.arange(N_CYC), per)
     inner = slice(2, N_CYC - 2)
     assert np.max(np.abs(cc.delta[:, inner, 0] - d_soc[:, inner])) < 0.15  # deg
@@ -143,7 +144,7 @@ def test_inversion_recovers_every_firing(engine):
 def test_no_variation_gives_the_mean(engine):
     spec, fit, meas, d_soc, d_q, _ = engine
     per = _synthetic_record(spec, fit, meas, 0 * d_soc, 0 * d_q)
-    cc = CycleModel(fit, spec, meas, N_CYC, 0.5).estimate(np.arange(N_CYC), per)
+    cc = CycleModel(fit, spec, meas, N_CYC, 0.5, OPT).estimate(np.arange(N_CYC), per)
     ok = np.isfinite(cc.delta[..., 0])
     assert ok.sum() > spec.n_cyl * (N_CYC - 4)
     assert np.max(np.abs(cc.delta[ok])) < 1e-6
@@ -153,8 +154,8 @@ def test_no_variation_gives_the_mean(engine):
 
 def test_exact_and_linearised_metrics_agree(engine):
     spec, fit, meas, _, _, per = engine
-    lin = CycleModel(fit, spec, meas, N_CYC, 0.5).estimate(np.arange(N_CYC), per)
-    ex = CycleModel(fit, spec, meas, N_CYC, 0.5, CycleOptions(exact_metrics=True)).estimate(np.arange(N_CYC), per)
+    lin = CycleModel(fit, spec, meas, N_CYC, 0.5, OPT).estimate(np.arange(N_CYC), per)
+    ex = CycleModel(fit, spec, meas, N_CYC, 0.5, CycleOptions(exact_metrics=True, step_deg=STEP)).estimate(np.arange(N_CYC), per)
     ok = np.isfinite(lin.delta[..., 0])
     assert np.max(np.abs(lin.metrics["ca50_deg"][ok] - ex.metrics["ca50_deg"][ok])) < 0.1
     assert np.max(np.abs(lin.metrics["imep_net_pa"][ok] / ex.metrics["imep_net_pa"][ok] - 1)) < 2e-3
@@ -162,16 +163,16 @@ def test_exact_and_linearised_metrics_agree(engine):
 
 def test_noise_widens_the_uncertainty(engine):
     spec, fit, meas, d_soc, d_q, per = engine
-    clean = CycleModel(fit, spec, meas, N_CYC, 0.5).estimate(np.arange(N_CYC), per)
+    clean = CycleModel(fit, spec, meas, N_CYC, 0.5, OPT).estimate(np.arange(N_CYC), per)
     noisy_per = _synthetic_record(spec, fit, meas, d_soc, d_q, noise=0.05)
-    noisy = CycleModel(fit, spec, meas, N_CYC, 0.5).estimate(np.arange(N_CYC), noisy_per)
+    noisy = CycleModel(fit, spec, meas, N_CYC, 0.5, OPT).estimate(np.arange(N_CYC), noisy_per)
     assert np.nanmedian(noisy.delta_sigma[..., 0]) > 3 * np.nanmedian(clean.delta_sigma[..., 0])
     assert np.all(noisy.noise > clean.noise)
 
 
 def test_block_estimator_reports_each_cycle_once_one_cycle_late(engine):
     spec, fit, meas, _, _, per = engine
-    model = CycleModel(fit, spec, meas, 8, 0.5, CycleOptions(metrics=PER_CYCLE_KEYS))
+    model = CycleModel(fit, spec, meas, 8, 0.5, CycleOptions(metrics=PER_CYCLE_KEYS, step_deg=STEP))
     be = BlockEstimator(model)
     seen = []
     for j in range(N_CYC):
@@ -188,12 +189,12 @@ def test_block_estimator_reports_each_cycle_once_one_cycle_late(engine):
 def test_bad_inputs_are_refused(engine):
     spec, fit, meas, _, _, per = engine
     with pytest.raises(VsensorError, match="at least 4"):
-        CycleModel(fit, spec, meas, 3, 0.5)
-    model = CycleModel(fit, spec, meas, 8, 0.5)
+        CycleModel(fit, spec, meas, 3, 0.5, OPT)
+    model = CycleModel(fit, spec, meas, 8, 0.5, OPT)
     with pytest.raises(VsensorError, match="shape"):
         model.estimate(np.arange(8), per[:7])
     with pytest.raises(VsensorError, match="unknown per-cycle metrics"):
-        CycleModel(fit, spec, meas, 8, 0.5, CycleOptions(metrics=("ca51_deg",)))
+        CycleModel(fit, spec, meas, 8, 0.5, CycleOptions(metrics=("ca51_deg",), step_deg=STEP))
 
 
 # ---------------------------------------------------------------------------- test cell
@@ -247,7 +248,7 @@ def test_streaming_combustion_equals_the_blocks(cell_point):
         for i, c in enumerate(off["cycles"]):
             np.testing.assert_allclose(got[c]["imep_net_pa"], off["imep_net_pa"][:, i], rtol=1e-9)
             np.testing.assert_allclose(got[c]["ca50_deg"], off["ca50_deg"][:, i], atol=1e-9)
-        assert s.max_buffer < 2 * 1440 + chunk  # about a cycle of edges, not the record
+        assert s.max_buffer < 2 * 1440 + chunk  # two cycles of edges at most (the start), not the record
     # latency: engine cycle c's results are out before engine cycle c + 1 has ended
     out = stream_combustion(t, model, chunk=50, pitch_deg=pitch, first_edge_deg=bench.optical_first_edge_deg,
                             mean_cycle=ref)
@@ -256,4 +257,4 @@ def test_streaming_combustion_equals_the_blocks(cell_point):
     ang = np.degrees(edge_angles_from_times(t, OPTICAL, first_edge_deg=bench.optical_first_edge_deg))
     first = out[0]["available_time"]  # the first full block reports its earlier cycles at once
     lag = [np.interp(r["available_time"], t, ang) - 720.0 * (r["cycle"] + 1) for r in out if r["available_time"] > first]
-    assert len(lag) > 30 and max(lag) <= 720.0 - 25.0 + 0.5 * 50
+    assert len(lag) > 30 and max(lag) <= 720.0 - 85.0 + 0.5 * 50

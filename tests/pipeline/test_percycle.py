@@ -42,9 +42,9 @@ def test_faults_are_recorded_and_cut_the_fuel(faulty):
     assert all(fs[c - 1, j] == 0.0 for c, j in MISFIRES)
 
 
-@pytest.mark.xfail(strict=True, reason="test cell 2.0: at 800 RPM 25 % load one false alarm (cylinder 6, "
-                   "cycle 8) beside the two injected misfires, which are found; the rule's margin was "
-                   "measured on test cell 1.3 only (issue 12 stays open)")
+@pytest.mark.xfail(strict=True, reason="segment-work IMEP (the thesis methods' per-cycle path), test cell 2.0: at "
+                   "800 RPM 25 % load one false alarm (cylinder 6, cycle 8) beside the injected misfires; the "
+                   "combustion path has none (test_combustion_path_finds_every_misfire_without_false_alarm)")
 def test_every_misfire_detected_no_false_alarm(faulty):
     for rpm, (_, bench, truth) in faulty.items():
         res = per_cycle_bench(bench, method="inverse")

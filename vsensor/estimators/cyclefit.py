@@ -90,29 +90,30 @@ class CycleOptions:
     ``sigma_soc_deg`` [deg] and ``sigma_energy_rel`` [-] the prior cycle-to-cycle spread of
     the start of combustion and of the released energy; ``order_min``, ``order_max`` the
     engine orders used; ``taper_cycles`` the Tukey taper at each record end [cycles];
-    ``step_deg`` the speed grid [deg]; ``n_bands`` frequency bands of the noise estimate;
+    ``step_deg`` the speed grid [deg] (1°: orders up to 180 without aliasing, as accurate as
+    0.5° on the test cell and half the cost); ``n_bands`` frequency bands of the noise estimate;
     ``min_window`` firings where the window is below this are not reported (NaN);
     ``exact_metrics`` analyse every firing's trace instead of linearising the metrics about
     the mean (same figures within 0.05° and 0.1 %, five times the cost); ``metrics`` the
     metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`; the net IMEP is
     always among them; :data:`PER_CYCLE_KEYS` for the fastest streaming); ``offset_deg``
     [deg] where the analysed cycles start relative to the engine cycle (cycle j spans
-    720 j + offset … 720 (j + 1) + offset: 30° before cylinder 1's firing TDC by default,
+    720 j + offset … 720 (j + 1) + offset: 90° before cylinder 1's firing TDC by default,
     so that every firing's combustion lies inside its own cycle and a cycle's results are
-    out, in the streaming path, before the next cycle has ended; every firing TDC must lie
-    in [offset, offset + 720))."""
+    out, in the streaming path, a quarter of a cycle before the next cycle has ended; every
+    firing TDC must lie in [offset, offset + 720))."""
 
     sigma_soc_deg: float = 2.0
     sigma_energy_rel: float = 0.15
     order_min: float = 0.5
     order_max: float = 12.0
     taper_cycles: float = 1.0
-    step_deg: float = 0.5
+    step_deg: float = 1.0
     n_bands: int = 6
     min_window: float = 0.3
     exact_metrics: bool = False
     metrics: tuple = METRIC_KEYS
-    offset_deg: float = -30.0
+    offset_deg: float = -90.0
 
 
 @dataclass
@@ -370,7 +371,7 @@ class CycleModel:
                                sigma=sigma, window=window, noise=noise, mean=self.fit.metrics, options=self.opt)
 
 
-def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 0.5, offset_deg: float = -30.0):
+def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 1.0, offset_deg: float = -90.0):
     """``(cycles (N,), per (N, n) [rad/s], pitch [deg])``: a record's complete cycles'
     speed on the ``step_deg`` grid, cycle j spanning 720 j + ``offset_deg`` … 720 (j + 1) +
     ``offset_deg`` (first and last cycles dropped, :func:`vsensor.conventions.per_cycle`).

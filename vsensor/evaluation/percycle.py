@@ -11,7 +11,8 @@ from tqdm.auto import tqdm
 from vsensor.analysis import combustion_metrics, imep
 
 __all__ = ["true_cycle_imep", "true_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors",
-           "per_cycle_accuracy_map", "PER_CYCLE_TARGETS", "per_cycle_target_summary"]
+           "per_cycle_accuracy_map", "PER_CYCLE_TARGETS", "per_cycle_target_summary",
+           "detection_summary", "imbalance_summary"]
 
 
 def true_cycle_imep(truth, spec) -> dict:
@@ -61,24 +62,34 @@ def true_cycle_metrics(truth, spec, cycles=None) -> dict:
     """{key: (n_cyl, N) array} of :func:`vsensor.analysis.combustion_metrics` of every true
     firing (cylinder k's firing j at tdc_k + 720 j, own angle −360…360°) for the engine
     ``cycles`` (default every cycle inside the record); NaN where the firing's cycle is not
-    inside the truth's pressure record. Also ``"cycles"``: the cycles."""
+    inside the truth's pressure record. Also ``"cycles"``: the cycles.
+
+    Computed in one batch by :func:`vsensor.estimators.combustion.metrics_batch` (the same
+    definitions and discretisation, checked in the tests) on the truth's own grid."""
+    from vsensor.estimators.combustion import METRIC_KEYS, PressureSettings, make_grid, metrics_batch
+
     a = np.asarray(truth.pressure_angle_deg, float)
     step = float(a[1] - a[0])
     m = int(round(720.0 / step))
     if cycles is None:
         cycles = np.arange(0, int(a[-1] // 720.0) + 1)
     cycles = np.asarray(cycles, int)
-    out = {}
+    grid = make_grid(spec, PressureSettings(step_deg=step))
+    out = {k: np.full((spec.n_cyl, cycles.size), np.nan) for k in METRIC_KEYS}
+    traces, where = [], []
     for k in range(spec.n_cyl):
         tdc = float(spec.tdc_deg[k])
         for jj, j in enumerate(cycles):
             i0 = int(round((tdc + 720.0 * j - 360.0 - a[0]) / step))
             if i0 < 0 or i0 + m > a.size:
                 continue
-            met = combustion_metrics(np.asarray(truth.pressures[k, i0:i0 + m], float), a[i0:i0 + m], spec,
-                                     tdc_deg=tdc + 720.0 * j)
-            for key, v in met.items():
-                out.setdefault(key, np.full((spec.n_cyl, cycles.size), np.nan))[k, jj] = v
+            traces.append(np.asarray(truth.pressures[k, i0:i0 + m], float))
+            where.append((k, jj))
+    if traces:
+        mb = metrics_batch(np.array(traces), grid, spec)
+        kk, jj = np.array(where).T
+        for key in METRIC_KEYS:
+            out[key][kk, jj] = mb[key]
     out["cycles"] = cycles
     return out
 
@@ -159,16 +170,16 @@ PER_CYCLE_TARGETS = (
 )
 
 
-def per_cycle_accuracy_map(paths, transducers: bool = False, wheel: str | None = "optical", engine=None,
+def per_cycle_accuracy_map(paths, transducers=False, wheel: str | None = "optical", engine=None,
                            cycle_options=None, progress: bool = True) -> list[dict]:
     """Per-cycle accuracy of every cylinder at every working point (issue 12).
 
     For each bench file: the combustion fit (:func:`vsensor.pipeline.bench.estimate_bench`,
     ``method="combustion"``; ``transducers`` whether the recorded cylinders' pressures enter
-    it) and the per-cycle inversion with misfire detection
+    it, or a tuple of both choices: each point's files are then read once) and the per-cycle inversion with misfire detection
     (:func:`vsensor.pipeline.batch.per_cycle_bench`), scored against the truth file beside
-    it (:func:`true_cycle_metrics`). One row per (working point, cylinder): ``rpm``,
-    ``load``, ``cylinder``, ``n`` firings; per metric (``imep`` [%], ``ca50`` [deg],
+    it (:func:`true_cycle_metrics`). One row per (working point, variant, cylinder): ``rpm``,
+    ``load``, ``cylinder``, ``transducers``, ``n`` firings; per metric (``imep`` [%], ``ca50`` [deg],
     ``p_max`` [%], ``theta_max`` [deg]) the rms error ``<m>_rms_*``, the mean error
     ``<m>_bias_*``, the rms error of the cycle-to-cycle deviations ``<m>_dev_rms_*`` and
     their correlation ``<m>_corr``; ``cov_est_pct``, ``cov_true_pct``, ``cov_error_pp``;
@@ -182,32 +193,36 @@ def per_cycle_accuracy_map(paths, transducers: bool = False, wheel: str | None =
     rows = []
     units = {"imep_net_pa": ("imep", "pct"), "ca50_deg": ("ca50", "deg"), "p_max_pa": ("p_max", "pct"),
              "theta_max_deg": ("theta_max", "deg")}
+    variants = tuple(transducers) if isinstance(transducers, (tuple, list)) else (bool(transducers),)
     for path in tqdm(list(paths), desc="working points", disable=not progress):
         bench = load_bench(path)
-        t0 = time.perf_counter()
-        base = estimate_bench(bench, method="combustion", wheel=wheel, transducers=transducers, engine=engine)
-        t1 = time.perf_counter()
-        pcb = per_cycle_bench(bench, base=base, wheel=wheel, cycle_options=cycle_options, engine=engine)
-        t2 = time.perf_counter()
-        cc = pcb.combustion
         truth = load_truth(truth_path_for(path))
-        err = cycle_metric_errors(cc.metrics, true_cycle_metrics(truth, bench.spec, cc.cycles))
-        flags = pcb.misfires["events"]
-        for cyl, e in err.items():
-            row = {"rpm": bench.rpm, "load": bench.load, "cylinder": cyl, "n": e["imep_net_pa"]["n"],
-                   "misfires": sum(1 for c, _ in flags if c == cyl), "time_fit_s": t1 - t0,
-                   "time_cycles_s": t2 - t1, "n_cycles": int(cc.cycles.size)}
-            for key, (name, unit) in units.items():
-                if key not in e:
-                    continue
-                suf = "pct" if unit == "pct" else "deg"
-                get = (lambda q: e[key][f"{q}_pct"]) if unit == "pct" else (lambda q: e[key][q])
-                for q in ("rms", "bias", "dev_rms"):
-                    row[f"{name}_{q}_{suf}"] = float(get(q))
-                row[f"{name}_corr"] = float(e[key]["corr"])
-            for q in ("cov_est_pct", "cov_true_pct", "cov_error_pp"):
-                row[q] = float(e["imep_net_pa"][q])
-            rows.append(row)
+        true_all = None
+        for tr in variants:
+            t0 = time.perf_counter()
+            base = estimate_bench(bench, method="combustion", wheel=wheel, transducers=tr, engine=engine)
+            t1 = time.perf_counter()
+            pcb = per_cycle_bench(bench, base=base, wheel=wheel, cycle_options=cycle_options, engine=engine)
+            t2 = time.perf_counter()
+            cc = pcb.combustion
+            if true_all is None or not np.array_equal(true_all["cycles"], cc.cycles):
+                true_all = true_cycle_metrics(truth, bench.spec, cc.cycles)
+            err = cycle_metric_errors(cc.metrics, true_all)
+            flags = pcb.misfires["events"]
+            for cyl, e in err.items():
+                row = {"rpm": bench.rpm, "load": bench.load, "cylinder": cyl, "transducers": bool(tr),
+                       "n": e["imep_net_pa"]["n"], "misfires": sum(1 for c, _ in flags if c == cyl),
+                       "time_fit_s": t1 - t0, "time_cycles_s": t2 - t1, "n_cycles": int(cc.cycles.size)}
+                for key, (name, unit) in units.items():
+                    if key not in e:
+                        continue
+                    suf = "pct" if unit == "pct" else "deg"
+                    for q in ("rms", "bias", "dev_rms"):
+                        row[f"{name}_{q}_{suf}"] = float(e[key][f"{q}_pct"] if unit == "pct" else e[key][q])
+                    row[f"{name}_corr"] = float(e[key]["corr"])
+                for q in ("cov_est_pct", "cov_true_pct", "cov_error_pp"):
+                    row[q] = float(e["imep_net_pa"][q])
+                rows.append(row)
     return rows
 
 
@@ -229,3 +244,31 @@ def per_cycle_target_summary(rows, targets=PER_CYCLE_TARGETS) -> list[dict]:
                     "points_met": int(np.sum(v <= limit)), "median": float(np.median(v)) if v.size else float("nan"),
                     "max": float(np.max(v)) if v.size else float("nan")})
     return out
+
+
+def detection_summary(pcb, truth) -> dict:
+    """Misfire detection of a :class:`vsensor.pipeline.batch.PerCycleBench` against the
+    misfires the test cell injected (``truth.meta["faults"]``): ``{"injected": [(cyl,
+    cycle) …] inside the reported firings, "found": […], "missed": […], "false_alarms": […],
+    "firings": n}``."""
+    res = pcb.result
+    reported = set(zip((int(c) for c in res.cylinder), (int(j) for j in res.cycle)))
+    injected = {tuple(int(x) for x in m) for m in (truth.meta.get("faults") or {}).get("misfires", [])}
+    injected &= reported
+    found = {tuple(m) for m in pcb.misfires["events"]}
+    return {"injected": sorted(injected), "found": sorted(found), "missed": sorted(injected - found),
+            "false_alarms": sorted(found - injected), "firings": len(reported)}
+
+
+def imbalance_summary(pcb, truth, spec) -> dict:
+    """Imbalance detection against the truth: per cylinder the estimated deviation of its
+    median per-cycle IMEP from the engine median (:func:`vsensor.estimators.misfire.detect_imbalance`)
+    beside the true one, the fuel imbalance the test cell injected, and the flags:
+    ``{cyl: {"estimated", "true", "injected", "flagged"}}`` (fractions)."""
+    ti = true_cycle_imep(truth, spec)
+    level = {c: float(np.median(list(v.values()))) for c, v in ti.items() if v}
+    ref = float(np.median(list(level.values())))
+    inj = {int(k): float(v) for k, v in ((truth.meta.get("faults") or {}).get("imbalance") or {}).items()}
+    est = pcb.imbalance
+    return {c: {"estimated": float(est["deviation"].get(c, float("nan"))), "true": level[c] / ref - 1.0,
+                "injected": inj.get(c, 0.0), "flagged": c in est["cylinders"]} for c in sorted(level)}

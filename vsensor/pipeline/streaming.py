@@ -154,8 +154,8 @@ class StreamingCombustion:
     mid-angle) is resampled onto the model's grid once a cycle is complete (two pitches
     past its end), and the cycle goes to a :class:`~vsensor.estimators.cyclefit.BlockEstimator`.
     A cycle's results are emitted when the next cycle is complete; the analysed cycles start
-    ``CycleOptions.offset_deg`` (−30°) before the engine cycle, so the results of engine cycle
-    c are out 29° before engine cycle c + 1 ends.
+    ``CycleOptions.offset_deg`` (−90°) before the engine cycle, so the results of engine cycle
+    c are out about 89° (plus the computing time) before engine cycle c + 1 ends.
     The arithmetic is that of :func:`vsensor.estimators.cyclefit.per_cycle_blocks` on the
     batch path's speed (:func:`vsensor.conventions.per_cycle`), so the numbers are the same
     (tested). Memory: the block's cycles and one cycle of edges.
