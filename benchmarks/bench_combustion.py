@@ -94,14 +94,14 @@ def main(argv=None):
             flag = lambda k, t: "*" if abs(w[k]) > t * (1 if wheel == "optical" else 2) else " "  # noqa: E731
             print(f"{rpm:5.0f} {load:5.2f} | " + " ".join(f"{w[k]:6.2f}{flag(k, t)}" for k, _, t in KEYS)
                   + f" | {1e3 * dt:6.0f} {rt:6.1f}")
-            all_rows.append({"wheel": wheel, "rpm": rpm, "load": load, **w, "time_s": dt, "realtime_factor": rt,
+            all_rows.append({"wheel": wheel, "speed_rpm": rpm, "load_frac": load, **w, "time_s": dt, "realtime_factor": rt,
                              "fit_time_s": res.calibration["fit"]["time_s"], "nfev": res.calibration["fit"]["nfev"]})
-    fast = [r for r in all_rows if r["rpm"] == max(p[0] for p in pts)]
+    fast = [r for r in all_rows if r["speed_rpm"] == max(p[0] for p in pts)]
     if fast:
         t = np.mean([r["time_s"] for r in fast])
         n_cyc = benches[-1][2].n_cycles - 2
-        print(f"\nat {fast[0]['rpm']:.0f} RPM: {1e3 * t:.0f} ms per working point ({n_cyc} cycles), "
-              f"{1e3 * t / n_cyc:.2f} ms per cycle (an engine cycle lasts {120e3 / fast[0]['rpm']:.1f} ms), "
+        print(f"\nat {fast[0]['speed_rpm']:.0f} RPM: {1e3 * t:.0f} ms per working point ({n_cyc} cycles), "
+              f"{1e3 * t / n_cyc:.2f} ms per cycle (an engine cycle lasts {120e3 / fast[0]['speed_rpm']:.1f} ms), "
               f"real-time factor {np.mean([r['realtime_factor'] for r in fast]):.1f}x (target 100x)")
     print("(* = above target)")
     if args.json:

@@ -39,13 +39,14 @@ def test_estimate_writes_the_documented_format(wp, estimate):
     est = load_estimate(estimate)
     meta = est["meta"]
     assert meta["format"] == "vsensor-estimate" and est["cylinders"] == [1, 2, 3, 4, 5, 6]
+    assert meta["format_version"] == "2.0" and set(meta["setpoint"]) == {"speed_rpm", "load_frac"}
     assert meta["method"] == "combustion" and meta["transducers"] is True  # the default method
     import hashlib
 
     assert meta["source_sha256"] == hashlib.sha256(wp.read_bytes()).hexdigest()
     n = est["theta_deg"].size
     for c in est["cylinders"]:
-        for key in ("pressure", "sigma"):
+        for key in ("pressure_pa", "sigma_pa"):
             a = est[f"{key}_cyl{c}"]
             assert a.shape == (n,) and np.all(np.isfinite(a))
         assert est[f"valid_cyl{c}"].dtype == bool
@@ -65,7 +66,7 @@ def test_score_prints_metrics_and_json(wp, estimate, capsys):
     assert res["cylinders"]["2"]["measured"] is None and res["cylinders"]["2"]["truth"] is not None
     # the thesis: at 800 RPM the expansion and part of the compression are captured
     assert c6["truth"]["nrmse_expansion"] < 0.10 and c6["truth"]["nrmse_compression"] < 0.15
-    assert abs(c6["truth"]["p_max_error"]) < 0.3 * c6["truth"]["p_max_ref"]
+    assert abs(c6["truth"]["p_max_error_pa"]) < 0.3 * c6["truth"]["p_max_ref_pa"]
     for ref in ("measured", "truth"):
         ce = c6[ref]["combustion"]
         for key in ("imep_error_pct", "imep_error_bar", "ca50_error_deg", "p_max_error_pct", "theta_max_error_deg",
@@ -110,4 +111,4 @@ def test_estimate_with_the_dynamic_crankshaft_records_it_and_stays_finite(wp, tm
     est = load_estimate(out)
     assert est["meta"]["crankshaft"] == "dynamic" and est["cylinders"] == [1, 6]
     for c in (1, 6):
-        assert np.all(np.isfinite(est[f"pressure_cyl{c}"])) and np.all(np.isfinite(est[f"sigma_cyl{c}"]))
+        assert np.all(np.isfinite(est[f"pressure_pa_cyl{c}"])) and np.all(np.isfinite(est[f"sigma_pa_cyl{c}"]))

@@ -199,9 +199,9 @@ def test_peg_removes_a_transducer_offset(trace):
 def test_pressure_errors_zero_for_identical_and_offset_for_shifted(trace):
     p, _ = trace
     e0 = pressure_errors(GRID, p, p, tdc_deg=TDC)
-    assert e0["rmse_compression"] == 0 and e0["rmse_expansion"] == 0 and e0["p_max_error"] == 0
+    assert e0["rmse_compression_pa"] == 0 and e0["rmse_expansion_pa"] == 0 and e0["p_max_error_pa"] == 0
     e1 = pressure_errors(GRID, p + 1e5, p, tdc_deg=TDC)
-    assert e1["rmse_compression"] == pytest.approx(1e5) and e1["p_max_error"] == pytest.approx(1e5)
+    assert e1["rmse_compression_pa"] == pytest.approx(1e5) and e1["p_max_error_pa"] == pytest.approx(1e5)
     # another cylinder: the windows follow its TDC
     p1 = np.roll(p, int(round((SPEC.tdc_deg[0] - TDC) / 0.5)))
     e2 = pressure_errors(GRID, p1 + 1e5, p1, tdc_deg=SPEC.tdc_deg[0])
@@ -293,5 +293,5 @@ def test_thesis_claims_hold_on_the_synthetic_grid(synthetic_grid):
         for method in ("rts", "inverse"):
             slow, fast = by_point[800.0, load, method], by_point[1600.0, load, method]
             for w in ("compression", "expansion"):
-                assert slow[f"rmse_{w}"] < 0.5 * fast[f"rmse_{w}"], (load, method, w)
-            assert abs(slow["p_max_error"]) < abs(fast["p_max_error"]), (load, method)
+                assert slow[f"rmse_{w}_pa"] < 0.5 * fast[f"rmse_{w}_pa"], (load, method, w)
+            assert abs(slow["p_max_error_pa"]) < abs(fast["p_max_error_pa"]), (load, method)

@@ -163,8 +163,8 @@ def test_noise_free_separation_of_every_cylinder_within_the_stated_bound(wp800):
                                        t_load=float(np.mean(bench.brake_torque)))
         e = separation_errors(grid, sep.t_gas, t_true[cyl - 1], SPEC.tdc_deg[cyl - 1], exclude_deg=10.0)
         peak = np.max(np.abs(t_true[cyl - 1]))
-        assert e["rmse"] <= RMS_BOUND_PCT / 100 * peak, (cyl, e)
-        assert e["max_abs"] <= MAX_BOUND_PCT / 100 * peak, (cyl, e)
+        assert e["rmse_nm"] <= RMS_BOUND_PCT / 100 * peak, (cyl, e)
+        assert e["max_abs_nm"] <= MAX_BOUND_PCT / 100 * peak, (cyl, e)
 
 
 def test_bench_separation_variants_from_the_cad_sensor(wp800):

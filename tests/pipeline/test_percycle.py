@@ -99,4 +99,4 @@ def test_estimate_many_local_and_dask(faulty, tmp_path):
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         rows_d = estimate_many(paths[:1] + [str(bad)], scheduler=client, progress=False, method="inverse")
     assert [r["status"] for r in rows_d] == ["ok"] * 6 + ["failed"]
-    assert rows_d[0]["imep_bar"] == pytest.approx(rows[0]["imep_bar"])
+    assert rows_d[0]["imep_pa"] == pytest.approx(rows[0]["imep_pa"])

@@ -136,8 +136,8 @@ def test_cli_torque_json(comparisons, capsys):
     assert main(["torque", str(bench_path(1600, 0.5)), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     c = comparisons[(1600, 0.5)]
-    assert rep["mean_abs_error_rbm_Nm"]["1"] == pytest.approx(c.errors_rbm[1], abs=0.01)
-    assert set(rep["mean_abs_error_dcm_Nm"]) == {str(i) for i in range(1, 7)}
+    assert rep["mean_abs_error_rbm_nm"]["1"] == pytest.approx(c.errors_rbm[1], abs=0.01)
+    assert set(rep["mean_abs_error_dcm_nm"]) == {str(i) for i in range(1, 7)}
     assert rep["oscillation_frequency_rbm_hz"] == pytest.approx(c.freq_rbm, abs=0.01)
 
 

@@ -169,11 +169,14 @@ def test_malformed_estimate_files_in_score(good, tmp_path, capsys):
         "cyl.npz": lambda p: np.savez(p, meta=np.array(json.dumps({"format": "vsensor-estimate",
                                                                     "cylinders": ["a"]}))),
         "cyl9.npz": lambda p: np.savez(p, meta=np.array(json.dumps({"format": "vsensor-estimate",
-                                                                     "cylinders": [9]})),
-                                       theta_deg=np.arange(0, 720, 0.5), pressure_cyl9=np.zeros(1440),
-                                       sigma_cyl9=np.zeros(1440), valid_cyl9=np.ones(1440, bool)),
+                                                                     "format_version": "2.0", "cylinders": [9]})),
+                                       theta_deg=np.arange(0, 720, 0.5), pressure_pa_cyl9=np.zeros(1440),
+                                       sigma_pa_cyl9=np.zeros(1440), valid_cyl9=np.ones(1440, bool)),
+        "version.npz": lambda p: np.savez(p, meta=np.array(json.dumps({"format": "vsensor-estimate",
+                                                                        "format_version": "9.0",
+                                                                        "cylinders": [6]}))),
         "nan.npz": lambda p: np.savez(p, meta=np.array(json.dumps({"format": "vsensor-estimate",
-                                                                    "cylinders": [6]})),
+                                                                    "format_version": "2.0", "cylinders": [6]})),
                                       theta_deg=np.array([0.0, np.nan])),
     }
     for name, make in cases.items():

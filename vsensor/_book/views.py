@@ -60,8 +60,8 @@ def pressure_table(rows, title: str = "", markdown: bool = False, name: str | No
     if markdown:
         head = ["", "RMSE comp. [bar]", "RMSE exp. [bar]", "p_max est. [bar]", "p_max ref. [bar]",
                 "at est. [deg]", "at ref. [deg]"]
-        body = [[label, f"{e['rmse_compression'] / 1e5:.2f}", f"{e['rmse_expansion'] / 1e5:.2f}",
-                 f"{e['p_max_est'] / 1e5:.1f}", f"{e['p_max_ref'] / 1e5:.1f}",
+        body = [[label, f"{e['rmse_compression_pa'] / 1e5:.2f}", f"{e['rmse_expansion_pa'] / 1e5:.2f}",
+                 f"{e['p_max_est_pa'] / 1e5:.1f}", f"{e['p_max_ref_pa'] / 1e5:.1f}",
                  f"{e['theta_max_est_deg']:.1f}", f"{e['theta_max_ref_deg']:.1f}"] for label, e in rows]
         return md_table(head, body, caption=title or None, name=name, align="l" + "r" * 6)
     head = (f"{'':24s} {'RMSE comp':>10s} {'RMSE exp':>10s} {'p_max est':>10s} {'p_max ref':>10s} "
@@ -69,8 +69,8 @@ def pressure_table(rows, title: str = "", markdown: bool = False, name: str | No
     units = f"{'':24s} {'[bar]':>10s} {'[bar]':>10s} {'[bar]':>10s} {'[bar]':>10s} {'[deg]':>8s} {'[deg]':>8s}"
     lines = ([title] if title else []) + [head, units]
     for label, e in rows:
-        lines.append(f"{label:24s} {e['rmse_compression'] / 1e5:10.2f} {e['rmse_expansion'] / 1e5:10.2f} "
-                     f"{e['p_max_est'] / 1e5:10.1f} {e['p_max_ref'] / 1e5:10.1f} "
+        lines.append(f"{label:24s} {e['rmse_compression_pa'] / 1e5:10.2f} {e['rmse_expansion_pa'] / 1e5:10.2f} "
+                     f"{e['p_max_est_pa'] / 1e5:10.1f} {e['p_max_ref_pa'] / 1e5:10.1f} "
                      f"{e['theta_max_est_deg']:8.1f} {e['theta_max_ref_deg']:8.1f}")
     return "\n".join(lines)
 
@@ -81,16 +81,16 @@ def separation_table(rows, title: str = "", markdown: bool = False, name: str | 
     if markdown:
         head = ["", "RMSE [N\u00a0m]", "RMSE [%]", "max error [N\u00a0m]", "peak est. [N\u00a0m]",
                 "peak true [N\u00a0m]", "at est. [deg]", "at true [deg]"]
-        body = [[label, f"{e['rmse']:.0f}", f"{e['rmse_pct']:.1f}", f"{e['max_abs']:.0f}", f"{e['peak_est']:.0f}",
-                 f"{e['peak_true']:.0f}", f"{e['theta_peak_est_deg']:.1f}", f"{e['theta_peak_true_deg']:.1f}"]
+        body = [[label, f"{e['rmse_nm']:.0f}", f"{e['rmse_pct']:.1f}", f"{e['max_abs_nm']:.0f}", f"{e['peak_est_nm']:.0f}",
+                 f"{e['peak_true_nm']:.0f}", f"{e['theta_peak_est_deg']:.1f}", f"{e['theta_peak_true_deg']:.1f}"]
                 for label, e in rows]
         return md_table(head, body, caption=title or None, name=name, align="l" + "r" * 7)
     head = f"{'':28s} {'RMSE':>8s} {'RMSE':>7s} {'max err':>8s} {'peak est':>9s} {'peak true':>9s} {'at est':>7s} {'at true':>7s}"
     units = f"{'':28s} {'[N m]':>8s} {'[%]':>7s} {'[N m]':>8s} {'[N m]':>9s} {'[N m]':>9s} {'[deg]':>7s} {'[deg]':>7s}"
     lines = ([title] if title else []) + [head, units]
     for label, e in rows:
-        lines.append(f"{label:28s} {e['rmse']:8.0f} {e['rmse_pct']:7.1f} {e['max_abs']:8.0f} {e['peak_est']:9.0f} "
-                     f"{e['peak_true']:9.0f} {e['theta_peak_est_deg']:7.1f} {e['theta_peak_true_deg']:7.1f}")
+        lines.append(f"{label:28s} {e['rmse_nm']:8.0f} {e['rmse_pct']:7.1f} {e['max_abs_nm']:8.0f} {e['peak_est_nm']:9.0f} "
+                     f"{e['peak_true_nm']:9.0f} {e['theta_peak_est_deg']:7.1f} {e['theta_peak_true_deg']:7.1f}")
     return "\n".join(lines)
 
 

@@ -139,7 +139,7 @@ def cmd_estimate(args) -> int:
             "assumed_channels": a["channels"],
             "engine_defaults": bench.meta.get("engine_defaults") or {},
             "source": str(src), "source_sha256": _sha256(src),
-            "setpoint": {"rpm": bench.rpm, "load": bench.load},
+            "setpoint": {"speed_rpm": bench.rpm, "load_frac": bench.load},
             "warnings": list(bench.warnings), "quality": quality}
     if method == "combustion":
         meta["transducers"] = not args.no_transducers

@@ -274,9 +274,9 @@ def cmd_identify(args) -> int:
         new["friction"] = fr
         ident["rundown"] = {"source": str(rec["file"]), "inertia_kg_m2": float(fit.inertia),
                             "scale_from": fit.reference,
-                            "friction_torque_coefficients_Nm": [float(c) for c in fit.coefficients],
+                            "friction_torque_coefficients_si": [float(c) for c in fit.coefficients],
                             "speed_range_rpm": [float(w * 30 / math.pi) for w in fit.omega_range],
-                            "rms_residual_Nm": float(fit.rms_residual),
+                            "rms_residual_nm": float(fit.rms_residual),
                             "note": "motored drag (friction, pumping, compression losses) of the engine off; "
                                     "written as friction.crank MEP [bar] vs RPM"}
         report["rundown"] = ident["rundown"]

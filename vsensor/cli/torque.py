@@ -46,8 +46,8 @@ _NULL_REASONS = {
     "oscillation_frequency_rbm_hz": "no oscillation of the error found (too few extrema on the decreasing "
                                     "parts of T_CAD)",
     "oscillation_frequency_dcm_hz": "no oscillation of the error found, or the dynamic model was not run",
-    "mean_abs_error_rbm_Nm": "no sample of the cylinder's window TDC..TDC+120 deg in the kept cycles",
-    "mean_abs_error_dcm_Nm": "no sample of the cylinder's window in the kept cycles, or the dynamic model "
+    "mean_abs_error_rbm_nm": "no sample of the cylinder's window TDC..TDC+120 deg in the kept cycles",
+    "mean_abs_error_dcm_nm": "no sample of the cylinder's window in the kept cycles, or the dynamic model "
                              "was not run",
 }
 
@@ -92,11 +92,11 @@ def _handler(args) -> int:
     if args.json:
         print(json.dumps(rep, indent=2, allow_nan=False))
         return 0
-    print(f"{rep['file']}: {rep['rpm']:.0f} RPM, load {rep['load']:.0%}, {rep['wheel']} wheel, "
+    print(f"{rep['file']}: {rep['speed_rpm']:.0f} RPM, load {rep['load_frac']:.0%}, {rep['wheel']} wheel, "
           f"cut-off order {rep['cutoff_order']:g}, {rep['n_cycles_used']} cycles")
     print("mean |T_CAD - T_model| over TDC..TDC+120 deg [N m]")
-    print(f"{'':8s}" + "".join(f"{'cyl ' + c:>9s}" for c in rep["mean_abs_error_rbm_Nm"]))
-    for name, key in (("rigid", "mean_abs_error_rbm_Nm"), ("dynamic", "mean_abs_error_dcm_Nm")):
+    print(f"{'':8s}" + "".join(f"{'cyl ' + c:>9s}" for c in rep["mean_abs_error_rbm_nm"]))
+    for name, key in (("rigid", "mean_abs_error_rbm_nm"), ("dynamic", "mean_abs_error_dcm_nm")):
         print(f"{name:8s}" + "".join(f"{_num(v, '9.0f'):>9s}" for v in rep[key].values()))
     print(f"oscillation frequency of the error [Hz]: rigid {_num(rep['oscillation_frequency_rbm_hz'], '.0f')}, "
           f"dynamic {_num(rep['oscillation_frequency_dcm_hz'], '.0f')}")

@@ -115,9 +115,9 @@ def pressure_errors(theta_deg, p_est, p_ref, windows=None, tdc_deg: float = 360.
     ``theta_deg`` (N,) engine crank angle [deg]; ``p_est``, ``p_ref`` [Pa] (N,); ``tdc_deg`` the
     cylinder's firing TDC [deg] (360 for cylinder 6: the windows are the thesis's, shifted by
     ``tdc_deg − 360`` for other cylinders); ``valid`` (bool, N) excludes masked samples.
-    Returns ``rmse_<window>`` [Pa], ``rmse_<window>_pct`` (% of the reference peak),
+    Returns ``rmse_<window>_pa`` [Pa], ``rmse_<window>_pct`` (% of the reference peak),
     ``nrmse_<window>`` (RMSE / RMS of the reference in the window, dimensionless),
-    ``n_<window>`` samples used, ``p_max_est``, ``p_max_ref``, ``p_max_error`` [Pa] (est − ref),
+    ``n_<window>`` samples used, ``p_max_est_pa``, ``p_max_ref_pa``, ``p_max_error_pa`` [Pa] (est − ref),
     ``theta_max_est_deg``, ``theta_max_ref_deg`` (deg after firing TDC) and
     ``theta_max_error_deg``.
     """
@@ -133,11 +133,11 @@ def pressure_errors(theta_deg, p_est, p_ref, windows=None, tdc_deg: float = 360.
     for name, win in windows.items():
         w = shifted_window_mask(th, win, tdc_deg) & ok
         rmse = float(np.sqrt(np.mean((pe[w] - pr[w]) ** 2))) if np.any(w) else float("nan")
-        out[f"rmse_{name}"] = rmse
+        out[f"rmse_{name}_pa"] = rmse
         out[f"rmse_{name}_pct"] = 100.0 * rmse / pm_ref
         out[f"nrmse_{name}"] = rmse / float(np.sqrt(np.mean(pr[w] ** 2))) if np.any(w) else float("nan")
         out[f"n_{name}"] = int(np.count_nonzero(w))
-    out.update(p_max_est=pm_est, p_max_ref=pm_ref, p_max_error=pm_est - pm_ref,
+    out.update(p_max_est_pa=pm_est, p_max_ref_pa=pm_ref, p_max_error_pa=pm_est - pm_ref,
                theta_max_est_deg=loc_est, theta_max_ref_deg=loc_ref, theta_max_error_deg=loc_est - loc_ref)
     return out
 
@@ -146,8 +146,8 @@ def separation_errors(theta_deg, t_est, t_true, tdc_deg: float, exclude_deg: flo
                       span_deg=(-180.0, 180.0)) -> dict:
     """Errors of a separated gas torque [N m] against the true one, on the cylinder's own
     angles ``span_deg`` (default its compression and expansion) outside ±``exclude_deg`` of
-    its firing TDC: ``rmse``, ``max_abs`` [N m], ``rmse_pct`` (% of max abs(T_true)), ``peak_est``,
-    ``peak_true`` [N m], ``theta_peak_est_deg``, ``theta_peak_true_deg`` (deg aTDC)."""
+    its firing TDC: ``rmse_nm``, ``max_abs_nm`` [N m], ``rmse_pct`` (% of max abs(T_true)),
+    ``peak_est_nm``, ``peak_true_nm`` [N m], ``theta_peak_est_deg``, ``theta_peak_true_deg`` (deg aTDC)."""
 
     phi = own_angle_deg(theta_deg, tdc_deg)
     te, tt = np.asarray(t_est, float), np.asarray(t_true, float)
@@ -155,9 +155,9 @@ def separation_errors(theta_deg, t_est, t_true, tdc_deg: float, exclude_deg: flo
     err = te[w] - tt[w]
     scale = float(np.max(np.abs(tt[w])))
     ie, it = int(np.argmax(np.where(w, te, -np.inf))), int(np.argmax(np.where(w, tt, -np.inf)))
-    return {"rmse": float(np.sqrt(np.mean(err**2))), "max_abs": float(np.max(np.abs(err))),
+    return {"rmse_nm": float(np.sqrt(np.mean(err**2))), "max_abs_nm": float(np.max(np.abs(err))),
             "rmse_pct": 100.0 * float(np.sqrt(np.mean(err**2))) / scale,
-            "peak_est": float(te[ie]), "peak_true": float(tt[it]),
+            "peak_est_nm": float(te[ie]), "peak_true_nm": float(tt[it]),
             "theta_peak_est_deg": float(phi[ie]), "theta_peak_true_deg": float(phi[it])}
 
 

@@ -59,7 +59,7 @@ def score_estimate(bench_path, estimate_path) -> dict:
             raise DataError(estimate_path, "meta", f"cylinder {cyl} does not exist on the "
                                                    f"{spec.n_cyl}-cylinder engine of {bench_path}")
         tdc = spec.tdc_deg[cyl - 1]
-        p_est, valid = est[f"pressure_cyl{cyl}"], est[f"valid_cyl{cyl}"]
+        p_est, valid = est[f"pressure_pa_cyl{cyl}"], est[f"valid_cyl{cyl}"]
         res = {"measured": None, "truth": None, "null_reasons": {}}
         if cyl in ch.pressure:
             res["measured"] = pressure_errors(grid, p_est, ch.pressure[cyl], tdc_deg=tdc, valid=valid)
@@ -76,6 +76,10 @@ def score_estimate(bench_path, estimate_path) -> dict:
     if truth is not None and "percycle_imep_pa" in est:  # issue 12: per-cycle errors
         from vsensor.evaluation.percycle import per_cycle_errors, true_cycle_imep
 
+        bad = sorted({int(c) for c in est["percycle_cylinder"]} - set(range(1, spec.n_cyl + 1)))
+        if bad:
+            raise DataError(estimate_path, "percycle_cylinder", f"cylinder {bad[0]} does not exist on the "
+                                                                f"{spec.n_cyl}-cylinder engine of {bench_path}")
         out["per_cycle"] = per_cycle_errors(est["percycle_cylinder"], est["percycle_cycle"],
                                             est["percycle_imep_pa"], true_cycle_imep(truth, spec))
     return out
@@ -125,9 +129,10 @@ def accuracy_map(paths, cylinders=None, method: str = "rts", others="measured", 
             rows.append({
                 "rpm": bench.rpm, "load": bench.load, "cylinder": cyl,
                 "nrmse_compression": e["nrmse_compression"], "nrmse_expansion": e["nrmse_expansion"],
-                "rmse_compression_bar": e["rmse_compression"] / 1e5, "rmse_expansion_bar": e["rmse_expansion"] / 1e5,
+                "rmse_compression_bar": e["rmse_compression_pa"] / 1e5,
+                "rmse_expansion_bar": e["rmse_expansion_pa"] / 1e5,
                 "imep_est_bar": i_est / 1e5, "imep_true_bar": i_true / 1e5, "imep_error_bar": (i_est - i_true) / 1e5,
-                "p_max_error_bar": e["p_max_error"] / 1e5, "theta_max_error_deg": e["theta_max_error_deg"],
+                "p_max_error_bar": e["p_max_error_pa"] / 1e5, "theta_max_error_deg": e["theta_max_error_deg"],
             })
     return rows
 

@@ -18,8 +18,28 @@ __all__ = [
 #: Identifies an estimate file (key ``meta["format"]``) and its version.
 ESTIMATE_FORMAT = "vsensor-estimate"
 
+#: Version written. 2.0 names the unit in every key that has one (book, "Units in key
+#: names"): ``pressure_pa_cyl{n}``, ``sigma_pa_cyl{n}``, ``t_gas_nm_cyl{n}``,
+#: ``percycle_work_j``, ``setpoint.speed_rpm`` / ``setpoint.load_frac``.
+ESTIMATE_VERSION = "2.0"
 
-ESTIMATE_VERSION = "1.0"
+#: Versions :func:`load_estimate` reads (1.0 is renamed to the 2.0 keys on reading).
+READABLE_VERSIONS = ("1.0", "2.0")
+
+#: Array keys of format 1.0 → 2.0 (``{c}`` the cylinder number).
+_V1_ARRAYS = {"pressure_cyl{c}": "pressure_pa_cyl{c}", "sigma_cyl{c}": "sigma_pa_cyl{c}",
+              "t_gas_cyl{c}": "t_gas_nm_cyl{c}"}
+_V1_PERCYCLE = {"percycle_work_J": "percycle_work_j"}
+
+#: Units of the keys of an estimate file (written as ``meta["units"]``).
+UNITS = {"theta_deg": "deg", "pressure_pa_cyl{n}": "Pa", "sigma_pa_cyl{n}": "Pa", "valid_cyl{n}": "bool",
+         "t_gas_nm_cyl{n}": "N m", "imep_pa": "Pa", "imep_net_pa": "Pa", "imep_gross_pa": "Pa",
+         "p_max_pa": "Pa", "theta_max_deg": "deg after the cylinder's firing TDC",
+         "ca10_deg": "deg after firing TDC", "ca50_deg": "deg after firing TDC",
+         "ca90_deg": "deg after firing TDC", "burn_duration_deg": "deg", "q_apparent_j": "J",
+         "soc_deg": "deg after firing TDC", "duration_deg": "deg", "shape": "-", "energy_kj": "kJ",
+         "speed_rpm": "rev/min", "load_frac": "fraction of full-load torque (0..1)",
+         "percycle_imep_pa": "Pa", "percycle_sigma_pa": "Pa", "percycle_work_j": "J"}
 
 
 def _json_safe(obj):
@@ -44,27 +64,22 @@ def save_estimate(path, result: dict, meta: dict, overwrite: bool = False, extra
     path = Path(path)
     arrays = {"theta_deg": np.asarray(result.grid_deg, float)}
     for c, e in result.estimates.items():
-        arrays[f"pressure_cyl{c}"] = np.asarray(e.pressure, float)
-        arrays[f"sigma_cyl{c}"] = np.asarray(e.sigma, float)
+        arrays[f"pressure_pa_cyl{c}"] = np.asarray(e.pressure, float)
+        arrays[f"sigma_pa_cyl{c}"] = np.asarray(e.sigma, float)
         arrays[f"valid_cyl{c}"] = np.asarray(e.valid, bool)
         if c in getattr(result, "separations", {}):
-            arrays[f"t_gas_cyl{c}"] = np.asarray(result.separations[c].t_gas, float)
-    arrays.update({k: np.asarray(v) for k, v in (extra_arrays or {}).items()})
+            arrays[f"t_gas_nm_cyl{c}"] = np.asarray(result.separations[c].t_gas, float)
+    arrays.update({_V1_PERCYCLE.get(k, k): np.asarray(v) for k, v in (extra_arrays or {}).items()})
     for k, v in arrays.items():
         if v.dtype != bool and not np.all(np.isfinite(v)):
             raise VsensorError(f"estimate array {k} is not finite; nothing written")
     full = {"format": ESTIMATE_FORMAT, "format_version": ESTIMATE_VERSION,
             "cylinders": sorted(int(c) for c in result.estimates),
             "summary": _json_safe({str(c): s for c, s in result.summary.items()}),
-            "units": {"theta_deg": "deg", "pressure": "Pa", "sigma": "Pa", "t_gas": "N m", "imep_pa": "Pa",
-                      "imep_net_pa": "Pa", "imep_gross_pa": "Pa", "p_max_pa": "Pa",
-                      "theta_max_deg": "deg after the cylinder's firing TDC",
-                      "ca10_deg": "deg after firing TDC", "ca50_deg": "deg after firing TDC",
-                      "ca90_deg": "deg after firing TDC", "burn_duration_deg": "deg", "q_apparent_j": "J",
-                      "wiebe": "soc_deg, duration_deg [deg], shape [-], energy_kj [kJ]"}}
+            "units": dict(UNITS)}
     if getattr(result, "calibration", None):
         full["calibration"] = _json_safe(result.calibration)
-    full.update(_json_safe(meta))
+    full.update(_json_safe(_per_cycle_meta_v2(_setpoint_v2(meta))))
     _check_writable([path], overwrite)
     tmp = _write_temp(path, arrays, _meta_to_json(full, path), compress=True)
     _commit([(tmp, path)], overwrite)
@@ -84,6 +99,12 @@ def load_estimate(path) -> dict:
         meta = _parse_estimate_meta(_read_array(npz, "meta", path, 16 << 20), path)
         if meta.get("format") != ESTIMATE_FORMAT:
             raise DataError(path, "meta", f"format is {meta.get('format')!r}, expected {ESTIMATE_FORMAT!r}")
+        version = meta.get("format_version")
+        if version not in READABLE_VERSIONS:
+            raise DataError(path, "meta", f"format_version {version!r} is not one this vsensor reads "
+                                          f"({', '.join(READABLE_VERSIONS)})")
+        v1 = version == "1.0"
+        key_of = (lambda new: _v1_key(new)) if v1 else (lambda new: new)
         raw = meta.get("cylinders", [])
         if not isinstance(raw, list) or not all(isinstance(c, int) and not isinstance(c, bool)
                                                 and 1 <= c <= 64 for c in raw):
@@ -106,8 +127,9 @@ def load_estimate(path) -> dict:
                                                f"(at most {720 * 100} samples), got {th[0]:.6g} .. "
                                                f"{th[-1]:.6g} deg, {th.size} samples")
         for c in cyls:
-            for key, kind in ((f"pressure_cyl{c}", "f"), (f"sigma_cyl{c}", "f"), (f"valid_cyl{c}", "b"),
-                              (f"t_gas_cyl{c}", "f")):
+            for new, kind in ((f"pressure_pa_cyl{c}", "f"), (f"sigma_pa_cyl{c}", "f"), (f"valid_cyl{c}", "b"),
+                              (f"t_gas_nm_cyl{c}", "f")):
+                key = key_of(new)
                 if key not in npz.files:
                     if key.startswith("t_gas"):
                         continue
@@ -116,10 +138,79 @@ def load_estimate(path) -> dict:
                 _estimate_array(a, key, path, kind)
                 if a.shape != data["theta_deg"].shape:
                     raise DataError(path, key, f"has {a.shape} samples, theta_deg {data['theta_deg'].shape}")
-                data[key] = a
+                data[new] = a
+        data.update(_per_cycle_arrays(npz, path, v1))
+    if v1:
+        meta = _per_cycle_meta_v2(_setpoint_v2(meta))
+        meta["units"] = dict(UNITS)
+        meta["read_from_format_version"] = "1.0"
     data["meta"] = meta
     data["cylinders"] = cyls
     return data
+
+
+#: The per-cycle keys of ``vsensor estimate --per-cycle`` and their kinds (i integer, f float, b bool).
+PER_CYCLE_KEYS = {"percycle_cylinder": "i", "percycle_cycle": "i", "percycle_imep_pa": "f",
+                  "percycle_sigma_pa": "f", "percycle_work_j": "f", "percycle_misfire": "b"}
+
+
+def _per_cycle_arrays(npz, path, v1: bool) -> dict:
+    """The per-cycle arrays of an estimate file (all or none; 1-D, one entry per firing)."""
+    from vsensor.io.bench import _read_array
+
+    old = {v: k for k, v in _V1_PERCYCLE.items()}
+    names = {k: (old.get(k, k) if v1 else k) for k in PER_CYCLE_KEYS}
+    present = [k for k, n in names.items() if n in npz.files]
+    if not present:
+        return {}
+    missing = [names[k] for k in PER_CYCLE_KEYS if k not in present]
+    if missing:
+        raise DataError(path, missing[0], "missing (the per-cycle keys come together)")
+    out, n = {}, None
+    for key, kind in PER_CYCLE_KEYS.items():
+        a = _read_array(npz, names[key], path)
+        if a.ndim != 1:
+            raise DataError(path, names[key], f"must be 1-D (one entry per firing), got shape {a.shape}")
+        if (kind == "b" and a.dtype.kind != "b") or (kind == "i" and a.dtype.kind not in "iu") \
+                or (kind == "f" and a.dtype.kind not in "fiu"):
+            raise DataError(path, names[key], f"has dtype {a.dtype}, expected "
+                                              f"{ {'b': 'bool', 'i': 'integer', 'f': 'numeric'}[kind]}")
+        if kind == "f" and not np.all(np.isfinite(a)):
+            raise DataError(path, names[key], "contains NaN or Inf")
+        if n is not None and a.size != n:
+            raise DataError(path, names[key], f"has {a.size} entries, percycle_cylinder {n}")
+        n = a.size
+        out[key] = a
+    return out
+
+
+def _v1_key(new: str) -> str:
+    """The format-1.0 name of a 2.0 array key."""
+    for old, cur in _V1_ARRAYS.items():
+        prefix = cur.split("{")[0]
+        if new.startswith(prefix):
+            return old.split("{")[0] + new[len(prefix):]
+    return new
+
+
+def _per_cycle_meta_v2(meta: dict) -> dict:
+    """``meta`` with ``per_cycle.calibration.mean_work_J`` written ``mean_work_j`` (the
+    lower-case unit suffix of format 2.0)."""
+    cal = (meta.get("per_cycle") or {}).get("calibration") if isinstance(meta.get("per_cycle"), dict) else None
+    if not isinstance(cal, dict) or "mean_work_J" not in cal:
+        return meta
+    cal = {("mean_work_j" if k == "mean_work_J" else k): v for k, v in cal.items()}
+    return {**meta, "per_cycle": {**meta["per_cycle"], "calibration": cal}}
+
+
+def _setpoint_v2(meta: dict) -> dict:
+    """``meta`` with ``setpoint`` keyed ``speed_rpm`` / ``load_frac`` (the bench file's
+    ``rpm`` / ``load`` renamed); other keys unchanged."""
+    sp = meta.get("setpoint")
+    if not isinstance(sp, dict) or not ({"rpm", "load"} & set(sp)):
+        return meta
+    ren = {"rpm": "speed_rpm", "load": "load_frac"}
+    return {**meta, "setpoint": {ren.get(k, k): v for k, v in sp.items()}}
 
 
 def _estimate_array(a, key, path, kind):

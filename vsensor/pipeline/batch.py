@@ -119,7 +119,7 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
 
 # ----------------------------------------------------------------------------- many recordings
 #: Columns of the summary CSV (one row per file and cylinder; failed files one row, cylinder empty).
-SUMMARY_FIELDS = ("file", "status", "error", "rpm", "load", "cylinder", "imep_bar", "p_max_bar",
+SUMMARY_FIELDS = ("file", "status", "error", "speed_rpm", "load_frac", "cylinder", "imep_pa", "p_max_pa",
                   "theta_max_deg", "cov_imep_pct", "n_cycles", "n_misfires", "imbalance_pct", "imbalanced")
 
 
@@ -147,8 +147,8 @@ def estimate_file(path, method: str = "rts", others: str = "measured", wheel: st
         pcb = per_cycle_bench(bench, base=base, wheel=wheel) if per_cycle else None
         rows = []
         for c, s in base.summary.items():
-            row = {"file": str(path), "status": "ok", "error": "", "rpm": bench.rpm, "load": bench.load,
-                   "cylinder": c, "imep_bar": s["imep_pa"] / 1e5, "p_max_bar": s["p_max_pa"] / 1e5,
+            row = {"file": str(path), "status": "ok", "error": "", "speed_rpm": bench.rpm, "load_frac": bench.load,
+                   "cylinder": c, "imep_pa": s["imep_pa"], "p_max_pa": s["p_max_pa"],
                    "theta_max_deg": s["theta_max_deg"]}
             if pcb is not None:
                 _, v, _ = pcb.result.table(c)

@@ -313,10 +313,10 @@ class TorqueComparison:
         wheel = getattr(self.wheel, "name", self.wheel)
         if getattr(self.wheel, "tooth_offsets_deg", None) is not None:
             wheel += " (calibrated pitch)"
-        return {"rpm": round(self.rpm, 3), "load": self.load, "wheel": wheel,
+        return {"speed_rpm": round(self.rpm, 3), "load_frac": self.load, "wheel": wheel,
                 "cutoff_order": self.cutoff_order, "n_cycles_used": int(len(self.cycles)),
-                "mean_abs_error_rbm_Nm": {str(k): round(v, 2) for k, v in self.errors_rbm.items()},
-                "mean_abs_error_dcm_Nm": {str(k): round(v, 2) for k, v in self.errors_dcm.items()},
+                "mean_abs_error_rbm_nm": {str(k): round(v, 2) for k, v in self.errors_rbm.items()},
+                "mean_abs_error_dcm_nm": {str(k): round(v, 2) for k, v in self.errors_dcm.items()},
                 "oscillation_frequency_rbm_hz": round(self.freq_rbm, 2),
                 "oscillation_frequency_dcm_hz": round(self.freq_dcm, 2),
                 "assumptions": dict(self.assumptions)}
