@@ -62,6 +62,16 @@ def _torque_error(cad, ref):
     return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
 
 
+def _mean_torque_error(cad, ref):
+    """As :func:`_torque_error`, of the cycle-averaged torque (what the estimators use)."""
+    g1, c1, t1 = cad.per_cycle()
+    g2, c2, t2 = ref.per_cycle()
+    common = sorted(set(c1.tolist()) & set(c2.tolist()))
+    a = t1[[list(c1).index(c) for c in common]].mean(axis=0)
+    b = t2[[list(c2).index(c) for c in common]].mean(axis=0)
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
+
+
 def _chain(bench, t, wheel=OPTICAL):
     return chain_from_edges(t, wheel, bench.spec, first_edge_deg=bench.optical_first_edge_deg,
                             reference_deg=float(bench.pressure_angle_deg[0]))
@@ -158,13 +168,110 @@ def _chain_raw(bench, t):
     return out
 
 
-def test_inductive_lost_edges_are_one_clear_error(clean):
+# ----------------------------------------------------------------------------- the inductive 60-2 wheel
+def _ind_wheel(bench):
+    return INDUCTIVE.with_gap_end(bench.meta["sensors"]["inductive"]["gap_end_deg"])
+
+
+def _ind_chain(bench, t):
+    return chain_from_edges(t, _ind_wheel(bench), bench.spec, cam_pulse_times=bench.cam_pulse_times,
+                            cam_pulse_deg=bench.meta["sensors"]["cam"]["pulse_deg"],
+                            reference_deg=float(bench.pressure_angle_deg[0]))
+
+
+def _gaps(t):
+    dt = np.diff(t)
+    return np.flatnonzero(dt > 2.0 * np.median(dt))
+
+
+@pytest.fixture(scope="module")
+def ind_ref(clean):
+    bench = clean[0]
+    cad = _ind_chain(bench, bench.inductive_edge_times)
+    assert cad.quality == []
+    return cad
+
+
+def test_inductive_missing_pulses_are_bridged(clean, ind_ref):
+    bench = clean[0]
+    t0 = bench.inductive_edge_times
+    g = _gaps(t0)
+    # one in the middle of a revolution, the teeth right after and right before a gap
+    t = np.delete(t0, [200, g[2] + 1, g[5]])
+    cad = _ind_chain(bench, t)
+    assert _flags(cad) == {"missing_pulse": 3}
+    # measured: 0.009 for the tooth mid-revolution alone, 0.074 for all three: a lost tooth's
+    # pitch error (~0.1 deg, ~13 us at 1200 RPM) is not recoverable, and next to the gap the
+    # interpolation spans 24 deg; in the cycle average (what the estimators use) 0.030
+    assert _torque_error(cad, ind_ref) < 0.1
+    assert _mean_torque_error(cad, ind_ref) < 0.04
+    assert _torque_error(_ind_chain(bench, np.delete(t0, [200])), ind_ref) < 0.015
+
+
+def test_inductive_spurious_extra_pulses_are_dropped(clean, ind_ref):
+    bench = clean[0]
+    t0 = bench.inductive_edge_times
+    dt = np.diff(t0)
+    g = _gaps(t0)
+    extra = [t0[300] + 0.5 * dt[300], t0[g[3]] + 0.4 * dt[g[3]],  # between two teeth; inside the gap
+             t0[700] + 0.03 * dt[700], t0[900] + 0.97 * dt[900]]  # right after / before a real edge
+    cad = _ind_chain(bench, np.sort(np.concatenate([t0, extra])))
+    assert _flags(cad) == {"extra_pulse": 4}
+    assert _torque_error(cad, ind_ref) < 1e-9
+
+
+def test_inductive_dropout_of_several_teeth_is_bridged(clean, ind_ref):
+    bench = clean[0]
+    t0 = bench.inductive_edge_times
+    g = _gaps(t0)
+    t = np.delete(t0, np.r_[600:605, g[4] - 1:g[4] + 3])  # five teeth; four around a gap
+    cad = _ind_chain(bench, t)
+    assert _flags(cad) == {"dropout": 2}
+    assert _torque_error(cad, ind_ref) < 0.12  # measured 0.100 (cycle average 0.041)
+    assert _mean_torque_error(cad, ind_ref) < 0.05
+
+
+def test_inductive_too_long_dropout_and_a_broken_pattern_are_one_clear_error(clean):
+    bench = clean[0]
+    t0 = bench.inductive_edge_times
+    with pytest.raises(DataError, match="dropout of 30 consecutive edges"):
+        _ind_chain(bench, np.delete(t0, np.arange(600, 630)))
+    g = _gaps(t0)
+    # an edge where the wheel has its missing teeth (another wheel than the metadata says)
+    with pytest.raises(DataError, match="missing tooth"):
+        _ind_chain(bench, np.sort(np.r_[t0, t0[g[3]] + np.diff(t0)[g[3]] / 3.0]))
+
+
+def test_inductive_faults_in_a_whole_estimate(clean):
+    bench, truth, _ = clean
+    t0 = bench.inductive_edge_times
+    g = _gaps(t0)
+    dt = np.diff(t0)
+    t = np.sort(np.r_[np.delete(t0, np.r_[250, g[3] + 1, 600:604]), t0[900] + 0.5 * dt[900]])
+    b2 = dataclasses.replace(bench, inductive_edge_times=t)
+    cad = crank_torque(b2, wheel="inductive")
+    assert _flags(cad) == {"missing_pulse": 2, "dropout": 1, "extra_pulse": 1}
+    _, err_clean = _estimate(bench, truth, wheel="inductive")
+    res, err = _estimate(b2, truth, wheel="inductive", cad=cad)
+    assert {q["flag"]: q["count"] for q in res.quality} == _flags(cad)  # recorded in the estimate
+    assert err < err_clean + 0.01, (err, err_clean)  # net IMEP against the truth
+    # the inductive wheel alone (no optical disk): the chain phases it and repairs it the same way
+    b3 = dataclasses.replace(b2, optical_edge_times=np.array([]))
+    cad3 = crank_torque(b3)
+    assert cad3.wheel == "inductive" and _flags(cad3) == _flags(cad)
+
+
+def test_inductive_gap_not_where_the_metadata_says_is_one_clear_error(clean):
+    """The wheel alone: the gap's position is checked against the cam pulses."""
     bench, _, _ = clean
-    t = np.delete(bench.inductive_edge_times, 200)
-    w = INDUCTIVE.with_gap_end(bench.meta["sensors"]["inductive"]["gap_end_deg"])
-    with pytest.raises(DataError, match="lost or extra edges"):
-        chain_from_edges(t, w, bench.spec, cam_pulse_times=bench.cam_pulse_times,
-                         cam_pulse_deg=bench.meta["sensors"]["cam"]["pulse_deg"])
+    meta = dict(bench.meta, sensors=dict(bench.meta["sensors"]))
+    meta["sensors"]["inductive"] = dict(meta["sensors"]["inductive"], gap_end_deg=
+                                        (meta["sensors"]["inductive"]["gap_end_deg"] - 12.0) % 360)
+    arrays = {k: np.asarray(v, float) for k, v in _bench_arrays(bench).items()}
+    arrays["optical_edge_times"] = np.array([])
+    assert not plausibility.check_bench(arrays, bench.meta, "wp.npz")  # the true gap passes
+    with pytest.raises(DataError, match="gap_end_deg.*\\+2 teeth"):
+        plausibility.check_bench(arrays, meta, "wp.npz")
 
 
 def test_nan_and_hopeless_edges_are_clear_errors():
@@ -224,7 +331,8 @@ def test_missing_pulses_in_a_whole_estimate(clean):
     cad = crank_torque(b2)
     assert _flags(cad) == {"missing_pulse": 1, "dropout": 1}
     _, err_clean = _estimate(bench, truth)
-    _, err = _estimate(b2, truth, cad=cad)
+    res, err = _estimate(b2, truth, cad=cad)
+    assert {q["flag"]: q["count"] for q in res.quality} == _flags(cad)
     assert err < err_clean + 0.02
 
 

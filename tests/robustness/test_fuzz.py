@@ -107,3 +107,43 @@ def test_perturbed_edges_through_the_chain(data):
         assert np.all(np.isfinite(cad.torque))
     except VsensorError:
         pass
+
+
+def _fluctuating_edges(wheel, revs):
+    """Edge times and true unwrapped angles [rad] of ``wheel`` on an engine whose speed
+    fluctuates by 3 % at the firing frequency of a six-cylinder (3rd order)."""
+    from vsensor.signals.wheel import edge_angles
+
+    ang = np.radians(edge_angles(wheel, 0.0, 360.0 * revs))
+    w = 2 * np.pi * 20.0
+    tt = np.linspace(0.0, ang[-1] / w * 1.05, 50 * ang.size)
+    return np.interp(ang, w * tt + 0.03 * np.sin(1.5 * w * tt), tt), ang
+
+
+@FUZZ
+@given(st.data())
+def test_repaired_edges_keep_their_true_angles(data):
+    """Lost and spurious edges (anywhere, any number up to 20) end either in one clear error
+    or in a record whose every real edge has its true crank angle: a repair never shifts
+    the angles silently."""
+    from vsensor.errors import DataError
+    from vsensor.signals.wheel import edge_angles_from_times
+
+    wheel = data.draw(st.sampled_from([OPTICAL, INDUCTIVE]))
+    t0, ang = _fluctuating_edges(wheel, 4 if wheel is OPTICAL else 10)
+    lost = data.draw(st.lists(st.integers(1, t0.size - 1), max_size=20, unique=True))
+    extra = data.draw(st.lists(st.floats(0.02, 0.98), max_size=20))
+    where = data.draw(st.lists(st.integers(1, t0.size - 2), min_size=len(extra), max_size=len(extra)))
+    keep = np.delete(np.arange(t0.size), lost)
+    dt = np.diff(t0)
+    t = np.sort(np.r_[t0[keep], [t0[i] + f * dt[i] for i, f in zip(where, extra)]])
+    try:
+        t2, steps, _ = repair_edges(t, wheel)
+        a = edge_angles_from_times(t2, wheel, first_edge_deg=0.0, steps=steps)
+    except DataError:
+        return
+    real = np.isin(t2, t0[keep])
+    j = np.searchsorted(t0, t2[real])
+    d = np.degrees(a[real] - ang[j])
+    d -= 720.0 * np.round(d / 720.0)
+    assert np.max(np.abs(d)) < 1e-6

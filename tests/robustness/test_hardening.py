@@ -351,3 +351,42 @@ def test_plausibility_warnings_are_shown_by_check(tmp_path, capsys):
     assert main(["check", str(p)]) == 0
     err = capsys.readouterr().err
     assert "warning" in err and "coarser" in err
+
+
+# ----------------------------------------------------------------------------- 4b. the production wheel alone
+def _wheel_only(a):
+    a["optical_edge_times"] = np.array([])
+
+
+@pytest.mark.parametrize("name,mutate_meta,channel,word", [
+    ("teeth", lambda m: m["sensors"]["inductive"].update(teeth=36, missing=1), "inductive_edge_times",
+     "metadata says 36-1"),
+    ("missing", lambda m: m["sensors"]["inductive"].update(missing=1), "inductive_edge_times",
+     "metadata says 60-1"),
+    ("nogap", lambda m: m["sensors"]["inductive"].update(missing=0), "inductive_edge_times", ""),
+    ("gap", lambda m: m["sensors"]["inductive"].update(gap_end_deg=33.0), "meta", "teeth from where"),
+])
+def test_wheel_only_bench_gets_the_inductive_checks(tmp_path, capsys, name, mutate_meta, channel, word):
+    """Without an optical disk the inductive wheel's metadata is still checked against its
+    edges (edges per revolution, teeth, missing teeth; the gap position against the cam)."""
+    p = _variant(tmp_path, f"w_{name}.npz", _wheel_only, mutate_meta)
+    with pytest.raises(DataError) as e:
+        load_bench(p)
+    assert e.value.channel == channel, str(e.value)
+    assert word.lower() in str(e.value).lower(), str(e.value)
+    _one_line_error(capsys, main(["check", str(p)]), f"w_{name}.npz")
+
+
+def test_wheel_only_bench_clock_and_gap_warnings(tmp_path):
+    def coarse(a):
+        _wheel_only(a)
+        a["inductive_edge_times"] = np.round(a["inductive_edge_times"] * 80e6 / 1000) * 1000 / 80e6
+
+    b = load_bench(_variant(tmp_path, "w_ok.npz", _wheel_only))
+    assert b.optical_edge_times.size == 0 and not b.warnings
+    b = load_bench(_variant(tmp_path, "w_coarse.npz", coarse))
+    assert any("inductive_edge_times" in w and "coarser" in w for w in b.warnings), b.warnings
+    # the cam a few degrees off the metadata (less than a tooth): a warning, not an error
+    b = load_bench(_variant(tmp_path, "w_cam.npz", _wheel_only,
+                            lambda m: m["sensors"]["cam"].update(pulse_deg=704.0)))
+    assert any("cam pulses +" in w or "cam pulses -" in w for w in b.warnings), b.warnings

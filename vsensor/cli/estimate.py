@@ -133,7 +133,7 @@ def cmd_estimate(args) -> int:
                             progress=not args.quiet, debias=args.debias, crankshaft=args.crankshaft,
                             reference_cylinder=ref, engine=engine, transducers=not args.no_transducers)
     a = result.assumptions
-    quality = list(getattr(result.cad, "quality", []) or [])
+    quality = list(result.quality)
     meta = {"method": method, "wheel": a["wheel"],
             "engine_file": str(args.engine) if args.engine else None,
             "assumed_channels": a["channels"],

@@ -84,7 +84,7 @@ from vsensor.models.kinematics import cylinder_volume, piston_acceleration, pist
 from vsensor.models.torques import auxiliary_torque, friction_torque
 from vsensor.signals.cad import default_wheel, inductive_phase
 from vsensor.signals.channels import bench_cycle_channels, complete_channels
-from vsensor.signals.wheel import OPTICAL, Wheel, speed_from_edges, wheel_from_meta
+from vsensor.signals.wheel import OPTICAL, Wheel, speed_from_edges_repaired, wheel_from_meta
 from vsensor.spec import DC13_LOAD, EngineSpec, dc13
 
 __all__ = [
@@ -307,6 +307,7 @@ class Measurement:
     n_cycles: int
     wheel: str
     channels: object = None  # the vsensor.signals.channels.CycleChannels on grid_deg
+    quality: list = field(default_factory=list)  # sensor faults repaired (signals.wheel.repair_edges)
 
 
 def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> Measurement:
@@ -331,12 +332,15 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
         w, name = wheel_from_meta("inductive", bench.meta), "inductive"
     else:
         raise VsensorError(f"unknown wheel {wheel!r}: 'optical', 'inductive' or a Wheel")
-    if w is OPTICAL:
-        _, _, th, om = speed_from_edges(bench.optical_edge_times, OPTICAL, first_edge_deg=bench.optical_first_edge_deg)
+    file = bench.path or "bench"
+    if w is OPTICAL:  # sensor faults repaired and flagged as in the CAD chain
+        _, _, _, th, om, quality = speed_from_edges_repaired(
+            bench.optical_edge_times, OPTICAL, first_edge_deg=bench.optical_first_edge_deg,
+            reference_deg=float(bench.pressure_angle_deg[0]) if len(bench.pressure_angle_deg) else 0.0, file=file)
     else:
         kw = inductive_phase(bench, w, spec)  # cam pulses, the imported first-edge angle or the engine itself
         kw.pop("phase_from", None)
-        _, _, th, om = speed_from_edges(bench.inductive_edge_times, w, **kw)
+        _, _, _, th, om, quality = speed_from_edges_repaired(bench.inductive_edge_times, w, file=file, **kw)
     grid, cycles, per = per_cycle(th, om, step_deg=step_deg)
     om_c = per.mean(axis=0)
     n = om_c.size
@@ -350,7 +354,7 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
                        p_int=float(np.mean(ch.intake)), p_exh=float(np.mean(ch.exhaust)),
                        brake_torque=float(np.mean(np.asarray(bench.brake_torque, float)[1:nb - 1])),
                        oil_degC=float(np.mean(bench.oil_temp_degC)), grid_deg=grid, p_meas=dict(ch.pressure),
-                       n_cycles=int(cycles.size), wheel=name, channels=ch)
+                       n_cycles=int(cycles.size), wheel=name, channels=ch, quality=quality)
 
 
 # ============================================================================ the fit

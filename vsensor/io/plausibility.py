@@ -166,9 +166,9 @@ def check_bench(arrays: dict, meta: dict, file) -> list[str]:
 
     # the inductive wheel: its metadata against its edge pattern and the optical disk
     ind_t = arrays["inductive_edge_times"]
-    if ind_t.size and t.size >= 2:
-        _check_inductive(ind_t, t, first, epr, meta, file, warnings)
     cam = arrays["cam_pulse_times"]
+    if ind_t.size:  # also on a bench with the production wheel alone
+        _check_inductive(ind_t, t, first, epr, meta, file, warnings, cam)
     if cam.size and wheel_t.size >= 2:
         pulse = _number(_sensor(meta, "cam"), "pulse_deg", file, "sensors.cam.pulse_deg")
         if pulse is not None and not (0.0 <= pulse < 720.0):
@@ -304,7 +304,10 @@ def _check_cylinder_pressure(p, key, grid, spec, file, warnings) -> None:
 
 
 # ----------------------------------------------------------------------------- inductive
-def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings) -> None:
+def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings, cam=None) -> None:
+    """The inductive wheel's metadata (teeth, missing teeth, gap position, clock) against its
+    edge pattern; against the optical disk where one is recorded, else the gap position
+    against the cam pulses (:func:`_check_gap_against_cam`)."""
     ind = _sensor(meta, "inductive")
     teeth = ind.get("teeth")
     missing = ind.get("missing")
@@ -328,6 +331,12 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings) -> None
     r = dt / nb
     gaps = np.flatnonzero(r > 1.0 + 0.5 * missing) if missing else np.array([], int)
     per_rev = teeth - missing
+    if not missing:
+        big = np.flatnonzero(r > 2.0)
+        if big.size >= 2 and big.size >= 0.5 * ind_t.size / teeth:
+            raise DataError(file, "inductive_edge_times", f"the edges show a gap every "
+                            f"{int(np.median(np.diff(big)))} edges (missing teeth), but the metadata "
+                            f"says {teeth}-0 (no gap)")
     if missing:
         if gaps.size < 2:
             raise DataError(file, "inductive_edge_times", f"no repeating gap found, but the "
@@ -340,6 +349,8 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings) -> None
         if abs(ratio - (missing + 1)) > 0.5:
             raise DataError(file, "inductive_edge_times", f"the gap spans {ratio:.2f} pitches "
                             f"but the metadata says {missing} missing teeth ({missing + 1} pitches)")
+        if gap_end is not None and opt_t.size <= 2 and cam is not None and cam.size:
+            _check_gap_against_cam(ind_t, cam, teeth, missing, gap_end, meta, file, warnings)
         # the gap's position against the optical disk (same crank, exact angles)
         if gap_end is not None and opt_t.size > 2:
             te = ind_t[gaps + 1]
@@ -356,6 +367,11 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings) -> None
                 if abs(d) > 0.1 * pitch:
                     warnings.append(f"inductive_edge_times: first edge after the gap is "
                                     f"{d:+.2f} deg from 'sensors.inductive.gap_end_deg'")
+    clock = _number(ind, "clock_hz", file, "sensors.inductive.clock_hz")
+    if clock:
+        _clock_warning(ind_t, clock, "inductive_edge_times", warnings)
+    if opt_t.size < 2:
+        return
     # both wheels record the same crank: their speeds must agree
     measured = 60.0 * (ind_t.size - 1) / per_rev / (ind_t[-1] - ind_t[0])
     opt_rpm = _measured_rpm(opt_t, epr)
@@ -366,9 +382,35 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings) -> None
     if cover < 0.9:
         warnings.append(f"optical_edge_times: the optical edges cover {max(cover, 0) * 100:.0f} % "
                         "of the inductive record")
-    clock = _number(ind, "clock_hz", file, "sensors.inductive.clock_hz")
-    if clock:
-        _clock_warning(ind_t, clock, "inductive_edge_times", warnings)
+
+
+def _check_gap_against_cam(ind_t, cam, teeth, missing, gap_end, meta, file, warnings) -> None:
+    """Without an optical disk: the crank angle the wheel (its gap at ``gap_end_deg``) gives
+    the cam pulses against ``sensors.cam.pulse_deg``. The gap sits at a tooth, so a wrong
+    ``gap_end_deg`` moves every angle by whole pitches: more than 1.5 pitches is an error,
+    more than half a pitch a warning (a cam pulse is less exact than an optical disk)."""
+    from vsensor.signals.wheel import Wheel, edge_angles_from_times, repair_edges
+
+    pulse = _number(_sensor(meta, "cam"), "pulse_deg", file, "sensors.cam.pulse_deg")
+    if pulse is None or not (0.0 <= pulse < 720.0):
+        return
+    wheel = Wheel("inductive", int(teeth), int(missing), float(gap_end))
+    t, steps, _ = repair_edges(ind_t, wheel, file=file, channel="inductive_edge_times")
+    ang = edge_angles_from_times(t, wheel, cam_pulse_times=cam, cam_pulse_deg=pulse, file=file,
+                                 channel="inductive_edge_times", steps=steps)
+    tc = cam[(cam > t[0]) & (cam < t[-1])]
+    if tc.size == 0:
+        return
+    dev = float(np.median(((np.degrees(np.interp(tc, t, ang)) - pulse + 360.0) % 720.0) - 360.0))
+    pitch = 360.0 / teeth
+    if abs(dev) > 1.5 * pitch:
+        raise DataError(file, "meta", f"'sensors.inductive.gap_end_deg' = {gap_end:g} puts the cam "
+                        f"pulses at {pulse + dev:.1f} deg, but 'sensors.cam.pulse_deg' says {pulse:g}: "
+                        f"the gap is {round(-dev / pitch):+d} teeth from where the metadata says "
+                        f"(gap_end_deg {(gap_end - dev) % 360.0:.1f}?), or pulse_deg is wrong")
+    if abs(dev) > 0.5 * pitch:
+        warnings.append(f"inductive_edge_times: the wheel puts the cam pulses {dev:+.1f} deg from "
+                        "'sensors.cam.pulse_deg' (gap_end_deg or pulse_deg off by a tooth?)")
 
 
 # ----------------------------------------------------------------------------- processing

@@ -84,6 +84,9 @@ class BenchEstimate:
         ``separations`` empty).
     calibration : dict
         What was identified from this recording and from which inputs (JSON-ready).
+    quality : list of dict
+        The sensor faults the signal chain repaired (quality flags ``{"flag", "detail",
+        "count"}``, :func:`vsensor.signals.wheel.repair_edges`); empty for a clean record.
     """
 
     cad: object
@@ -95,6 +98,7 @@ class BenchEstimate:
     assumptions: dict = field(default_factory=dict)
     combustion: object = None
     calibration: dict = field(default_factory=dict)
+    quality: list = field(default_factory=list)
 
 
 def summarize(est: PressureEstimate, spec: EngineSpec, cylinder: int) -> dict:
@@ -240,7 +244,7 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
                    "others": others if isinstance(others, str) else "explicit",
                    "reference_cylinder": reference_cylinder if isinstance(others, str) and others == "measured" else None}
     return BenchEstimate(cad=cad, channels=ch, separations=seps, estimates=ests, summary=summ, grid_deg=grid,
-                         assumptions=assumptions)
+                         assumptions=assumptions, quality=list(getattr(cad, "quality", []) or []))
 
 
 def _finite_or_none(v):
@@ -294,4 +298,4 @@ def _estimate_combustion(bench, spec, cylinders, wheel, transducers, fit_options
                 "wheel": meas.wheel, "n_cycles": meas.n_cycles},
     }
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
-                         combustion=fit, calibration=calib)
+                         combustion=fit, calibration=calib, quality=list(meas.quality))

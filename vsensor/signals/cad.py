@@ -56,6 +56,7 @@ from vsensor.signals.wheel import (
     Wheel,
     edge_angles_from_times,
     firing_revolution_from_speed,
+    repair_edges,
     speed_from_edges_repaired,
     wheel_from_meta,
 )
@@ -281,8 +282,9 @@ def inductive_phase(bench, wheel: Wheel | None = None, spec: EngineSpec | None =
     if first is not None:
         return {"reference_deg": float(first), "phase_from": "first_edge_deg ("
                 + str(sens["inductive"].get("phase_from", "given")) + ")"}
-    t = np.asarray(bench.inductive_edge_times, float)
-    ang = edge_angles_from_times(t, w, reference_deg=ref, file=file, channel="inductive_edge_times")
+    t, steps, _ = repair_edges(bench.inductive_edge_times, w, file=file, channel="inductive_edge_times")
+    ang = edge_angles_from_times(t, w, reference_deg=ref, file=file, channel="inductive_edge_times",
+                                 steps=steps)
     shift = firing_revolution_from_speed(t, ang, spec.tdc_deg, file=file)
     first = math.degrees(ang[0]) + shift
     return {"reference_deg": first, "phase_from": "speed (compression dip)"}

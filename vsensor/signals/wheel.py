@@ -21,6 +21,7 @@ __all__ = [
     "speed_from_edges",
     "firing_revolution_from_speed",
     "repair_edges",
+    "gap_phase",
     "MAX_BRIDGED_PITCHES",
     "speed_from_edges_repaired",
 ]
@@ -176,8 +177,9 @@ def edge_angles_from_times(edge_times, wheel: Wheel, first_edge_deg: float | Non
     by a multiple of 720° so that its first edge lies within ±360° of ``reference_deg``
     (the recording's nominal start angle; 0 on the bench). Learned tooth offsets of the
     wheel (:func:`vsensor.calibration.wheel.calibrate_wheel`) are added to the nominal angles.
-    ``steps`` (wheel without a gap): pitches spanned by each interval, from
-    :func:`repair_edges` (bridged missing pulses); default one each.
+    ``steps``: pitches spanned by each interval, from :func:`repair_edges` (bridged missing
+    pulses; on a wheel with a gap the gap is then found by :func:`gap_phase`); default one
+    each and, with a gap, the gaps from :func:`detect_gaps`.
     """
     t = np.asarray(edge_times, dtype=float)
     channel = channel or f"{wheel.name}_edge_times"
@@ -203,11 +205,15 @@ def _nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_de
         if steps is None:
             return math.radians(first_edge_deg) + pitch * np.arange(t.size)
         return math.radians(first_edge_deg) + pitch * np.concatenate([[0.0], np.cumsum(steps)])
-    gaps = detect_gaps(t, wheel, file=file, channel=channel)
-    steps = np.ones(t.size - 1)
-    steps[gaps] = wheel.missing + 1
-    ang = np.concatenate([[0.0], np.cumsum(steps)]) * pitch
-    ang += math.radians(wheel.gap_end_deg) - ang[gaps[0] + 1]  # synchronise to the gap
+    if steps is None:
+        gaps = detect_gaps(t, wheel, file=file, channel=channel)
+        steps = np.ones(t.size - 1)
+        steps[gaps] = wheel.missing + 1
+        ang = np.concatenate([[0.0], np.cumsum(steps)]) * pitch
+        ang += math.radians(wheel.gap_end_deg) - ang[gaps[0] + 1]  # synchronise to the gap
+    else:  # repaired intervals (repair_edges): the gap's tooth position from the pattern
+        phase = gap_phase(steps, wheel, file, channel)
+        ang = (np.concatenate([[0.0], np.cumsum(steps)]) - phase) * pitch + math.radians(wheel.gap_end_deg)
     if cam_pulse_times is not None and len(cam_pulse_times) > 0:
         if cam_pulse_deg is None:
             raise VsensorError("cam_pulse_deg is needed with cam_pulse_times")
@@ -239,24 +245,32 @@ MAX_BRIDGED_PITCHES = 12
 def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
     from scipy.ndimage import median_filter
 
-    return median_filter(x, size=min(width, max(1, x.size)), mode="nearest")
+    # "mirror", not "nearest": a last (or first) value repeated would be its own median, and a
+    # lost edge at the very end of the record would go unnoticed
+    return median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
 
 
 def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | None = None):
     """Detect and repair sensor faults in one wheel's edge times, by the expected pitch.
 
     Returns ``(t, steps, quality)``: the repaired time stamps [s], the number of pitches
-    each interval spans (``None`` for a wheel with a gap: its gap is found later) and a list
-    of quality flags ``{"flag", "detail", "count"}`` saying what was repaired:
+    each interval spans (for a wheel with a gap the gap intervals span ``missing + 1``; see
+    :func:`gap_phase`) and a list of quality flags ``{"flag", "detail", "count"}`` saying
+    what was repaired:
 
     * ``counter_wrap`` — time stamps that jump back (a counter wrapped around): every later
       stamp is moved on so that the interval equals its neighbours';
     * ``duplicate_edge`` — a stamp repeated (double-counted edge): dropped;
-    * ``extra_pulse`` — (wheel without a gap) two short intervals summing to one pitch: the
-      spurious edge between them is dropped;
-    * ``missing_pulse`` / ``dropout`` — (wheel without a gap) an interval spanning k ≥ 2
-      pitches is bridged as k pitches (a dropout: k > 2); more than
-      :data:`MAX_BRIDGED_PITCHES` is refused;
+    * ``extra_pulse`` — two short intervals summing to one pitch (or, on a wheel with a gap,
+      to the gap's ``missing + 1`` pitches): the spurious edge between them is dropped;
+    * ``missing_pulse`` / ``dropout`` — an interval spanning k ≥ 2 pitches (on a wheel with
+      a gap: beyond the gap's missing teeth) is bridged as k pitches (a dropout: more than
+      one edge lost); more than :data:`MAX_BRIDGED_PITCHES` is refused; on a wheel with a
+      gap the gap is found by the tooth position most gap-sized intervals end at
+      (:func:`gap_phase`), so a lost edge next to the gap is bridged too, the lost edges'
+      times are interpolated (cubic spline of time over tooth position: a 6° wheel would
+      otherwise show a second gap in its speed), and an edge where the wheel has a missing
+      tooth is refused;
     * ``jitter_burst`` — (wheel without a gap) edges displaced by more than a quarter of a
       pitch from their neighbours' speed: re-timed from the surrounding edges.
 
@@ -295,29 +309,10 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
     if t.size < 3:
         raise DataError(file, channel, "too few distinct edge times")
     if wheel.missing:
-        return t, None, quality
-    # extra pulses: two short intervals summing to about one pitch
-    n_extra = 0
-    for _ in range(3):
-        dt = np.diff(t)
-        ref = _running_median(dt)
-        r = dt / ref
-        short = (r[:-1] < 0.75) & (r[1:] < 0.75) & (np.abs(r[:-1] + r[1:] - 1.0) < 0.2)
-        idx = np.flatnonzero(short)
-        if idx.size == 0:
-            break
-        keep = [idx[0]]
-        for i in idx[1:]:
-            if i > keep[-1] + 1:
-                keep.append(i)
-        idx = np.asarray(keep)
-        if idx.size > t.size // 10:
-            raise DataError(file, channel, f"{idx.size} spurious edges: too many to repair")
-        t = np.delete(t, idx + 1)
-        n_extra += idx.size
-    if n_extra:
-        quality.append({"flag": "extra_pulse", "count": int(n_extra),
-                        "detail": f"{n_extra} spurious edge(s) between two teeth dropped"})
+        t, steps = _repair_gapped(t, wheel, file, channel, quality)
+        return t, steps, quality
+    # extra pulses: off-pitch intervals that together make one tooth interval
+    t = _drop_spurious(t, (1,), file, channel, quality)
     # missing pulses and dropouts: an interval spanning k pitches
     dt = np.diff(t)
     ref = _running_median(dt)
@@ -370,7 +365,148 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
             quality.append({"flag": "jitter_burst", "count": n,
                             "detail": f"{n} edge(s) displaced by timing jitter re-timed from "
                                       "their neighbours"})
+    # what is left must be whole pitches: else lost and spurious edges are mixed up beyond repair
+    per_pitch = np.diff(t) / steps
+    q = per_pitch / _running_median(per_pitch)
+    if np.any(np.abs(q - 1.0) > 0.3):
+        i = int(np.flatnonzero(np.abs(q - 1.0) > 0.3)[0])
+        raise DataError(file, channel, f"interval after edge {i} is {q[i] * steps[i]:.2f} pitches after "
+                                       "repair: lost and spurious edges too close together to repair")
     return t, steps, quality
+
+
+def _pitch_cost(r):
+    """Distance [pitches] of interval ratios ``r`` from a whole number of at least one pitch."""
+    return np.abs(r - np.maximum(1.0, np.round(r)))
+
+
+def _drop_spurious(t, allowed, file, channel, quality, max_rounds: int = 10):
+    """Drop spurious edges: the edge between two intervals that are each off a whole
+    number of pitches and together make ``allowed`` pitches (one tooth; on a wheel with a
+    gap also the gap). Several spurious edges in one interval are merged shortest-first.
+    An interval shorter than half a pitch that is left is refused (:class:`DataError`)."""
+    n_extra = 0
+    for _ in range(max_rounds):
+        dt = np.diff(t)
+        if dt.size < 2:
+            break
+        r = dt / _running_median(dt)
+        c = _pitch_cost(r)
+        merged = r[:-1] + r[1:]
+        mc = _pitch_cost(merged)
+        ok_k = np.isin(np.round(merged), allowed)
+        cand = np.flatnonzero((c[:-1] + c[1:] > 0.4) & (mc < 0.2) & ok_k)
+        if cand.size == 0:  # several spurious edges in one interval: merge the shortest first
+            short = np.flatnonzero(r < 0.35)
+            if short.size == 0:
+                break
+            cand = np.array([i - 1 if i == r.size - 1 or (i > 0 and r[i - 1] < r[i + 1]) else i
+                             for i in short])
+            mc = np.zeros(r.size)
+        chosen: list[int] = []
+        for i in cand[np.argsort(mc[cand], kind="stable")]:
+            if all(abs(int(i) - j) > 1 for j in chosen):
+                chosen.append(int(i))
+        n_extra += len(chosen)
+        if n_extra > t.size // 10:
+            raise DataError(file, channel, f"{n_extra} spurious edges: too many to repair")
+        t = np.delete(t, np.asarray(chosen) + 1)
+    dt = np.diff(t)
+    if dt.size:
+        r = dt / _running_median(dt)
+        if np.any(r < 0.5):
+            i = int(np.flatnonzero(r < 0.5)[0])
+            raise DataError(file, channel, f"interval after edge {i} is {r[i]:.2f} pitches: spurious "
+                                           "edges that cannot be told from the real ones")
+    if n_extra:
+        quality.append({"flag": "extra_pulse", "count": int(n_extra),
+                        "detail": f"{n_extra} spurious edge(s) dropped"})
+    return t
+
+
+def _repair_gapped(t, wheel: Wheel, file, channel, quality):
+    """Extra and lost edges of a wheel with a gap (:func:`repair_edges`): returns the edge
+    times without the spurious ones and the pitches each interval spans."""
+    gap = wheel.missing + 1
+    t = _drop_spurious(t, (1, gap), file, channel, quality)
+    dt = np.diff(t)
+    r = dt / _running_median(dt)
+    k = np.maximum(1.0, np.round(r))
+    off = np.abs(r - k) >= 0.3 * np.sqrt(k)
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
+        raise DataError(file, channel, f"interval after edge {i} is {r[i]:.2f} pitches: neither "
+                                       "one tooth, the gap nor a whole number of lost teeth")
+    steps = k
+    phase = gap_phase(steps, wheel, file, channel)
+    n = wheel.positions_per_rev
+    pos = np.concatenate([[0.0], np.cumsum(steps)]).astype(np.int64)
+    absent = {(phase - j) % n for j in range(1, wheel.missing + 1)}  # the wheel's missing teeth
+    at_absent = [j for j, q in enumerate(pos % n) if q in absent]
+    if at_absent:
+        raise DataError(file, channel, f"edge {at_absent[0]} falls on a missing tooth of the "
+                                       f"{wheel.positions_per_rev}-{wheel.missing} wheel "
+                                       f"({len(at_absent)} such edges): lost or extra edges, or "
+                                       "another wheel than the metadata says")
+    lost = np.zeros(steps.size, np.int64)
+    for i in np.flatnonzero(steps > 1):
+        inner = np.arange(pos[i] + 1, pos[i + 1]) % n
+        lost[i] = sum(1 for q in inner if q not in absent)
+    if lost.max(initial=0) > MAX_BRIDGED_PITCHES - 1:
+        i = int(np.argmax(lost))
+        raise DataError(file, channel, f"dropout of {int(lost[i])} consecutive edges after edge {i}: too "
+                                       f"long to bridge (at most {MAX_BRIDGED_PITCHES - 1})")
+    n_single, n_drop = int(np.sum(lost == 1)), int(np.sum(lost > 1))
+    if n_single:
+        quality.append({"flag": "missing_pulse", "count": n_single,
+                        "detail": f"{n_single} missing edge(s) re-inserted at the expected pitch"})
+    if n_drop:
+        quality.append({"flag": "dropout", "count": n_drop,
+                        "detail": f"{n_drop} dropout(s) of several teeth ({int(lost[lost > 1].sum())} "
+                                  "edges) re-inserted at the expected pitch"})
+    if n_single or n_drop:
+        # a lost tooth of a 6 deg wheel would leave a second, unplanned gap in the speed: its
+        # edge time is interpolated instead (cubic spline of time over tooth position)
+        from scipy.interpolate import CubicSpline
+
+        new = np.array([q for i in np.flatnonzero(lost) for q in range(pos[i] + 1, pos[i + 1])
+                        if q % n not in absent], float)
+        x = pos.astype(float)
+        if wheel.tooth_offsets_deg is not None:  # a calibrated wheel: its teeth where they are
+            offs = np.asarray(wheel.tooth_offsets_deg, float) / wheel.pitch_deg
+            x = x + offs[(pos - phase) % n]
+            t_new = CubicSpline(x, t)(new + offs[(new.astype(np.int64) - phase) % n])
+        else:
+            t_new = CubicSpline(x, t)(new)
+        allpos = np.concatenate([pos.astype(float), new])
+        order = np.argsort(allpos, kind="stable")
+        t = np.concatenate([t, t_new])[order]
+        steps = np.diff(allpos[order])
+        if np.any(np.diff(t) <= 0):
+            raise DataError(file, channel, "lost edges could not be re-inserted (time stamps not "
+                                           "increasing)")
+    return t, steps
+
+
+def gap_phase(steps, wheel: Wheel, file: str = "bench", channel: str | None = None) -> int:
+    """Tooth position (pitches from edge 0, mod ``positions_per_rev``) of the first edge after
+    the gap, from the pitches each interval spans (:func:`repair_edges`): the position most
+    intervals of exactly ``missing + 1`` pitches end at. Raises :class:`DataError` when no
+    such interval exists or the gap-sized intervals disagree (fewer than half of the
+    revolutions show the gap at one position)."""
+    channel = channel or f"{wheel.name}_edge_times"
+    steps = np.asarray(steps)
+    n = wheel.positions_per_rev
+    end = (np.cumsum(steps).astype(np.int64) % n)[steps == wheel.missing + 1]
+    if end.size == 0:
+        raise DataError(file, channel, f"no gap found (no interval spans {wheel.missing + 1} pitches)")
+    vals, counts = np.unique(end, return_counts=True)
+    best = int(np.argmax(counts))
+    revs = max(1, int(np.sum(steps)) // n)
+    if counts[best] < 0.5 * min(revs, end.size) or (counts.size > 1 and counts[best] <= np.sort(counts)[-2]):
+        raise DataError(file, channel, f"the gap-sized intervals end at {vals.size} different tooth "
+                                       "positions: no repeating gap (lost or extra edges)")
+    return int(vals[best])
 
 
 def speed_ramp_flag(t, ang) -> dict | None:
