@@ -125,7 +125,7 @@ def test_simulate_refuses_to_overwrite_before_simulating(good, monkeypatch, caps
 
     monkeypatch.setattr(tc, "simulate_working_point", never, raising=False)
     before = good.read_bytes()
-    rc = main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", "2", "-o", str(good)])
+    rc = main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", "3", "-o", str(good)])
     assert rc == 2
     err = capsys.readouterr().err
     assert "refusing to overwrite" in err and "--force" in err and "good.npz" in err
@@ -186,22 +186,22 @@ def test_simulate_grid_refuses_foreign_files_and_keeps_matching_ones(tmp_path, m
     rpm, load = list(tc.GRID)[0]
     name = working_point_name(rpm, load)
     # a complete working point written by an earlier run with the same settings is kept
-    b = make_bench(rpm=rpm, load=load, n_cycles=2)
+    b = make_bench(rpm=rpm, load=load, n_cycles=3)
     b.meta["grid_seed"] = 3
     save_working_point(b, make_truth(b), tmp_path / name)
-    assert main(["simulate", "--grid", "--cycles", "2", "--seed", "3", "-o", str(tmp_path)]) == 0
+    assert main(["simulate", "--grid", "--cycles", "3", "--seed", "3", "-o", str(tmp_path)]) == 0
     assert "35 simulated, 1 already there and kept" in capsys.readouterr().out
-    assert calls == [dict(n_cycles=2, seed=3, workers=2, force=False)]
+    assert calls == [dict(n_cycles=3, seed=3, workers=2, force=False)]
     # other settings, a broken file or a lone truth file: refused before simulating
-    for argv in (["--cycles", "50", "--seed", "3"], ["--cycles", "2", "--seed", "4"]):
+    for argv in (["--cycles", "50", "--seed", "3"], ["--cycles", "3", "--seed", "4"]):
         assert main(["simulate", "--grid", *argv, "-o", str(tmp_path)]) == 2
         err = capsys.readouterr().err
         assert "refusing to overwrite" in err and name in err and "--force" in err, err
     (tmp_path / f"{name}.npz").write_bytes(b"x")
-    assert main(["simulate", "--grid", "--cycles", "2", "--seed", "3", "-o", str(tmp_path)]) == 2
+    assert main(["simulate", "--grid", "--cycles", "3", "--seed", "3", "-o", str(tmp_path)]) == 2
     assert "not an .npz" in capsys.readouterr().err
     (tmp_path / f"{name}.npz").unlink()
-    assert main(["simulate", "--grid", "--cycles", "2", "--seed", "3", "-o", str(tmp_path)]) == 2
+    assert main(["simulate", "--grid", "--cycles", "3", "--seed", "3", "-o", str(tmp_path)]) == 2
     assert "is missing" in capsys.readouterr().err
     assert len(calls) == 1
     # --force goes ahead
@@ -235,6 +235,39 @@ def test_simulate_end_to_end(tmp_path, capsys):
     assert out.read_bytes() == before
 
 
+def test_what_simulate_writes_every_command_processes(tmp_path, monkeypatch, capsys):
+    """Too few cycles are refused before simulating (check, torque and estimate need 3); the
+    fewest simulate writes go through check, torque, estimate and score."""
+    import json
+
+    import vsensor.testcell as tc
+    from vsensor.io.plausibility import MIN_CYCLES
+
+    real = tc.simulate_working_point
+
+    def never(*a, **k):
+        raise AssertionError("simulated although --cycles is refused")
+
+    monkeypatch.setattr(tc, "simulate_working_point", never, raising=False)
+    for n in ("1", "2"):
+        assert main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", n,
+                     "-o", str(tmp_path / f"c{n}.npz")]) == 2
+        err = capsys.readouterr().err
+        assert f"--cycles must lie in {MIN_CYCLES}.." in err and len(err.strip().splitlines()) == 1
+        assert not (tmp_path / f"c{n}.npz").exists()
+    monkeypatch.setattr(tc, "simulate_working_point", real, raising=False)
+    out = tmp_path / "c3.npz"
+    assert main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", str(MIN_CYCLES), "-o", str(out)]) == 0
+    assert main(["check", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["torque", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_cycles_used"] >= 1
+    est = tmp_path / "e.npz"
+    assert main(["estimate", str(out), "-o", str(est), "-q"]) == 0
+    assert main(["score", str(out), str(est), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cylinders"]["6"]["truth"] is not None
+
+
 def test_simulate_grid_seed_uses_the_grids_derived_seed(tmp_path, monkeypatch, capsys):
     """--grid-seed G simulates with working_point_seed(G, rpm, load), the seed the grid and
     the book's cache use, and records G as the file's grid seed."""
@@ -250,7 +283,7 @@ def test_simulate_grid_seed_uses_the_grids_derived_seed(tmp_path, monkeypatch, c
 
     monkeypatch.setattr(tc, "simulate_working_point", fake, raising=False)
     out = tmp_path / "wp.npz"
-    assert main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", "2", "--grid-seed", "0",
+    assert main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", "3", "--grid-seed", "0",
                  "-o", str(out)]) == 0, capsys.readouterr().err
     assert calls == [working_point_seed(0, 1200.0, 0.5)]
     assert load_bench(out).meta["grid_seed"] == 0
@@ -260,12 +293,12 @@ def test_simulate_grid_seed_uses_the_grids_derived_seed(tmp_path, monkeypatch, c
 
 def test_simulate_grid_seed_reproduces_the_grid_point(tmp_path, capsys):
     """The command the book shows (`vsensor simulate ... --grid-seed 0`) writes the same data
-    as the grid's generator (what the book's cache holds), here for a 2-cycle record."""
+    as the grid's generator (what the book's cache holds), here for a 3-cycle record."""
     from vsensor.testcell.grid import _generate
 
-    grid_file = _generate(1200.0, 0.5, 2, 0, None, str(tmp_path / "grid.npz"), False)
+    grid_file = _generate(1200.0, 0.5, 3, 0, None, str(tmp_path / "grid.npz"), False)
     out = tmp_path / "cli.npz"
-    assert main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", "2", "--grid-seed", "0",
+    assert main(["simulate", "--rpm", "1200", "--load", "0.5", "--cycles", "3", "--grid-seed", "0",
                  "-o", str(out)]) == 0
     a, b = np.load(grid_file), np.load(out)
     assert sorted(a.files) == sorted(b.files)

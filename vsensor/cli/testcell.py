@@ -123,9 +123,11 @@ def _grid_points():
 
 def cmd_simulate(args) -> int:
     """Handler of ``vsensor simulate``."""
-    if not 1 <= args.cycles <= MAX_CYCLES:
-        raise VsensorError(f"--cycles must lie in 1..{MAX_CYCLES} ({MAX_CYCLES} cycles are about "
-                           f"0.7 GB; torque and estimate need at least {MIN_CYCLES}), got {args.cycles}")
+    if not MIN_CYCLES <= args.cycles <= MAX_CYCLES:  # what simulate writes, check accepts and torque
+        # and estimate process (their chain drops the first and the last cycle)
+        raise VsensorError(f"--cycles must lie in {MIN_CYCLES}..{MAX_CYCLES} (check, torque and estimate need "
+                           f"at least {MIN_CYCLES}: the first and the last are dropped; {MAX_CYCLES} cycles "
+                           f"are about 0.7 GB), got {args.cycles}")
     if args.workers < 1 or args.workers > 64:
         raise VsensorError(f"--workers must lie in 1..64, got {args.workers}")
     if args.grid:
@@ -230,7 +232,8 @@ def register(subparsers) -> None:
     )
     p.add_argument("--rpm", type=float, help="speed setpoint [RPM]")
     p.add_argument("--load", help="load setpoint: a fraction 0-1 (0.5) or, above 1, percent (50)")
-    p.add_argument("--cycles", type=int, default=50, help="engine cycles to record (default 50)")
+    p.add_argument("--cycles", type=int, default=50,
+                   help=f"engine cycles to record, {MIN_CYCLES}..{MAX_CYCLES} (default 50)")
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, default=0, help="random seed of this working point (default 0)")
     seeds.add_argument("--grid-seed", type=int, default=None, metavar="G",

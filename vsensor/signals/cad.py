@@ -235,9 +235,12 @@ def chain_from_edges(edge_times, wheel: Wheel, spec: EngineSpec, first_edge_deg=
     om_f = sosfiltfilt(sos, om_u)
     alpha = central_difference(om_f, ts)
     torque = inertia(theta_u, spec) * alpha  # Eq. (4.15)
-    if tu.size < 3 * 1440:
+    try:  # the per-cycle views drop the first and the last cycle: one complete cycle must be left
+        per_cycle(theta_u, theta_u)
+    except VsensorError:
         raise DataError(file, f"{wheel.name}_edge_times", f"covers only {tu.size / 1440:.2f} engine "
-                        "cycles: the signal chain needs at least 3")
+                        "cycles: no complete cycle is left after dropping the first and the last "
+                        "(the signal chain needs at least 3)") from None
     return CadTorque(tu, theta_u, om_u, om_f, alpha, torque, rpm, ts, cutoff_order, fc,
                      wheel.name, t_mid, th_mid, om, quality=quality)
 
