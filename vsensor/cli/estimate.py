@@ -133,13 +133,13 @@ def cmd_estimate(args) -> int:
                             progress=not args.quiet, debias=args.debias, crankshaft=args.crankshaft,
                             reference_cylinder=ref, engine=engine, transducers=not args.no_transducers)
     a = result.assumptions
-    quality = list(getattr(result.cad, "quality", []) or [])
+    quality = list(result.quality)
     meta = {"method": method, "wheel": a["wheel"],
             "engine_file": str(args.engine) if args.engine else None,
             "assumed_channels": a["channels"],
             "engine_defaults": bench.meta.get("engine_defaults") or {},
             "source": str(src), "source_sha256": _sha256(src),
-            "setpoint": {"rpm": bench.rpm, "load": bench.load},
+            "setpoint": {"speed_rpm": bench.rpm, "load_frac": bench.load},
             "warnings": list(bench.warnings), "quality": quality}
     if method == "combustion":
         meta["transducers"] = not args.no_transducers

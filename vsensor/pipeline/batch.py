@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import glob
 import math
 import os
@@ -137,7 +136,7 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
     Always ``percycle_cylinder``, ``percycle_cycle``, ``percycle_imep_pa``,
     ``percycle_sigma_pa`` (IMEP 1-σ), ``percycle_misfire``; the combustion path adds
     ``percycle_ca50_deg``, ``percycle_p_max_pa``, ``percycle_theta_max_deg`` and their 1-σ
-    (``percycle_sigma_ca50_deg`` …), the segment-work path ``percycle_work_J``."""
+    (``percycle_sigma_ca50_deg`` …), the segment-work path ``percycle_work_j``."""
     pcb = per_cycle_bench(bench, base=base, wheel=wheel)
     r = pcb.result
     arrays = {"percycle_cylinder": np.asarray(r.cylinder).astype(np.int64),
@@ -148,10 +147,16 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
         for key in ("ca50_deg", "p_max_pa", "theta_max_deg"):
             arrays[f"percycle_{key}"] = np.asarray(r.metrics[key], float)
             arrays[f"percycle_sigma_{key}"] = np.asarray(r.sigma[key], float)
-        calibration = {"method": pcb.method, "options": dataclasses.asdict(pcb.combustion.options),
+        o = pcb.combustion.options
+        calibration = {"method": pcb.method,
+                       "options": {"sigma_soc_deg": o.sigma_soc_deg, "sigma_energy_frac": o.sigma_energy_rel,
+                                   "order_min": o.order_min, "order_max": o.order_max,
+                                   "n_taper_cycles": o.taper_cycles, "step_deg": o.step_deg,
+                                   "offset_deg": o.offset_deg, "min_window_frac": o.min_window,
+                                   "exact_metrics": bool(o.exact_metrics), "metrics": list(o.metrics)},
                        "noise_nm": [float(x) for x in pcb.combustion.noise]}
     else:
-        arrays["percycle_work_J"] = r.work
+        arrays["percycle_work_j"] = r.work
         calibration = r.calibration.to_dict()
     meta = {"method": pcb.method, "cov_imep": {str(c): v for c, v in pcb.cov.items()},
             "misfires": [list(m) for m in pcb.misfires["events"]],
@@ -163,7 +168,7 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
 
 # ----------------------------------------------------------------------------- many recordings
 #: Columns of the summary CSV (one row per file and cylinder; failed files one row, cylinder empty).
-SUMMARY_FIELDS = ("file", "status", "error", "rpm", "load", "cylinder", "imep_bar", "p_max_bar",
+SUMMARY_FIELDS = ("file", "status", "error", "speed_rpm", "load_frac", "cylinder", "imep_pa", "p_max_pa",
                   "theta_max_deg", "cov_imep_pct", "n_cycles", "n_misfires", "imbalance_pct", "imbalanced")
 
 
@@ -191,8 +196,8 @@ def estimate_file(path, method: str = "rts", others: str = "measured", wheel: st
         pcb = per_cycle_bench(bench, base=base, wheel=wheel) if per_cycle else None
         rows = []
         for c, s in base.summary.items():
-            row = {"file": str(path), "status": "ok", "error": "", "rpm": bench.rpm, "load": bench.load,
-                   "cylinder": c, "imep_bar": s["imep_pa"] / 1e5, "p_max_bar": s["p_max_pa"] / 1e5,
+            row = {"file": str(path), "status": "ok", "error": "", "speed_rpm": bench.rpm, "load_frac": bench.load,
+                   "cylinder": c, "imep_pa": s["imep_pa"], "p_max_pa": s["p_max_pa"],
                    "theta_max_deg": s["theta_max_deg"]}
             if pcb is not None:
                 _, v, _ = pcb.result.table(c)

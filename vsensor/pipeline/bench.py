@@ -87,6 +87,9 @@ class BenchEstimate:
     measurement : vsensor.estimators.combustion.Measurement or None
         The combustion fit's cycle-averaged inputs (``method="combustion"``; the per-cycle
         estimator, :mod:`vsensor.estimators.cyclefit`, builds on it).
+    quality : list of dict
+        The sensor faults the signal chain repaired (quality flags ``{"flag", "detail",
+        "count"}``, :func:`vsensor.signals.wheel.repair_edges`); empty for a clean record.
     """
 
     cad: object
@@ -99,6 +102,7 @@ class BenchEstimate:
     combustion: object = None
     calibration: dict = field(default_factory=dict)
     measurement: object = None
+    quality: list = field(default_factory=list)
 
 
 def summarize(est: PressureEstimate, spec: EngineSpec, cylinder: int) -> dict:
@@ -244,7 +248,7 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
                    "others": others if isinstance(others, str) else "explicit",
                    "reference_cylinder": reference_cylinder if isinstance(others, str) and others == "measured" else None}
     return BenchEstimate(cad=cad, channels=ch, separations=seps, estimates=ests, summary=summ, grid_deg=grid,
-                         assumptions=assumptions)
+                         assumptions=assumptions, quality=list(getattr(cad, "quality", []) or []))
 
 
 def _finite_or_none(v):
@@ -298,4 +302,4 @@ def _estimate_combustion(bench, spec, cylinders, wheel, transducers, fit_options
                 "wheel": meas.wheel, "n_cycles": meas.n_cycles},
     }
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
-                         combustion=fit, calibration=calib, measurement=meas)
+                         combustion=fit, calibration=calib, measurement=meas, quality=list(meas.quality))

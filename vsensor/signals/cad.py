@@ -56,6 +56,7 @@ from vsensor.signals.wheel import (
     Wheel,
     edge_angles_from_times,
     firing_revolution_from_speed,
+    repair_edges,
     speed_from_edges_repaired,
     wheel_from_meta,
 )
@@ -234,9 +235,12 @@ def chain_from_edges(edge_times, wheel: Wheel, spec: EngineSpec, first_edge_deg=
     om_f = sosfiltfilt(sos, om_u)
     alpha = central_difference(om_f, ts)
     torque = inertia(theta_u, spec) * alpha  # Eq. (4.15)
-    if tu.size < 3 * 1440:
+    try:  # the per-cycle views drop the first and the last cycle: one complete cycle must be left
+        per_cycle(theta_u, theta_u)
+    except VsensorError:
         raise DataError(file, f"{wheel.name}_edge_times", f"covers only {tu.size / 1440:.2f} engine "
-                        "cycles: the signal chain needs at least 3")
+                        "cycles: no complete cycle is left after dropping the first and the last "
+                        "(the signal chain needs at least 3)") from None
     return CadTorque(tu, theta_u, om_u, om_f, alpha, torque, rpm, ts, cutoff_order, fc,
                      wheel.name, t_mid, th_mid, om, quality=quality)
 
@@ -281,8 +285,9 @@ def inductive_phase(bench, wheel: Wheel | None = None, spec: EngineSpec | None =
     if first is not None:
         return {"reference_deg": float(first), "phase_from": "first_edge_deg ("
                 + str(sens["inductive"].get("phase_from", "given")) + ")"}
-    t = np.asarray(bench.inductive_edge_times, float)
-    ang = edge_angles_from_times(t, w, reference_deg=ref, file=file, channel="inductive_edge_times")
+    t, steps, _ = repair_edges(bench.inductive_edge_times, w, file=file, channel="inductive_edge_times")
+    ang = edge_angles_from_times(t, w, reference_deg=ref, file=file, channel="inductive_edge_times",
+                                 steps=steps)
     shift = firing_revolution_from_speed(t, ang, spec.tdc_deg, file=file)
     first = math.degrees(ang[0]) + shift
     return {"reference_deg": first, "phase_from": "speed (compression dip)"}
