@@ -258,3 +258,26 @@ def test_streaming_combustion_equals_the_blocks(cell_point):
     first = out[0]["available_time"]  # the first full block reports its earlier cycles at once
     lag = [np.interp(r["available_time"], t, ang) - 720.0 * (r["cycle"] + 1) for r in out if r["available_time"] > first]
     assert len(lag) > 30 and max(lag) <= 720.0 - 85.0 + 0.5 * 50
+
+
+def test_combustion_stream_from_an_estimate(cell_point):
+    """The prepared stream of a combustion estimate follows the record path's per-cycle CA50
+    (same mean fit; the 8-cycle blocks differ from the whole record by a little)."""
+    from vsensor.estimators.cyclefit import per_cycle_combustion
+    from vsensor.pipeline.bench import estimate_bench
+    from vsensor.pipeline.streaming import combustion_stream
+
+    bench = cell_point[0]
+    base = estimate_bench(bench, method="combustion", transducers=False)
+    whole = per_cycle_combustion(bench, base.combustion, cell_point[2], base.measurement)
+    stream = combustion_stream(bench, base)
+    got = {}
+    for chunk in np.array_split(np.asarray(bench.optical_edge_times), 300):
+        for r in stream.feed(chunk):
+            got[r["cycle"]] = r
+    common = [j for j, c in enumerate(whole.cycles) if c in got and np.all(np.isfinite(whole.metrics["ca50_deg"][:, j]))]
+    assert len(common) > 30
+    d = np.array([got[whole.cycles[j]]["ca50_deg"] - whole.metrics["ca50_deg"][:, j] for j in common])
+    assert np.max(np.abs(d)) < 0.5 and np.sqrt(np.mean(d**2)) < 0.15
+    with pytest.raises(VsensorError, match="method='combustion'"):
+        combustion_stream(bench, SimpleNamespace(combustion=None, measurement=None))

@@ -33,7 +33,8 @@ from vsensor.estimators.percycle import (
 from vsensor.models.torques import inertia
 from vsensor.spec import EngineSpec
 
-__all__ = ["FiringResult", "StreamingPerCycle", "stream_edges", "StreamingCombustion", "stream_combustion"]
+__all__ = ["FiringResult", "StreamingPerCycle", "stream_edges", "StreamingCombustion", "stream_combustion",
+           "combustion_stream"]
 
 
 @dataclass(frozen=True)
@@ -232,3 +233,36 @@ def stream_combustion(edge_times, model, chunk: int = 1000, pitch_deg: float = 0
     for i in range(0, t.size, chunk):
         out.extend(s.feed(t[i:i + chunk]))
     return out
+
+
+def combustion_stream(bench, base, block: int = 8, engine=None, options=None, first_edge_deg=None):
+    """A :class:`StreamingCombustion` prepared from a recording and its combustion estimate
+    (``base``: :func:`vsensor.pipeline.bench.estimate_bench` with ``method="combustion"``):
+    the block model of the estimate's mean fit, the residual scale and the reference speed
+    cycle of that recording's whole-record solve. Feed it the same engine's optical-disk edge
+    times as they arrive (this recording's, replayed, or a later one at the same working
+    point). ``engine`` the engine description the estimate used (default the bench file's);
+    ``options`` a :class:`~vsensor.estimators.cyclefit.CycleOptions` (default: the per-cycle
+    metrics only, :data:`~vsensor.estimators.cyclefit.PER_CYCLE_KEYS`)."""
+    import dataclasses
+
+    from vsensor.estimators.combustion import engine_with_load
+    from vsensor.estimators.cyclefit import PER_CYCLE_KEYS, CycleModel, CycleOptions, record_cycles
+
+    if getattr(base, "combustion", None) is None or getattr(base, "measurement", None) is None:
+        raise VsensorError("combustion_stream needs an estimate made with method='combustion'")
+    opt = options or dataclasses.replace(CycleOptions(), metrics=PER_CYCLE_KEYS)
+    spec, _ = engine_with_load(bench.spec if engine is None else engine)
+    cycles, per, pitch = record_cycles(bench, "optical", opt.step_deg, opt.offset_deg)
+    full = CycleModel(base.combustion, spec, base.measurement, cycles.size, pitch, opt)
+    noise = full.solve(_spectrum(full, per))[2]
+    model = CycleModel(base.combustion, spec, base.measurement, block, pitch, opt, noise=noise)
+    first = bench.optical_first_edge_deg if first_edge_deg is None else first_edge_deg
+    return StreamingCombustion(model, pitch, first, mean_cycle=per.mean(axis=0))
+
+
+def _spectrum(model, per):
+    from vsensor.estimators.cyclefit import record_spectrum
+
+    D, _ = record_spectrum(per, model.pitch, model.opt.taper_cycles, window=model._w)
+    return D
