@@ -360,13 +360,14 @@ def accuracy_heatmap(ax, rpms, loads, values, label: str, fmt: str = "{:.2f}", c
     ax.set_yticks(range(len(loads)), [f"{100 * l:g}" for l in loads])
     ax.set_xlabel("engine speed [RPM]")
     ax.set_ylabel("load [%]")
-    lo, hi = np.nanmin(v), np.nanmax(v)
     for i in range(v.shape[0]):
         for j in range(v.shape[1]):
             if np.isfinite(v[i, j]):
-                light = (v[i, j] - lo) < 0.5 * (hi - lo) if hi > lo else True
+                # white text on dark cells, black on light ones, whatever the colour map
+                r, g, b, _ = im.cmap(im.norm(v[i, j]))
+                dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5
                 ax.text(i, j, fmt.format(v[i, j]), ha="center", va="center", fontsize=fontsize,
-                        color="white" if light else "black")
+                        color="white" if dark else "black")
     ax.figure.colorbar(im, ax=ax, label=label)
     return ax
 
