@@ -5,10 +5,12 @@ core; results no later than one cycle after the cycle ends):
 
 * the cycle-averaged combustion fit of the record (made once per working point), per cycle
   of the record it covers;
+* the signal chain (tooth times → speed, sensor faults checked and repaired), shared by the
+  mean fit and the per-cycle path;
 * the record path (:func:`vsensor.estimators.cyclefit.per_cycle_combustion`: every cycle's
-  IMEP, CA50, peak pressure and location from the whole record at once);
+  IMEP, CA50, peak pressure and location from the whole record at once, given the speed);
 * the streaming path (:class:`vsensor.pipeline.streaming.StreamingCombustion`, blocks of 8
-  cycles, the edges delivered in chunks of ``chunk_ms`` ms as a DAQ would): time per cycle,
+  cycles, the edges delivered in chunks of ``chunk_ms`` ms (0.5 and 5) as a DAQ would): time per cycle,
   and the latency of a cycle's results after the cycle's end.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_cyclefit.py [--rpm 1900] [--load 0.5]``. One
@@ -27,7 +29,13 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from vsensor.estimators.combustion import FitOptions, engine_with_load, fit_working_point, measure  # noqa: E402
+from vsensor.estimators.combustion import (  # noqa: E402
+    FitOptions,
+    engine_with_load,
+    fit_working_point,
+    measure,
+    record_speed,
+)
 from vsensor.estimators.cyclefit import (  # noqa: E402
     PER_CYCLE_KEYS,
     CycleModel,
@@ -50,13 +58,14 @@ def _best(fn, repeat):
     return best, out
 
 
-def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms: float = 0.5, block: int = 8) -> dict:
+def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5.0), block: int = 8) -> dict:
     bench = load_bench(bench_path(rpm, load))
     spec, _ = engine_with_load(bench.spec)
     t_cycle = 120.0 / rpm
+    t_sig, _ = _best(lambda: record_speed(bench, "optical"), repeat)  # the signal chain (faults repaired)
     meas = measure(bench, wheel="optical")
     t_fit, fit = _best(lambda: fit_working_point(meas, spec, FitOptions(use_transducers=False)), repeat)
-    t_rec, cc = _best(lambda: per_cycle_combustion(bench, fit, spec, meas), repeat)
+    t_rec, cc = _best(lambda: per_cycle_combustion(meas.speed, fit, spec, meas), repeat)
     n_cyc = int(cc.cycles.size)
     # streaming: a model prepared once for the block length, the noise of the record path
     cycles, per, pitch = record_cycles(bench, "optical")
@@ -64,41 +73,47 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms: float 
     ref = per.mean(axis=0)
     t = np.asarray(bench.optical_edge_times, float)
     ang = edge_angles_from_times(t, OPTICAL, first_edge_deg=bench.optical_first_edge_deg)
-    chunk = max(1, int(round(chunk_ms * 1e-3 / (t_cycle / 1440))))
-    best = np.inf
-    for _ in range(repeat):
-        s = StreamingCombustion(model, pitch, bench.optical_first_edge_deg, mean_cycle=ref)
-        lat, n_out, t_stream = [], 0, 0.0
-        for i in range(0, t.size, chunk):
-            c0 = time.perf_counter()
-            got = s.feed(t[i:i + chunk])
-            dt = time.perf_counter() - c0
-            t_stream += dt
-            t_arr = t[min(i + chunk, t.size) - 1]
-            for r in got:
-                if n_out >= 1:  # after the first block (which reports its earlier cycles at once)
-                    end_t = np.interp(np.radians(720.0 * (r["cycle"] + 1)), ang, t)
-                    lat.append(t_arr - end_t + dt)
-            n_out += len(got) and 1
-        best = min(best, t_stream)
+    streams = []
+    for ms in chunk_ms:
+        chunk = max(1, int(round(ms * 1e-3 / (t_cycle / 1440))))
+        best, lat_best = np.inf, []
+        for _ in range(repeat):
+            s = StreamingCombustion(model, pitch, bench.optical_first_edge_deg, mean_cycle=ref)
+            lat, n_out, t_stream = [], 0, 0.0
+            for i in range(0, t.size, chunk):
+                c0 = time.perf_counter()
+                got = s.feed(t[i:i + chunk])
+                dt = time.perf_counter() - c0
+                t_stream += dt
+                t_arr = t[min(i + chunk, t.size) - 1]
+                for r in got:
+                    if n_out >= 1:  # after the first block (which reports its earlier cycles at once)
+                        end_t = np.interp(np.radians(720.0 * (r["cycle"] + 1)), ang, t)
+                        lat.append(t_arr - end_t + dt)
+                n_out += len(got) and 1
+            if t_stream < best:
+                best, lat_best = t_stream, lat
+        streams.append((ms, chunk, best, lat_best))
     n_stream = cycles.size
-    fig = {"cycle_ms": 1e3 * t_cycle, "n_cycles": n_cyc,
+    fig = {"cycle_ms": 1e3 * t_cycle, "n_cycles": n_cyc, "signal_ms_per_cycle": 1e3 * t_sig / n_cyc,
            "fit_ms_per_cycle": 1e3 * t_fit / n_cyc, "record_ms_per_cycle": 1e3 * t_rec / n_cyc,
            "record_x_real_time": t_cycle * n_cyc / t_rec,
-           "record_with_fit_x_real_time": t_cycle * n_cyc / (t_rec + t_fit),
-           "stream_ms_per_cycle": 1e3 * best / n_stream, "stream_x_real_time": t_cycle * n_stream / best,
-           "latency_max_cycles": max(lat) / t_cycle if lat else float("nan"), "max_buffer_edges": s.max_buffer,
-           "block_cycles": block, "chunk_edges": chunk}
+           "record_with_fit_x_real_time": t_cycle * n_cyc / (t_rec + t_fit + t_sig),
+           "stream": [{"chunk_ms": ms, "chunk_edges": ch, "ms_per_cycle": 1e3 * b / n_stream,
+                       "x_real_time": t_cycle * n_stream / b,
+                       "latency_max_cycles": max(lt) / t_cycle if lt else float("nan")} for ms, ch, b, lt in streams],
+           "max_buffer_edges": s.max_buffer, "block_cycles": block}
     print(f"per-cycle combustion, all {spec.n_cyl} cylinders, {rpm:g} RPM {100 * load:g} % load "
           f"(engine cycle {fig['cycle_ms']:.1f} ms, {n_cyc} cycles), one core")
+    print(f"  signal chain (edges->speed)  {fig['signal_ms_per_cycle']:.3f} ms per cycle (tooth faults checked, shared)")
     print(f"  mean fit (once per record)   {fig['fit_ms_per_cycle']:.3f} ms per cycle of the record")
     print(f"  record path                  {fig['record_ms_per_cycle']:.3f} ms/cycle = "
-          f"{fig['record_x_real_time']:.0f}x real time   (target >= 100x); with the mean fit "
+          f"{fig['record_x_real_time']:.0f}x real time   (target >= 100x); with the signal chain and mean fit "
           f"{fig['record_with_fit_x_real_time']:.0f}x")
-    print(f"  streaming ({block}-cycle blocks)    {fig['stream_ms_per_cycle']:.3f} ms/cycle = "
-          f"{fig['stream_x_real_time']:.0f}x real time   (chunks of {chunk} edges = {chunk_ms:g} ms)")
-    print(f"  latency after the cycle end  max {fig['latency_max_cycles']:.3f} cycles   "
-          "(target <= 1 cycle after the cycle ends)")
+    for st in fig["stream"]:
+        print(f"  streaming ({block}-cycle blocks)    {st['ms_per_cycle']:.3f} ms/cycle = {st['x_real_time']:.0f}x real "
+              f"time, latency after the cycle end max {st['latency_max_cycles']:.3f} cycles   (chunks of "
+              f"{st['chunk_edges']} edges = {st['chunk_ms']:g} ms; target <= 1 cycle)")
     print(f"  buffer                       at most {fig['max_buffer_edges']} edges (bounded, any record length)")
     return fig
 
@@ -108,6 +123,6 @@ if __name__ == "__main__":
     ap.add_argument("--rpm", type=float, default=1900)
     ap.add_argument("--load", type=float, default=0.5)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--chunk-ms", type=float, default=0.5)
+    ap.add_argument("--chunk-ms", type=float, nargs="+", default=[0.5, 5.0])
     a = ap.parse_args()
     main(a.rpm, a.load, a.repeat, a.chunk_ms)

@@ -294,7 +294,9 @@ class Measurement:
     ``speed_harm`` (M+1,) complex: c_m of the flywheel speed [rad/s] against the engine
     angle (0 = cylinder 1's firing TDC), tooth-averaging corrected; ``p_int``, ``p_exh``
     [Pa] mean manifold pressures; ``brake_torque`` [N m]; ``oil_degC``; ``grid_deg`` the
-    0–720° grid [deg] of ``p_meas`` ({cylinder: pegged measured pressure [Pa]})."""
+    0–720° grid [deg] of ``p_meas`` ({cylinder: pegged measured pressure [Pa]}); ``speed``
+    the whole record's ``(theta [rad], omega [rad/s], pitch [deg])`` per tooth interval
+    (:func:`record_speed`: the per-cycle estimator reuses it)."""
 
     rpm: float
     omega_mean: float
@@ -309,6 +311,7 @@ class Measurement:
     wheel: str
     channels: object = None  # the vsensor.signals.channels.CycleChannels on grid_deg
     quality: list = field(default_factory=list)  # sensor faults repaired (signals.wheel.repair_edges)
+    speed: tuple | None = None  # the whole record's (theta [rad], omega [rad/s], pitch [deg]), for the per-cycle path
 
 
 def _wheel_speed(bench, wheel):
@@ -371,7 +374,8 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
                        p_int=float(np.mean(ch.intake)), p_exh=float(np.mean(ch.exhaust)),
                        brake_torque=float(np.mean(np.asarray(bench.brake_torque, float)[1:nb - 1])),
                        oil_degC=float(np.mean(bench.oil_temp_degC)), grid_deg=grid, p_meas=dict(ch.pressure),
-                       n_cycles=int(cycles.size), wheel=name, channels=ch, quality=quality)
+                       n_cycles=int(cycles.size), wheel=name, channels=ch, quality=quality,
+                       speed=(th, om, float(w.pitch_deg)))
 
 
 # ============================================================================ the fit

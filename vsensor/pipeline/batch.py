@@ -122,7 +122,9 @@ def _per_cycle_combustion(bench, base, wheel, cycle_options, engine) -> PerCycle
     spec, _ = engine_with_load(bench.spec if engine is None else engine)
     meas = base.measurement
     # the wheel the fit used (a calibrated Wheel object is passed on as it is)
-    cc = per_cycle_combustion(bench, base.combustion, spec, meas, cycle_options or CycleOptions(),
+    # the speed the mean fit measured (same wheel, faults already repaired), unless another wheel is asked for
+    src = meas.speed if (meas.speed is not None and not isinstance(wheel, Wheel)) else bench
+    cc = per_cycle_combustion(src, base.combustion, spec, meas, cycle_options or CycleOptions(),
                               wheel=wheel if isinstance(wheel, Wheel) else meas.wheel)
     flat = cc.flat()
     return PerCycleBench(result=flat, misfires=detect_misfires(flat), imbalance=detect_imbalance(flat),

@@ -253,7 +253,9 @@ def combustion_stream(bench, base, block: int = 8, engine=None, options=None, fi
         raise VsensorError("combustion_stream needs an estimate made with method='combustion'")
     opt = options or dataclasses.replace(CycleOptions(), metrics=PER_CYCLE_KEYS)
     spec, _ = engine_with_load(bench.spec if engine is None else engine)
-    cycles, per, pitch = record_cycles(bench, "optical", opt.step_deg, opt.offset_deg)
+    meas = base.measurement
+    src = meas.speed if (meas.speed is not None and meas.wheel == "optical") else bench
+    cycles, per, pitch = record_cycles(src, "optical", opt.step_deg, opt.offset_deg)
     full = CycleModel(base.combustion, spec, base.measurement, cycles.size, pitch, opt)
     noise = full.solve(_spectrum(full, per))[2]
     model = CycleModel(base.combustion, spec, base.measurement, block, pitch, opt, noise=noise)
