@@ -121,3 +121,16 @@ def test_combustion_path_finds_every_misfire_without_false_alarm(faulty):
         # misfired firings have no CA50
         m = res.misfires["flag"]
         assert np.all(np.isnan(res.result.metrics["ca50_deg"][m]))
+
+
+def test_batch_default_is_the_combustion_path(faulty, tmp_path):
+    """``estimate_many`` with the engine's default method: the combustion fit, the per-cycle
+    spread of CA50 and the injected misfires in the summary rows."""
+    path = str(faulty[800][0])
+    rows = estimate_many([path], workers=1, progress=False)
+    assert [r["status"] for r in rows] == ["ok"] * 6 and {r["method"] for r in rows} == {"combustion"}
+    assert all(r["ca50_std_deg"] is not None and 0 < r["ca50_std_deg"] < 3 for r in rows if r["n_misfires"] == 0)
+    assert {r["cylinder"] for r in rows if r["n_misfires"]} == {c for c, j in MISFIRES
+                                                                 if j in range(1, 10)}
+    csv = write_summary_csv(rows, tmp_path / "s.csv")
+    assert "ca50_std_deg" in csv.read_text().splitlines()[0]

@@ -1,9 +1,10 @@
 """``vsensor batch``: estimate many recordings (a folder, globs or files) in parallel.
 
 ``vsensor batch PATH [PATH ...] -o SUMMARY.csv [--workers N] [--scheduler ADDRESS]
-[--method rts|kalman|inverse] [--others measured|model|motored] [--wheel optical|inductive]
-[--no-per-cycle]`` runs the estimate (and, by default, the per-cycle IMEP, COV, misfire
-and imbalance detection) on every bench file, in local processes (``--workers``, default
+[--method combustion|rts|kalman|inverse] [--others measured|model|motored] [--wheel optical|inductive]
+[--no-per-cycle]`` runs the estimate (default: the engine's default method, as ``vsensor
+estimate``) and, by default, the per-cycle estimates (IMEP, COV, the spread of CA50 over
+the cycles after the combustion fit, misfire and imbalance detection) on every bench file, in local processes (``--workers``, default
 all cores) or on a Dask distributed cluster (``--scheduler tcp://host:8786``, needs
 ``pip install vsensor[dask]``), with a progress bar, and writes one CSV row per file and
 cylinder. A file that fails gets one row with its one-line error; the others go on.
@@ -11,7 +12,7 @@ cylinder. A file that fails gets one row with its one-line error; the others go 
 
 from __future__ import annotations
 
-from vsensor.estimators.pressure import METHODS
+from vsensor.pipeline.bench import ALL_METHODS
 
 __all__ = ["cmd_batch", "register"]
 
@@ -39,7 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", required=True, help="summary CSV to write")
     p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: local processes)")
-    p.add_argument("--method", default="rts", choices=METHODS)
+    p.add_argument("--method", default=None, choices=ALL_METHODS,
+                   help="estimator (default: the engine's default, the combustion fit for the DC13)")
     p.add_argument("--others", default="measured", choices=("measured", "model", "motored"))
     p.add_argument("--wheel", default="optical", choices=("optical", "inductive"))
     p.add_argument("--no-per-cycle", action="store_true", help="skip the per-cycle estimates")

@@ -170,8 +170,9 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
 
 # ----------------------------------------------------------------------------- many recordings
 #: Columns of the summary CSV (one row per file and cylinder; failed files one row, cylinder empty).
-SUMMARY_FIELDS = ("file", "status", "error", "speed_rpm", "load_frac", "cylinder", "imep_pa", "p_max_pa",
-                  "theta_max_deg", "cov_imep_pct", "n_cycles", "n_misfires", "imbalance_pct", "imbalanced")
+SUMMARY_FIELDS = ("file", "status", "error", "method", "speed_rpm", "load_frac", "cylinder", "imep_pa", "p_max_pa",
+                  "theta_max_deg", "ca50_deg", "cov_imep_pct", "ca50_std_deg", "n_cycles", "n_misfires",
+                  "imbalance_pct", "imbalanced")
 
 
 def find_recordings(spec_or_paths) -> list[Path]:
@@ -185,10 +186,12 @@ def find_recordings(spec_or_paths) -> list[Path]:
     return [p for p in items if not Path(p.stem).suffix == ".truth"]
 
 
-def estimate_file(path, method: str = "rts", others: str = "measured", wheel: str = "optical",
+def estimate_file(path, method: str | None = None, others: str = "measured", wheel: str = "optical",
                   per_cycle: bool = True) -> list[dict]:
     """Summary rows of one bench file (never raises: a failure is one row with ``status``
-    ``"failed"`` and the one-line ``error``)."""
+    ``"failed"`` and the one-line ``error``). ``method`` default: the engine's default
+    (:func:`vsensor.pipeline.bench.default_method`, the combustion fit for the DC13, whose
+    per-cycle path also gives the spread of CA50 over the cycles, ``ca50_std_deg``)."""
     from vsensor.io.bench import load_bench
     from vsensor.pipeline.bench import estimate_bench
 
@@ -199,14 +202,19 @@ def estimate_file(path, method: str = "rts", others: str = "measured", wheel: st
         rows = []
         for c, s in base.summary.items():
             row = {"file": str(path), "status": "ok", "error": "", "speed_rpm": bench.rpm, "load_frac": bench.load,
+                   "method": "combustion" if base.combustion is not None else (method or "rts"),
                    "cylinder": c, "imep_pa": s["imep_pa"], "p_max_pa": s["p_max_pa"],
-                   "theta_max_deg": s["theta_max_deg"]}
+                   "theta_max_deg": s["theta_max_deg"], "ca50_deg": s.get("ca50_deg")}
             if pcb is not None:
                 _, v, _ = pcb.result.table(c)
                 row.update(cov_imep_pct=100 * pcb.cov[c], n_cycles=int(v.size),
                            n_misfires=sum(1 for (cc, _) in pcb.misfires["events"] if cc == c),
                            imbalance_pct=100 * pcb.imbalance["deviation"][c],
                            imbalanced=c in pcb.imbalance["cylinders"])
+                if pcb.combustion is not None:
+                    ca = pcb.combustion.metrics["ca50_deg"][c - 1]
+                    ca = ca[np.isfinite(ca)]
+                    row["ca50_std_deg"] = float(np.std(ca, ddof=1)) if ca.size > 2 else None
             rows.append(row)
         return rows
     except Exception as e:  # noqa: BLE001 - a failed file is reported, never fatal
