@@ -18,9 +18,33 @@ __all__ = [
 ]
 
 
-def spec_report(spec=None) -> dict:
+def spec_report(spec=None, engine_file=None) -> dict:
     """The specification as JSON-ready dict: ``spec`` (all fields), ``derived`` values in SI
-    units, ``units`` of the derived values, and ``sources`` (where each value comes from)."""
+    units, ``units`` of the derived values, and ``sources`` (where each value comes from).
+
+    ``engine_file`` (a path, or an :class:`~vsensor.io.engine.EngineFile`) reports that
+    engine instead of the DC13 preset: its sources say which fields the file gives and how
+    every other one was filled in (``defaulted`` lists those, as ``vsensor check`` does).
+    """
+    defaulted = None
+    if engine_file is not None:
+        from vsensor.io.engine import EngineFile, load_engine_file
+
+        ef = engine_file if isinstance(engine_file, EngineFile) else load_engine_file(engine_file)
+        spec = ef.spec
+        defaulted = dict(ef.defaulted)
+        given = f"the engine file {ef.source}"
+        sources = {}
+        for key in spec.to_dict():
+            subs = {k: v for k, v in defaulted.items() if k.startswith(key + ".")}
+            if key in defaulted:
+                sources[key] = "defaulted: " + str(defaulted[key])
+            elif subs:
+                sources[key] = f"{given}; defaulted: " + "; ".join(f"{k}: {v}" for k, v in subs.items())
+            elif ef.preset and key not in ef.data:
+                sources[key] = "DC13-class preset (asked for)"
+            else:
+                sources[key] = given
     spec = spec or dc13()
     derived = {
         "crank_radius": spec.crank_radius,
@@ -40,7 +64,12 @@ def spec_report(spec=None) -> dict:
         "clearance_volume": "m^3", "m_osc": "kg (Eq. 2.8)", "m_rot_per_cyl": "kg (Eq. 2.9-2.10)",
         "throw_inertia": "kg m^2 (Eq. 2.20)", "node_inertias": "kg m^2", "total_inertia": "kg m^2",
     }
-    return {"spec": spec.to_dict(), "derived": derived, "units": units, "sources": dict(SOURCES)}
+    rep = {"spec": spec.to_dict(), "derived": derived, "units": units,
+           "sources": dict(SOURCES) if defaulted is None else sources}
+    if defaulted is not None:
+        rep["defaulted"] = defaulted
+        rep["engine_file"] = str(ef.source)
+    return rep
 
 
 def modes_report(spec=None) -> dict:
@@ -67,11 +96,14 @@ def _fmt(v) -> str:
 
 
 def _cmd_spec(args) -> int:
-    rep = spec_report()
+    rep = spec_report(engine_file=getattr(args, "engine", None))
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
     print(f"Engine specification: {rep['spec']['name']}  (SI units; see --json for everything)")
+    if "engine_file" in rep:
+        print(f"from {rep['engine_file']}: {len(rep['defaulted'])} field(s) not given there, "
+              "defaulted as the source column says")
     print(f"{'field':<26} {'value':<44} source")
     for key, value in rep["spec"].items():
         if isinstance(value, dict):
@@ -105,6 +137,10 @@ def register(subparsers) -> None:
     """Add the ``spec`` and ``modes`` subcommands."""
     p = subparsers.add_parser("spec", help="print the engine specification (Table 3.1) with sources")
     p.add_argument("--json", action="store_true", help="print JSON: fields, derived values, sources")
+    p.add_argument("--engine", metavar="FILE", default=None,
+                   help="an engine file (.json or .toml): print that engine's specification, with "
+                        "the fields the file gives and how the others were filled in (default: the "
+                        "DC13-class preset)")
     p.set_defaults(func=_cmd_spec)
     p = subparsers.add_parser("modes", help="natural frequencies and mode shapes of the crankshaft model")
     p.add_argument("--json", action="store_true", help="print JSON (frequencies_hz, mode_shapes, ...)")
