@@ -10,6 +10,12 @@ book's working point;
 (Fig. 3.2) into ``DIR``. Existing files are never overwritten without ``--force``, and
 that is checked before the (slow) simulation starts.
 
+``--engine NAME|FILE`` simulates another engine (issue 10): a preset (``single-cylinder``,
+``four-cylinder``) or an engine file, whose true shaft, losses and test cell the test cell
+generates from the description (:mod:`vsensor.testcell.engines`); ``--grid`` then runs that
+engine's own working points, and ``--save-engine FILE`` writes its data sheet as an engine
+file (what a user of that engine would have) for ``vsensor import`` / ``estimate --engine``.
+
 ``vsensor check FILE...`` loads each bench file with the validating loader and prints a
 one-line summary (exit 0), or the loader's error naming file, channel and problem
 (exit 2, no traceback). Truth files (``NAME.truth.npz``, e.g. from ``DIR/*.npz``) are
@@ -121,13 +127,64 @@ def _grid_points():
     return list(testcell.GRID)
 
 
+def _simulate_engine(args, engine) -> int:
+    """``vsensor simulate --engine``: one point, or the engine's grid, of another engine."""
+    from vsensor.io.engine import save_engine_file
+
+    if args.save_engine:
+        save_engine_file(args.save_engine, engine.spec.to_dict(), overwrite=args.force)
+        print(f"{args.save_engine}: engine file of {engine.spec.name!r} (the data sheet)")
+    if args.grid and args.output:
+        if args.rpm is not None or args.load is not None:
+            raise VsensorError("--grid simulates the engine's working points; do not give --rpm/--load")
+        out_dir = Path(args.output)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise VsensorError(f"{out_dir}: --grid needs a directory for -o, this is a file")
+        points = engine.working_points()
+        paths = [out_dir / f"{working_point_name(r, l)}.npz" for r, l in points]
+        _refuse_existing(paths + [truth_path_for(p) for p in paths], args.force)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for (rpm, load), bp in zip(points, paths):
+            bench, truth = testcell.simulate_working_point(
+                rpm, load, n_cycles=args.cycles, engine=engine,
+                seed=testcell_grid.working_point_seed(args.seed, rpm, load))
+            if args.without:
+                bench = testcell.without_channels(bench, args.without)
+            save_working_point(bench, truth, bp, overwrite=args.force)
+        print(f"{out_dir}: {len(paths)} working points of {engine.spec.name!r}")
+        return 0
+    if args.rpm is None and args.load is None and args.save_engine and not args.output:
+        return 0
+    if args.rpm is None or args.load is None:
+        raise VsensorError("give --rpm and --load for one working point, or --grid")
+    load = parse_load(args.load)
+    bench_path = _as_npz_path(args.output)
+    _refuse_existing([bench_path, truth_path_for(bench_path)], args.force)
+    seed = args.seed if args.grid_seed is None else testcell_grid.working_point_seed(args.grid_seed, args.rpm, load)
+    bench, truth = testcell.simulate_working_point(args.rpm, load, n_cycles=args.cycles, seed=seed,
+                                                   engine=engine, progress=True)
+    if args.without:
+        bench = testcell.without_channels(bench, args.without)
+    bp, _ = save_working_point(bench, truth, bench_path, overwrite=args.force)
+    print(summary(load_bench(bp)))
+    return 0
+
+
 def cmd_simulate(args) -> int:
     """Handler of ``vsensor simulate``."""
+    if getattr(args, "save_engine", None) and not getattr(args, "engine", None):
+        raise VsensorError("--save-engine writes the engine of --engine; give --engine")
     if not 1 <= args.cycles <= MAX_CYCLES:
         raise VsensorError(f"--cycles must lie in 1..{MAX_CYCLES} ({MAX_CYCLES} cycles are about "
                            f"0.7 GB; torque and estimate need at least {MIN_CYCLES}), got {args.cycles}")
     if args.workers < 1 or args.workers > 64:
         raise VsensorError(f"--workers must lie in 1..64, got {args.workers}")
+    if not args.output and not (getattr(args, "engine", None) and args.save_engine):
+        raise VsensorError("-o/--output is required: the bench file NAME.npz, or a directory with --grid")
+    if getattr(args, "engine", None):
+        from vsensor.testcell.engines import testcell_engine
+
+        return _simulate_engine(args, testcell_engine(args.engine))
     if args.grid:
         if args.rpm is not None or args.load is not None:
             raise VsensorError("--grid simulates all 36 working points; do not give --rpm/--load")
@@ -158,6 +215,8 @@ def cmd_simulate(args) -> int:
         seed = testcell_grid.working_point_seed(args.grid_seed, args.rpm, load)
     bench, truth = testcell.simulate_working_point(args.rpm, load, n_cycles=args.cycles, seed=seed,
                                           progress=True)
+    if args.without:
+        bench = testcell.without_channels(bench, args.without)
     if args.grid_seed is not None:
         bench.meta["grid_seed"] = int(args.grid_seed)
     bp, _ = save_working_point(bench, truth, bench_path, overwrite=args.force)
@@ -236,8 +295,19 @@ def register(subparsers) -> None:
     seeds.add_argument("--grid-seed", type=int, default=None, metavar="G",
                        help="simulate the point as the grid with seed G does (its seed is derived from G "
                             "and the setpoint); --grid-seed 0 reproduces the book's working points")
-    p.add_argument("-o", "--output", required=True,
+    p.add_argument("-o", "--output", default=None,
                    help="bench file NAME.npz (one point) or directory (--grid)")
+    p.add_argument("--engine", metavar="NAME|FILE", default=None,
+                   help="simulate another engine: a preset (single-cylinder, four-cylinder) or an engine "
+                        "file (.json, .toml); its true shaft, losses and test cell are generated from it "
+                        "(default: the DC13-class engine)")
+    p.add_argument("--without", action="append", default=[], metavar="CHANNEL",
+                   choices=sorted(testcell.REMOVABLE_CHANNELS),
+                   help="leave a sensor out of the bench file (one working point, or a grid with --engine), as a bench without it "
+                        "records (repeatable: optical, cam, manifold, brake, temperatures); "
+                        "'--without optical' is the production wheel alone")
+    p.add_argument("--save-engine", metavar="FILE", default=None,
+                   help="with --engine: also write that engine's data sheet as an engine file")
     p.add_argument("--grid", action="store_true", help="simulate all 36 working points into -o DIR")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--workers", type=int, default=2, help="parallel processes for --grid (default 2)")

@@ -192,6 +192,9 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
             sh = phase_from_pressure(dec, pres_t, pressures[c], tdc_deg=tdc_of[c],
                                      channel=f"pressure[{c}]")
         elif method == "speed":
+            from vsensor.signals.wheel import require_speed_phase_observable
+
+            require_speed_phase_observable(list(tdc_of.values()), file=file, channel=pickup_channel)
             sh = phase_from_speed(dec, tdc_deg=0.0)
             how["assumed"].append("firing revolution from the speed's compression dip "
                                   "(one cylinder, or TDCs not 360 deg apart)")

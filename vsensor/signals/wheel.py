@@ -20,6 +20,10 @@ __all__ = [
     "edge_angles_from_times",
     "speed_from_edges",
     "firing_revolution_from_speed",
+    "speed_phase_observable",
+    "speed_phase_pairs",
+    "require_speed_phase_observable",
+    "PHASE_ALTERNATIVES",
     "repair_edges",
     "MAX_BRIDGED_PITCHES",
     "speed_from_edges_repaired",
@@ -454,12 +458,8 @@ def firing_revolution_from_speed(edge_times, angle, tdc_deg, half_width_deg: flo
     float
         0.0 or 360.0 [deg], to add to ``angle``.
     """
+    require_speed_phase_observable(tdc_deg, file=file, channel=channel)
     tdc = np.mod(np.asarray(tdc_deg, float), 720.0)
-    shifted = np.sort(np.mod(tdc + 360.0, 720.0))
-    if tdc.size > 1 and np.allclose(np.sort(tdc), shifted, atol=1e-6):
-        raise DataError(file, channel, "cannot tell the firing revolution from the speed: the "
-                        f"firing TDCs {sorted(tdc.tolist())} deg repeat every 360 deg; give cam "
-                        "pulses or sensors.inductive.first_edge_deg")
     t = np.asarray(edge_times, float)
     th = np.asarray(angle, float)
     om = np.diff(th) / np.diff(t)
@@ -483,6 +483,63 @@ def firing_revolution_from_speed(edge_times, angle, tdc_deg, half_width_deg: flo
     lo, hi = sorted(scores)
     if not (hi > 0 and (lo <= 0 or hi / lo >= min_ratio)):
         raise DataError(file, channel, f"cannot tell the firing revolution from the speed (dips "
-                        f"{scores[0]:.3g} and {scores[1]:.3g} rad/s too alike); give cam pulses or "
-                        "sensors.inductive.first_edge_deg")
+                        f"{scores[0]:.3g} and {scores[1]:.3g} rad/s too alike); " + PHASE_ALTERNATIVES)
     return 0.0 if scores[0] > scores[1] else 360.0
+
+
+# ----------------------------------------------------------------------------- phase from speed
+#: What fixes the 720° phase when the speed cannot (named in the errors below).
+PHASE_ALTERNATIVES = ("give cam pulses (a cam channel with meta.sensors.cam.pulse_deg; vsensor import "
+                      "--cam-col/--cam-pulse-deg), a measured cylinder pressure (vsensor import "
+                      "--phase-from pressure), or sensors.inductive.first_edge_deg")
+
+
+def speed_phase_pairs(tdc_deg, tol_deg: float = 1e-6) -> list[tuple[int, int]]:
+    """Cylinder pairs (1-based) whose firing TDCs lie 360° apart.
+
+    ``tdc_deg`` [deg] the firing TDC of every cylinder, cylinder 1 first (the spec's
+    ``tdc_deg``). When *every* cylinder has such a partner (every even-firing four-stroke
+    with an even number of cylinders, e.g. the inline four 1-3-4-2: cylinders 1 & 4 and
+    2 & 3), the gas and mass torques of the whole engine repeat every revolution, so the
+    crank speed is 360°-periodic and cannot tell which revolution holds cylinder 1's
+    firing TDC (:func:`speed_phase_observable`).
+    """
+    tdc = np.mod(np.asarray(tdc_deg, float), 720.0)
+    pairs = []
+    for i in range(tdc.size):
+        for j in range(i + 1, tdc.size):
+            d = abs(np.mod(tdc[j] - tdc[i], 720.0) - 360.0)
+            if d <= tol_deg:
+                pairs.append((i + 1, j + 1))
+    return pairs
+
+
+def speed_phase_observable(tdc_deg, tol_deg: float = 1e-6) -> bool:
+    """Whether the firing revolution can be told from the crank speed alone [bool].
+
+    False when the set of firing TDCs ``tdc_deg`` [deg] maps onto itself under a 360° shift
+    (every cylinder pairs with one 360° away, :func:`speed_phase_pairs`): then the two
+    revolutions of a cycle carry the same compression and expansion strokes of identical
+    cylinders, and only cylinder-to-cylinder differences (of unknown sign) or the
+    720°-periodic valve train tell them apart — too weak and of unknown sign to decide on.
+    True for one cylinder and for odd cylinder counts (e.g. 1, 3, 5 cylinders).
+    """
+    tdc = np.sort(np.mod(np.asarray(tdc_deg, float), 720.0))
+    if tdc.size < 2:
+        return True
+    shifted = np.sort(np.mod(tdc + 360.0, 720.0))
+    d = np.abs(np.mod(tdc - shifted + 360.0, 720.0) - 360.0)
+    return not bool(np.all(d <= tol_deg))
+
+
+def require_speed_phase_observable(tdc_deg, file: str = "bench", channel: str = "inductive_edge_times") -> None:
+    """Raise :class:`~vsensor.errors.DataError` (naming ``file``, ``channel``, the TDC pairs
+    and the alternatives) when the firing revolution cannot come from the speed
+    (:func:`speed_phase_observable`); return None otherwise."""
+    if speed_phase_observable(tdc_deg):
+        return
+    pairs = speed_phase_pairs(tdc_deg)
+    shown = ", ".join(f"{a} & {b}" for a, b in pairs)
+    raise DataError(file, channel, "cannot tell the firing revolution from the speed: cylinders "
+                    f"{shown} reach firing TDC 360 deg apart (TDCs {[float(x) for x in tdc_deg]} deg), "
+                    "so the crank speed repeats every revolution; " + PHASE_ALTERNATIVES)

@@ -13,7 +13,10 @@ any estimator model:
   estimators' MEP formula);
 * :func:`.truth.datasheet_differences` — how the nominal data sheet differs from the truth;
 * :mod:`.sensors` — optical and inductive wheels, cam sensor, pressure transducers, dyno;
-* :mod:`.grid` — the 36 stationary working points (fig-3-2), disk cache, parallel runner.
+* :mod:`.grid` — the 36 stationary working points (fig-3-2), disk cache, parallel runner;
+* :mod:`.engines` — engines other than the DC13 (a single-cylinder and an inline-four
+  preset, or any engine file), their true shaft, losses and test cell generated from the
+  engine description (``simulate_working_point(..., engine=...)``).
 
 :func:`simulate_working_point` runs one working point and returns the bench channels
 (:class:`~vsensor.io.bench.BenchData`) and, apart from them, the truth
@@ -42,6 +45,7 @@ from vsensor.testcell.truth import (
 
 __all__ = [
     "simulate_working_point",
+    "without_channels",
     "GRID_RPM",
     "GRID_LOAD",
     "GRID",
@@ -71,11 +75,12 @@ def _rng(seed: int, stream: str) -> np.random.Generator:
     return np.random.default_rng([int(seed), _STREAMS[stream]])
 
 
-def _check_inputs(rpm, load, n_cycles, seed):
+def _check_inputs(rpm, load, n_cycles, seed, rpm_range=(500, 2300)):
     from vsensor.errors import VsensorError
 
-    if not (isinstance(rpm, (int, float, np.integer, np.floating)) and math.isfinite(rpm) and 500 <= rpm <= 2300):
-        raise VsensorError(f"simulate_working_point: rpm must lie in [500, 2300], got {rpm!r}")
+    lo, hi = rpm_range
+    if not (isinstance(rpm, (int, float, np.integer, np.floating)) and math.isfinite(rpm) and lo <= rpm <= hi):
+        raise VsensorError(f"simulate_working_point: rpm must lie in [{lo:g}, {hi:g}], got {rpm!r}")
     if not (isinstance(load, (int, float, np.integer, np.floating)) and math.isfinite(load) and 0 <= load <= 1.0):
         raise VsensorError(f"simulate_working_point: load must be a fraction of full load in [0, 1], got {load!r}")
     if not (isinstance(n_cycles, (int, np.integer)) and n_cycles >= 1):
@@ -87,7 +92,7 @@ def _check_inputs(rpm, load, n_cycles, seed):
 def simulate_working_point(rpm: float, load: float, n_cycles: int = 50, seed: int = 0,
                            spec: EngineSpec | None = None, progress: bool = False,
                            cell: TestCellParameters | None = None, misfires=None,
-                           imbalance: dict | None = None) -> tuple[BenchData, TruthData]:
+                           imbalance: dict | None = None, engine=None) -> tuple[BenchData, TruthData]:
     """Simulate one stationary working point of the test cell.
 
     ``rpm`` speed setpoint [RPM], ``load`` fraction of the full-load torque at that speed
@@ -103,6 +108,12 @@ def simulate_working_point(rpm: float, load: float, n_cycles: int = 50, seed: in
     ``imbalance`` ``{cylinder: fraction}``, e.g. ``{3: 0.1, 5: -0.1}`` for ±10 % fuel. Both
     are recorded in ``truth.meta["faults"]`` (and in the variations' ``fuel_scale``).
 
+    ``engine`` (:class:`~vsensor.testcell.engines.TestCellEngine`, or a preset name
+    ``"single-cylinder"`` / ``"four-cylinder"``) simulates another engine: its data sheet
+    replaces ``spec`` (give only one), and its true shaft, losses, as-built masses, air
+    path, full-load curve and test cell (``cell`` default) are generated from its
+    description; ``rpm`` must lie in its ``rpm_range`` widened by 10 %.
+
     Typical cost (test cell 2.0): ~15–30 % more CPU time than the 9-node v1.3 cell (same
     machine, 50 cycles: 8.5 vs 7.4 s CPU at 1900 RPM, 6.6 vs 5.0 s at 800 RPM on a loaded
     2-core host; v1.3 measured 3–4 s on an idle one), ~450 MiB peak RSS
@@ -113,12 +124,29 @@ def simulate_working_point(rpm: float, load: float, n_cycles: int = 50, seed: in
     base. ``bench.meta["engine"]`` is the nominal spec; the true one is only in
     ``truth.meta["true_engine"]``.
     """
-    _check_inputs(rpm, load, n_cycles, seed)
+    if engine is not None:
+        from vsensor.errors import VsensorError
+        from vsensor.testcell.engines import testcell_engine
+
+        if spec is not None:
+            raise VsensorError("simulate_working_point: give spec or engine, not both")
+        engine = testcell_engine(engine) if isinstance(engine, str) else engine
+        lo, hi = engine.rpm_range
+        _check_inputs(rpm, load, n_cycles, seed, (0.9 * lo, 1.1 * hi))
+        nominal = engine.spec
+        cell = engine.cell() if cell is None else cell
+        true = engine.true_engine()
+        shaft, loss, air = engine.true_shaft(), engine.true_losses(), engine.air
+        t_full = float(engine.full_load_torque(rpm))
+    else:
+        _check_inputs(rpm, load, n_cycles, seed)
+        nominal = dc13() if spec is None else spec
+        cell = TestCellParameters() if cell is None else cell
+        true = true_engine(nominal)
+        shaft, loss, air = true_shaft(nominal), None, None
+        t_full = float(combustion.full_load_torque(rpm))
     rpm = float(rpm)
     load = float(load)
-    nominal = dc13() if spec is None else spec
-    cell = TestCellParameters() if cell is None else cell
-    true = true_engine(nominal)
     n_cyl = true.n_cyl
     n_warm = int(cell.warmup_cycles)
     n_tot = n_cycles + n_warm
@@ -152,9 +180,9 @@ def simulate_working_point(rpm: float, load: float, n_cycles: int = 50, seed: in
                 + cell.coolant_drift_degC * np.sin(2 * math.pi * np.asarray(t) / t_rec + ph_cool))
 
     # ------------------------------------------------------------ operating conditions
-    drive = Driveline(true, cell, shaft=true_shaft(nominal))
-    t_target = load * float(combustion.full_load_torque(rpm))
-    cond, t_fric, t_aux = _size_fuel(drive, rpm, load, true, oil_mean, t_target)
+    drive = Driveline(true, cell, shaft=shaft, loss=loss)
+    t_target = load * t_full
+    cond, t_fric, t_aux = _size_fuel(drive, rpm, load, true, oil_mean, t_target, air)
     tick("conditions")
 
     # ------------------------------------------------------------ cylinder pressures
@@ -204,13 +232,55 @@ def simulate_working_point(rpm: float, load: float, n_cycles: int = 50, seed: in
                                  "auxiliary_torque_simulated": e["auxiliary"] / rot,
                                  "note": "friction_torque: the true losses' mean at constant speed and the "
                                          "mean cycle (fuel sizing); *_simulated: work over the record / angle"}
+    if engine is not None:
+        truth.meta["testcell_engine"] = engine.to_dict()
+        bench.meta["source"] += f", engine {engine.name!r}"
     tick("sensors")
     if bar is not None:
         bar.close()
     return bench, truth
 
 
-def _size_fuel(drive, rpm, load, true, oil_degC, t_target):
+#: Channels :func:`without_channels` can remove, and the BenchData fields they empty.
+REMOVABLE_CHANNELS = {
+    "optical": ("optical_edge_times",),
+    "cam": ("cam_pulse_times",),
+    "manifold": ("intake_pressure", "exhaust_pressure"),
+    "brake": ("brake_torque",),
+    "temperatures": ("oil_temp_degC", "coolant_temp_degC"),
+}
+
+
+def without_channels(bench: BenchData, channels) -> BenchData:
+    """A copy of ``bench`` as a bench without some sensors records it (issue 10: the
+    production wheel alone). ``channels`` any of :data:`REMOVABLE_CHANNELS` (``optical``,
+    ``cam``, ``manifold``, ``brake``, ``temperatures``); their arrays become empty and their
+    ``meta["sensors"]`` entries are dropped (``meta["removed_channels"]`` lists them). The
+    pressure samples keep their crank-angle grid."""
+    from vsensor.errors import VsensorError
+
+    chans = list(dict.fromkeys(channels))
+    bad = [c for c in chans if c not in REMOVABLE_CHANNELS]
+    if bad:
+        raise VsensorError(f"without_channels: unknown channel(s) {bad}; choose from {sorted(REMOVABLE_CHANNELS)}")
+    meta = json_copy(bench.meta)
+    changes = {}
+    for c in chans:
+        for f in REMOVABLE_CHANNELS[c]:
+            changes[f] = np.empty(0)
+        meta.get("sensors", {}).pop(c, None)
+    meta["removed_channels"] = sorted(set(meta.get("removed_channels", [])) | set(chans))
+    return dataclasses.replace(bench, meta=meta, **changes)
+
+
+def json_copy(d):
+    """Deep copy of a JSON-like dict."""
+    import json
+
+    return json.loads(json.dumps(d))
+
+
+def _size_fuel(drive, rpm, load, true, oil_degC, t_target, air=None):
     """Operating conditions whose mean brake torque meets ``t_target`` [N m] given the TRUE
     losses, which depend on the cylinder pressure (gas-loaded rings): the fuel is sized for
     the losses without gas loading, the gas loading is evaluated on that mean cycle's
@@ -221,11 +291,11 @@ def _size_fuel(drive, rpm, load, true, oil_degC, t_target):
     th_rad = np.deg2rad(th)
     t_fric, t_aux = drive.mean_losses(rpm, oil_degC)
     cond = combustion.operating_conditions(rpm, load, true, friction_torque=t_fric,
-                                           auxiliary_torque=t_aux, target_brake_torque=t_target)
+                                           auxiliary_torque=t_aux, target_brake_torque=t_target, air=air)
     p_cyc = combustion.cylinder_pressure(th, cond, true)
     t_fric, t_aux = drive.mean_losses(rpm, oil_degC, lambda psi: np.interp(psi, th_rad, p_cyc, period=4 * math.pi))
     cond = combustion.operating_conditions(rpm, load, true, friction_torque=t_fric,
-                                           auxiliary_torque=t_aux, target_brake_torque=t_target)
+                                           auxiliary_torque=t_aux, target_brake_torque=t_target, air=air)
     return cond, t_fric, t_aux
 
 

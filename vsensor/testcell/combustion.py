@@ -131,6 +131,7 @@ __all__ = [
     "CycleResult",
     "full_load_torque",
     "boost_pressure",
+    "AirPath",
     "operating_conditions",
     "cylinder_pressure",
     "engine_pressures",
@@ -226,15 +227,41 @@ def full_load_torque(rpm) -> np.ndarray:
     return out if out.ndim else float(out)
 
 
-def boost_pressure(rpm, load) -> np.ndarray:
+@dataclass(frozen=True)
+class AirPath:
+    """Speed and load maps of an engine's air path and injection (all assumed; the defaults
+    are the DC13-class engine's, and reproduce its maps exactly).
+
+    ``boost_max`` [Pa] boost above ambient at full load once the turbocharger has spooled
+    up (0: naturally aspirated), ``spool_rpm`` (start, full) [RPM] of the spool-up (the
+    boost share rises from 0.6 to 1 between them); ``map_rpm`` (low, high) [RPM] the speeds
+    the injection-timing and burn-duration maps are written between (the engine's low and
+    rated working speeds), the exhaust back pressure grows with (rpm / high)²;
+    ``back_pressure`` [Pa] the exhaust restriction at full load and that speed.
+    """
+
+    boost_max: float = 2.2e5
+    spool_rpm: tuple = (800.0, 1200.0)
+    map_rpm: tuple = (800.0, 1900.0)
+    back_pressure: float = 0.30e5
+
+
+#: The DC13-class engine's air path.
+DC13_AIR = AirPath()
+
+
+def boost_pressure(rpm, load, air: AirPath | None = None) -> np.ndarray:
     """Intake-manifold (boost) pressure [Pa abs] vs speed [RPM] and load [-] (assumed map).
 
     1.0 bar + 2.2 bar · load^1.2 · s(rpm), where s rises from 0.6 at 800 RPM to 1 at 1200 RPM
-    and above (turbocharger spool-up): 3.2 bar at full load from 1200 RPM.
+    and above (turbocharger spool-up): 3.2 bar at full load from 1200 RPM (DC13 class;
+    another engine's ``air`` gives its own boost and spool-up speeds).
     """
+    a = DC13_AIR if air is None else air
+    lo, hi = float(a.spool_rpm[0]), float(a.spool_rpm[1])
     n = np.asarray(rpm, dtype=float)
-    s = np.clip(0.6 + 0.4 * (n - 800.0) / 400.0, 0.45, 1.0)
-    return 1.0e5 + 2.2e5 * np.asarray(load, dtype=float) ** 1.2 * s
+    s = np.clip(0.6 + 0.4 * (n - lo) / (hi - lo), 0.45, 1.0)
+    return 1.0e5 + a.boost_max * np.asarray(load, dtype=float) ** 1.2 * s
 
 
 # ----------------------------------------------------------------------------- conditions
@@ -336,23 +363,27 @@ class OperatingConditions:
         return cls(**{k: float(v) for k, v in data.items()})
 
 
-def _base_conditions(rpm: float, load: float, fuel_mass: float, soi_retard_deg: float = 0.0) -> OperatingConditions:
+def _base_conditions(rpm: float, load: float, fuel_mass: float, soi_retard_deg: float = 0.0,
+                     air: AirPath | None = None) -> OperatingConditions:
     """Speed/load map of everything except the fuel mass (all maps assumed)."""
     load = float(load)
     rpm = float(rpm)
+    a = DC13_AIR if air is None else air
+    n_lo, n_hi = float(a.map_rpm[0]), float(a.map_rpm[1])
+    span = n_hi - n_lo
     deg_per_ms = 6.0 * rpm / 1000.0  # crank degrees per millisecond
-    p_in = float(boost_pressure(rpm, load))
+    p_in = float(boost_pressure(rpm, load, a))
     # Exhaust back pressure: above boost, more so at high speed and load (turbine restriction).
-    p_ex = p_in + 0.10e5 + 0.30e5 * load * (rpm / 1900.0) ** 2
+    p_ex = p_in + 0.10e5 + a.back_pressure * load * (rpm / n_hi) ** 2
     T_in = 300.0 + 25.0 * load  # charge-air cooled intake (assumed)
     # Ignition delays in ms, shorter at high load (hotter charge, higher pressure).
     id_pilot_ms = 0.75 - 0.30 * load
     id_main_ms = 0.35 - 0.15 * load  # short: the main fuel enters the burning pilot
-    soi_main = -7.0 + 1.5 * load - 3.0 * (rpm - 800.0) / 1100.0 + soi_retard_deg
-    soi_pilot = soi_main - 8.0 - 4.0 * (rpm - 800.0) / 1100.0
+    soi_main = -7.0 + 1.5 * load - 3.0 * (rpm - n_lo) / span + soi_retard_deg
+    soi_pilot = soi_main - 8.0 - 4.0 * (rpm - n_lo) / span
     # Durations in deg: longer with more fuel (diffusion burning) and with speed.
-    dur_main = 38.0 + 24.0 * load + 8.0 * (rpm - 800.0) / 1100.0
-    dur_pilot = 8.0 + 2.0 * (rpm - 800.0) / 1100.0
+    dur_main = 38.0 + 24.0 * load + 8.0 * (rpm - n_lo) / span
+    dur_pilot = 8.0 + 2.0 * (rpm - n_lo) / span
     return OperatingConditions(
         rpm=rpm, load=load, p_intake=p_in, T_intake=T_in, p_exhaust=p_ex, fuel_mass=float(fuel_mass),
         pilot_fraction=0.02 + 0.06 * (1.0 - load),
@@ -378,7 +409,7 @@ def brake_torque_from_imep(imep_net, friction_torque, auxiliary_torque, spec: En
 
 @functools.lru_cache(maxsize=512)
 def _calibrated(rpm: float, load: float, spec: EngineSpec, t_fric: float, t_aux: float,
-                t_target: float) -> OperatingConditions:
+                t_target: float, air: AirPath | None = None) -> OperatingConditions:
     grid = _calibration_grid()
     t_ind_target = t_target + t_fric + t_aux  # indicated (net) torque the cylinders must give
     w_cyl = t_ind_target * 4.0 * math.pi / spec.n_cyl  # net work per cylinder and cycle [J]
@@ -386,7 +417,7 @@ def _calibrated(rpm: float, load: float, spec: EngineSpec, t_fric: float, t_aux:
     retard = 0.0
     for _ in range(4):  # peak-pressure limiter loop (rarely more than one pass)
         m0 = max(w_cyl, 50.0) / (0.45 * LHV_DIESEL)
-        cond = _base_conditions(rpm, load, m0, retard)
+        cond = _base_conditions(rpm, load, m0, retard, air)
         # net work vs fuel scale: quadratic through three points, then one local secant step
         s3 = np.array([0.8, 1.0, 1.2])
         w3 = imep(cylinder_pressure(grid, cond, spec, fuel_scale=s3), grid, spec)[1] * vd
@@ -412,7 +443,7 @@ def _calibrated(rpm: float, load: float, spec: EngineSpec, t_fric: float, t_aux:
 
 
 def operating_conditions(rpm, load, spec: EngineSpec, friction_torque=None, auxiliary_torque=None,
-                         target_brake_torque=None) -> OperatingConditions:
+                         target_brake_torque=None, air: AirPath | None = None) -> OperatingConditions:
     """Map speed [RPM] and load [-, fraction of full-load torque] to combustion settings.
 
     Boost (:func:`boost_pressure`), exhaust back pressure, ignition delays (ms, so degrees
@@ -426,7 +457,8 @@ def operating_conditions(rpm, load, spec: EngineSpec, friction_torque=None, auxi
     (:func:`vsensor.models.torques.friction_torque`, :func:`vsensor.models.torques.auxiliary_torque`); the
     test cell passes its true ones. If the peak pressure exceeds :data:`P_MAX_LIMIT` the main
     injection is retarded and the fuel recalibrated (as an ECU's peak-pressure limiter).
-    Results are cached.
+    ``air`` (:class:`AirPath`) the engine's air-path and injection maps (default: the
+    DC13 class's). Results are cached.
     """
     from vsensor.models import torques
 
@@ -438,7 +470,9 @@ def operating_conditions(rpm, load, spec: EngineSpec, friction_torque=None, auxi
     t_target = load * t_full if target_brake_torque is None else float(target_brake_torque)
     t_fric = float(torques.friction_torque(rpm, 90.0, spec)) if friction_torque is None else float(friction_torque)
     t_aux = float(torques.auxiliary_torque(rpm, 90.0, spec)) if auxiliary_torque is None else float(auxiliary_torque)
-    return _calibrated(rpm, load, spec, t_fric, t_aux, t_target)
+    if air is None:
+        return _calibrated(rpm, load, spec, t_fric, t_aux, t_target)
+    return _calibrated(rpm, load, spec, t_fric, t_aux, t_target, air)
 
 
 # ----------------------------------------------------------------------------- heat release
@@ -597,8 +631,10 @@ def simulate_cycle(theta_deg, cond: OperatingConditions, spec: EngineSpec, fuel_
     i_evo = int(np.searchsorted(th, EVO_DEG))
     closed = np.zeros(N, dtype=bool)
     closed[i_ivc:i_evo] = True
-    Ai = _valve_area(th, IVO_DEG, IVC_DEG + 720.0, CDA_INTAKE)
-    Ae = _valve_area(th, EVO_DEG, EVC_DEG, CDA_EXHAUST)
+    # valve flow areas scale with the bore area (the constants are the 130-mm DC13 bore's)
+    size = (spec.bore / 0.130) ** 2
+    Ai = _valve_area(th, IVO_DEG, IVC_DEG + 720.0, CDA_INTAKE * size)
+    Ae = _valve_area(th, EVO_DEG, EVC_DEG, CDA_EXHAUST * size)
 
     p_out = np.empty((N, B))
     T_out = None if _pressure_only else np.empty((N, B))
