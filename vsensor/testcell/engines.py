@@ -19,9 +19,9 @@ sheet in structure as the DC13's truth does (:mod:`vsensor.testcell.truth`):
   sections by the DC13 truth's ratios; gear-train inertias and mesh stiffnesses scale with
   the flywheel so their modes stay at the DC13's kHz frequencies;
 * :meth:`TestCellEngine.true_losses` — the distributed loss models of
-  :mod:`vsensor.testcell.losses` with their constants scaled by the bore (bearing shear
-  ∝ D³, seals ∝ D², skirt ∝ B², rings ∝ B, valve train ∝ n_cyl B²), not the data sheet's
-  MEP polynomials;
+  :mod:`vsensor.testcell.losses` with their constants scaled to the engine (bearing shear
+  ∝ D³ and seals ∝ D² of the journal diameter D ∝ stroke, skirt ∝ B², rings ∝ B, valve
+  train ∝ n_cyl B²), not the data sheet's MEP polynomials;
 * :meth:`TestCellEngine.true_engine` — the as-built masses and auxiliaries
   (:func:`vsensor.testcell.truth._as_built`: the DC13's deviations, e.g. piston +1.5 %);
 * :meth:`TestCellEngine.cell` — the test cell around it: the true coupling, shaft, dyno
@@ -294,17 +294,21 @@ def generic_true_shaft(nominal: EngineSpec) -> TrueShaft:
 
 
 def scaled_losses(nominal: EngineSpec):
-    """The true loss constants of :mod:`vsensor.testcell.losses` scaled from the DC13's
-    130-mm bore to this engine's (s = bore / 0.130): bearings s³, seals s², skirt s², ring
-    tension and ring height s, cam bearings s³ (n_cyl + 1)/7, valve train s² n_cyl/6."""
+    """The true loss constants of :mod:`vsensor.testcell.losses` scaled from the DC13's to
+    this engine's size: the crank bearings and seals with the journal diameter, taken ∝ the
+    stroke (d = stroke / 0.160; journals of 45–110 mm follow the stroke more closely than
+    the bore): bearings d³ (Petroff: ∝ D³ L / c), seals d²; the piston group with the bore
+    (s = bore / 0.130): skirt s², ring tension and ring height s; cam bearings
+    s³ (n_cyl + 1)/7, valve train s² n_cyl/6."""
     from vsensor.testcell.losses import LossParameters
 
     p = LossParameters()
     s = nominal.bore / 0.130
+    d = nominal.stroke / 0.160
     n = nominal.n_cyl
     return dataclasses.replace(
-        p, main_bearing=p.main_bearing * s**3, big_end=p.big_end * s**3, seal_front=p.seal_front * s**2,
-        seal_rear=p.seal_rear * s**2, skirt=p.skirt * s**2, ring_tension=p.ring_tension * s,
+        p, main_bearing=p.main_bearing * d**3, big_end=p.big_end * d**3, seal_front=p.seal_front * d**2,
+        seal_rear=p.seal_rear * d**2, skirt=p.skirt * s**2, ring_tension=p.ring_tension * s,
         ring_height=p.ring_height * s, cam_bearings=p.cam_bearings * s**3 * (n + 1) / 7.0,
         valve_mixed=p.valve_mixed * s**2 * n / 6.0)
 
