@@ -273,3 +273,25 @@ def test_simulate_grid_seed_reproduces_the_grid_point(tmp_path, capsys):
         if a[key].dtype.kind in "fiub":
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     assert load_bench(out).meta["grid_seed"] == 0
+
+
+def test_simulate_engine_options(tmp_path, capsys):
+    """--engine / --save-engine / --without (issue 10): the data sheet written as an engine
+    file, bad names refused in one line before any simulation."""
+    from vsensor.io.engine import load_engine_file
+    from vsensor.testcell.engines import four_cylinder
+
+    eng = tmp_path / "four.json"
+    assert main(["simulate", "--engine", "four-cylinder", "--save-engine", str(eng)]) == 0
+    assert load_engine_file(eng).spec == four_cylinder().spec
+    assert main(["simulate", "--engine", "four-cylinder", "--save-engine", str(eng)]) == 2  # exists
+    capsys.readouterr()
+    assert main(["simulate", "--save-engine", str(tmp_path / "x.json"), "-o", str(tmp_path / "a.npz")]) == 2
+    assert "give --engine" in capsys.readouterr().err
+    assert main(["simulate", "--engine", "v8", "--rpm", "1000", "--load", "0.5", "-o", str(tmp_path / "a.npz")]) == 2
+    assert "not a preset" in capsys.readouterr().err
+    assert main(["simulate", "--engine", "four-cylinder", "--rpm", "9000", "--load", "0.5",
+                 "-o", str(tmp_path / "a.npz")]) == 2
+    assert "rpm must lie in" in capsys.readouterr().err
+    assert main(["simulate", "--rpm", "1000", "--load", "0.5"]) == 2
+    assert "-o/--output is required" in capsys.readouterr().err
