@@ -466,8 +466,10 @@ def operating_conditions(rpm, load, spec: EngineSpec, friction_torque=None, auxi
     load = float(load)
     if not (math.isfinite(load) and 0.0 <= load <= 1.1):
         raise VsensorError(f"operating_conditions: load must lie in [0, 1.1], got {load!r}")
-    t_full = float(full_load_torque(rpm))
-    t_target = load * t_full if target_brake_torque is None else float(target_brake_torque)
+    if target_brake_torque is None:  # the DC13 class's full-load curve
+        t_target = load * float(full_load_torque(rpm))
+    else:
+        t_target = float(target_brake_torque)
     t_fric = float(torques.friction_torque(rpm, 90.0, spec)) if friction_torque is None else float(friction_torque)
     t_aux = float(torques.auxiliary_torque(rpm, 90.0, spec)) if auxiliary_torque is None else float(auxiliary_torque)
     if air is None:
