@@ -40,8 +40,8 @@ def select_working_points(data_dir=None, rpms=None, loads=None, points=None, n_c
     """``{(rpm, load): bench path}`` of the chosen working points, sorted by speed and load.
 
     ``data_dir`` None: the test cell's cached grid points ``rpms`` × ``loads`` [RPM, -]
-    (both needed; generated on demand with ``n_cycles`` and the grid ``seed``, as every
-    chapter always did). A folder: every bench file in it (``NAME.truth.npz`` skipped) whose
+    (None: the grid's; both None: the 36-point grid in its order; generated on demand with
+    ``n_cycles`` and the grid ``seed``, as every chapter always did). A folder: every bench file in it (``NAME.truth.npz`` skipped) whose
     setpoint is among ``rpms`` and ``loads`` (None: any); ``points`` a list of
     ``[rpm, load]`` pairs selects exactly those instead. Raises
     :class:`~vsensor.errors.VsensorError` naming the folder when nothing matches.
@@ -50,7 +50,14 @@ def select_working_points(data_dir=None, rpms=None, loads=None, points=None, n_c
     from vsensor.testcell.grid import bench_path
 
     if data_dir is None:
-        pairs = [tuple(p) for p in points] if points else [(r, l) for r in rpms for l in loads]
+        from vsensor.testcell import GRID, GRID_LOAD, GRID_RPM
+
+        if points:
+            pairs = [tuple(p) for p in points]
+        elif rpms is None and loads is None:
+            pairs = list(GRID)  # the thesis's order
+        else:
+            pairs = [(r, l) for r in (GRID_RPM if rpms is None else rpms) for l in (GRID_LOAD if loads is None else loads)]
         return {(r, l): bench_path(r, l, data_dir=None, n_cycles=n_cycles, seed=seed) for r, l in pairs}
     d = Path(data_dir)
     if not d.is_dir():
