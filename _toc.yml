@@ -11,6 +11,7 @@ parts:
       - file: notebooks/ch3_test_cell
       - file: book/data
       - file: book/recordings
+      - file: book/rerun_other_engine
   - caption: From crank-angle data to torque
     chapters:
       - file: notebooks/ch4_torque_modelling

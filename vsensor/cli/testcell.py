@@ -167,11 +167,25 @@ def _simulate_engine(args, engine) -> int:
         bench = testcell.without_channels(bench, args.without)
     bp, _ = save_working_point(bench, truth, bench_path, overwrite=args.force)
     print(summary(load_bench(bp)))
+    if args.raw_pickup:
+        _write_raw(args, bench, truth)
     return 0
+
+
+def _write_raw(args, bench, truth) -> None:
+    from vsensor.testcell.pickup import write_raw_recording
+
+    info = write_raw_recording(bench, truth, args.raw_pickup, seed=int(args.seed))
+    press = " ".join(f"--pressure {c}:{c[1:]}" for c in info["columns"][2:])
+    print(f"{info['path']}: raw logger file, 100 kHz, columns {', '.join(info['columns'])}; import it with "
+          f"vsensor import {info['path']} --engine ENGINE {press} --gain {info['gain']:g} "
+          f"--wheel {info['wheel']} --gap-end-deg {info['gap_end_deg']:g} -o NAME.npz")
 
 
 def cmd_simulate(args) -> int:
     """Handler of ``vsensor simulate``."""
+    if getattr(args, "raw_pickup", None) and (not getattr(args, "engine", None) or args.grid):
+        raise VsensorError("--raw-pickup writes one working point of --engine; give --engine, --rpm and --load")
     if getattr(args, "save_engine", None) and not getattr(args, "engine", None):
         raise VsensorError("--save-engine writes the engine of --engine; give --engine")
     if not 1 <= args.cycles <= MAX_CYCLES:
@@ -306,6 +320,10 @@ def register(subparsers) -> None:
                    help="leave a sensor out of the bench file (one working point, or a grid with --engine), as a bench without it "
                         "records (repeatable: optical, cam, manifold, brake, temperatures); "
                         "'--without optical' is the production wheel alone")
+    p.add_argument("--raw-pickup", metavar="FILE", default=None,
+                   help="with --engine and one working point: also write a data logger's raw text file "
+                        "(100 kHz conditioned crank pickup with the weak tooth after the gap, a pressure "
+                        "voltage per transducer) for vsensor import")
     p.add_argument("--save-engine", metavar="FILE", default=None,
                    help="with --engine: also write that engine's data sheet as an engine file")
     p.add_argument("--grid", action="store_true", help="simulate all 36 working points into -o DIR")

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["PickupModel", "tooth_angles_deg", "tooth_times", "pickup_voltage",
-           "zero_crossing_shift_deg"]
+           "zero_crossing_shift_deg", "write_raw_recording"]
 
 
 @dataclass(frozen=True)
@@ -225,3 +225,52 @@ def _pulse_train(model: PickupModel, t, ang, t_sim, th_sim) -> np.ndarray:
     jn = np.minimum(j + 1, teeth.size - 1)
     nxt = flank(t - t_on[jn]) * (jn != j)
     return height[j] * up + height[jn] * nxt
+
+
+def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6,
+                        offset_v: float = -0.04, seed: int = 0, model: PickupModel | None = None) -> dict:
+    """Write a simulated working point as a data logger's raw text file (issue 10): the
+    conditioned crank pickup sampled at ``fs`` [Hz] from the flywheel's true motion (the
+    truth's decimated node angle; the wheel's teeth, gap and weak tooth after the gap as
+    in :class:`PickupModel`, teeth and gap from the bench's inductive wheel), and one
+    pressure voltage column ``p<cyl>`` per measured cylinder: the bench's transducer signal
+    (with its offset and noise) at the sample times, as ``(p − offset) / gain`` with
+    ``gain`` [Pa/V] and an amplifier offset ``offset_v`` [V] × ``gain``.
+
+    Columns ``time`` [s], ``pickup`` [V], ``p1`` … [V], tab-separated with a two-line
+    header (names, units). Returns ``{"path", "columns", "gap_end_deg", "wheel", "gain"}``
+    (what ``vsensor import`` needs: ``--wheel N-M --gap-end-deg G --gain GAIN``).
+    Writes atomically; never over an existing file (:class:`FileExistsError`).
+    """
+    from pathlib import Path
+
+    from vsensor.io.atomic import atomic_write_text
+
+    p = Path(path)
+    if p.exists():
+        raise FileExistsError(f"{p} already exists; refusing to overwrite")
+    ind = bench.meta["sensors"]["inductive"]
+    teeth, missing, gap = int(ind["teeth"]), int(ind["missing"]), float(ind["gap_end_deg"])
+    m = model or PickupModel(kind="conditioned", teeth=teeth, missing=missing, gap_end_deg=gap)
+    i_fly = list(truth.meta["node_names"]).index("flywheel")
+    t_sim = np.asarray(truth.time, float)
+    th_sim = np.asarray(truth.node_angle[i_fly], float)
+    t_end = float(bench.pressure_angle_deg[-1]) / 360.0 * 2 * np.pi  # last grid angle [rad]
+    keep = th_sim <= t_end + np.radians(2.0)
+    from vsensor.testcell.sensors import hermite_eval
+
+    t_k, th_k = t_sim[keep], th_sim[keep]
+    t_dense = np.arange(t_k[0], t_k[-1], 1e-5)  # 10 us, cubic Hermite with the true speed
+    th_dense = hermite_eval(t_k, th_k, np.asarray(truth.node_speed[i_fly], float)[keep], t_dense)
+    ts, volts = pickup_voltage(m, t_dense, th_dense, fs, t_start=max(0.0, float(t_k[0])), seed=seed)
+    ang = np.degrees(np.interp(ts, t_sim, th_sim))
+    cols, data = ["time", "pickup"], [ts, volts]
+    for c in sorted(bench.pressure):
+        pr = np.interp(ang, bench.pressure_angle_deg, np.asarray(bench.pressure[c], float))
+        cols.append(f"p{c}")
+        data.append(pr / gain + offset_v)
+    lines = ["# vsensor test cell: raw logger file of " + str(bench.meta.get("source", "")),
+             "\t".join(cols), "\t".join(["s"] + ["V"] * (len(cols) - 1))]
+    body = "\n".join("\t".join(f"{x:.7f}" for x in row) for row in np.column_stack(data))
+    atomic_write_text(p, "\n".join(lines) + "\n" + body + "\n")
+    return {"path": str(p), "columns": cols, "gap_end_deg": gap, "wheel": f"{teeth}-{missing}", "gain": gain}
