@@ -412,7 +412,7 @@ def _measure(res, drive, cell, nominal, true, cond, var, pressure_fn, oil_fn, co
                     "index": "edge 0 at cylinder 1 firing TDC"},
         "inductive": {"teeth": int(cell.inductive_teeth), "missing": int(cell.inductive_missing),
                       "gap_end_deg": float(cell.inductive_gap_end_deg), "clock_hz": cell.inductive_clock_hz,
-                      "jitter_rms_s": cell.inductive_jitter_s, "location": "flywheel holes, 6 deg"},
+                      "jitter_rms_s": cell.inductive_jitter_s, "location": f"flywheel holes, {360.0 / cell.inductive_teeth:g} deg"},
         "cam": {"pulse_deg": float(cell.cam_pulse_deg), "clock_hz": cell.cam_clock_hz,
                 "pulses_per_cycle": 1},
         "pressure": {"cylinders": [int(c) for c in cell.pressure_cylinders], "step_deg": step,
