@@ -207,3 +207,37 @@ def test_four_cylinder_without_cam_refuses_the_speed_phase(runs, tmp_path, capsy
     ang = edge_angles_from_times(bench.inductive_edge_times, INDUCTIVE.with_gap_end(84.0))
     with pytest.raises(DataError, match="1 & 4"):
         firing_revolution_from_speed(bench.inductive_edge_times, ang, e.spec.tdc_deg)
+
+
+@pytest.mark.slow
+def test_raw_pickup_export_imports_back(runs, tmp_path, capsys):
+    """The raw logger file of a simulated point imports back: the pressure phase and peak of
+    the truth, and without the pressure columns the four-cylinder's phase is refused."""
+    from vsensor.io.bench import load_bench
+    from vsensor.testcell.pickup import write_raw_recording
+
+    e, rpm, load, bench, truth = runs["four-cylinder"]
+    eng = tmp_path / "four.json"
+    assert main(["simulate", "--engine", "four-cylinder", "--save-engine", str(eng)]) == 0
+    info = write_raw_recording(bench, truth, tmp_path / "run.tsv")
+    assert info["columns"] == ["time", "pickup", "p1", "p4"] and info["wheel"] == "60-2"
+    with pytest.raises(FileExistsError):
+        write_raw_recording(bench, truth, tmp_path / "run.tsv")
+    common = ["import", str(tmp_path / "run.tsv"), "--engine", str(eng), "--wheel", "60-2",
+              "--gap-end-deg", "84", "--rpm", str(rpm), "--load", str(load)]
+    assert main(common + ["--pressure", "p1:1", "--gain", "1e6", "-o", str(tmp_path / "rec.npz")]) == 0
+    rec = load_bench(tmp_path / "rec.npz")
+    assert rec.meta["n_cycles"] >= 1 and not len(rec.optical_edge_times)
+    # cylinder 1's pressure, pegged at import, peaks where and as high as the truth's
+    a = np.mod(rec.pressure_angle_deg, 720.0)
+    near = (a < 40.0)
+    k = np.argmax(np.where(near, rec.pressure[1], -np.inf))
+    t_a = truth.pressure_angle_deg
+    kt = np.argmax(np.where(np.mod(t_a, 720.0) < 40.0, truth.pressures[0], -np.inf))
+    assert abs(a[k] - np.mod(t_a[kt], 720.0)) < 1.0
+    assert rec.pressure[1][k] == pytest.approx(float(truth.pressures[0][kt]), rel=0.05)
+    capsys.readouterr()
+    assert main(common + ["-o", str(tmp_path / "nopressure.npz")]) == 2  # no cam, no pressure
+    err = capsys.readouterr().err
+    assert "1 & 4" in err and "cam pulses" in err and "pressure" in err
+    assert not (tmp_path / "nopressure.npz").exists()
