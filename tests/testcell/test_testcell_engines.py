@@ -241,3 +241,28 @@ def test_raw_pickup_export_imports_back(runs, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "1 & 4" in err and "cam pulses" in err and "pressure" in err
     assert not (tmp_path / "nopressure.npz").exists()
+
+
+@pytest.mark.slow
+def test_any_engine_file_simulates_and_phases_from_speed(tmp_path, capsys):
+    """An engine file (a three-cylinder, every torsional value defaulted) through
+    ``vsensor simulate --engine FILE``: brake torque at the setpoint, and with an odd
+    cylinder count the estimate phases the wheel from the speed alone (no optical, no cam)."""
+    from vsensor.io.bench import load_bench, load_truth
+
+    eng = tmp_path / "three.toml"
+    eng.write_text('name = "three"\nn_cyl = 3\nbore = 0.09\nstroke = 0.1\nconrod_length = 0.16\n'
+                   'compression_ratio = 17.0\nflywheel_inertia = 0.25\n')
+    wp = tmp_path / "wp.npz"
+    assert main(["simulate", "--engine", str(eng), "--rpm", "2000", "--load", "0.6", "--cycles", "4",
+                 "-o", str(wp), "--without", "optical", "--without", "cam"]) == 0
+    truth, bench = load_truth(wp), load_bench(wp)
+    target = truth.meta["mean_losses"]["target_brake_torque"]
+    assert target == pytest.approx(0.6 * engine_from_file(eng).full_load_torque(2000.0))
+    assert np.mean(truth.extra["brake_torque"]) == pytest.approx(target, rel=0.03)
+    assert main(["estimate", str(wp), "-o", str(tmp_path / "e.npz"), "-q"]) == 0
+    capsys.readouterr()
+    assert main(["score", str(wp), str(tmp_path / "e.npz"), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    errs = [rep["cylinders"][str(c)]["truth"]["combustion"]["imep_error_pct"] for c in (1, 2, 3)]
+    assert all(abs(x) < 20.0 for x in errs), errs  # measured: -4, -3, +7 %
