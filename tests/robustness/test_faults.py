@@ -121,7 +121,7 @@ def test_spurious_extra_pulses_are_dropped(clean):
     assert _torque_error(cad, ref) < 1e-6
 
 
-def test_counter_wrap_around_is_unwrapped(clean):
+def test_counter_wrap_around_is_unwrapped(clean, tmp_path):
     bench, _, ref = clean
     t = bench.optical_edge_times.copy()
     period = 2.0 ** 23 / 20e6  # a 23-bit counter at 20 MHz wraps every 0.42 s
@@ -129,13 +129,9 @@ def test_counter_wrap_around_is_unwrapped(clean):
     cad = _chain(bench, t)
     assert "counter_wrap" in _flags(cad)
     assert _torque_error(cad, ref) < 0.01
-
-
-def test_counter_wrap_in_a_file_is_one_clear_error(clean, tmp_path):
+    # in a file, wrapped stamps stay one clear error of the loader (it refuses non-monotonic stamps)
     from vsensor.io.bench import save_bench
 
-    bench, _, _ = clean
-    t = np.mod(bench.optical_edge_times, 2.0 ** 23 / 20e6)
     with pytest.raises(DataError, match="optical_edge_times.*not monotonic"):
         save_bench(dataclasses.replace(bench, optical_edge_times=t), tmp_path / "wrap")
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import HealthCheck, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -44,8 +44,40 @@ def _load(tmp_path_factory, data: bytes, loader):
         assert "\n" not in str(e)
 
 
+def _npz_bytes(**arrays) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _bench_bytes(mutate) -> bytes:
+    """A valid bench file's bytes after ``mutate(arrays, meta)``."""
+    import json
+
+    from builders import bench_content
+
+    arrays, meta = bench_content(make_bench(n_cycles=3))
+    mutate(arrays, meta)
+    return _npz_bytes(meta=np.array(json.dumps(meta)), **arrays)
+
+
+#: Meta mutations that crashed the loaders or check before issue 11 (tracebacks).
+SEMANTIC = [
+    lambda a, m: m.update(engine=dict(m["engine"], tdc_deg="zero")),
+    lambda a, m: m.update(engine=dict(m["engine"], friction=5)),
+    lambda a, m: a.update(pressure_cyl01=a.pop("pressure_cyl1")),
+    lambda a, m: m.update(engine=dict(m["engine"], bore=True)),
+    lambda a, m: m["setpoint"].update(load=50),
+    lambda a, m: a.update(pressure_cyl6=a["pressure_cyl6"] / 1e5),
+]
+
+
 @FUZZ
 @given(st.binary(max_size=4096))
+@example(_npz_bytes(meta=np.array("[" * 100000)))  # deeply nested JSON: a RecursionError before
+@example(_bench_bytes(SEMANTIC[2]))  # a pressure key with a leading zero: a KeyError before
 def test_arbitrary_bytes_loaders(tmp_path_factory, data):
     for loader in (load_bench, load_estimate):
         _load(tmp_path_factory, data, loader)
@@ -55,8 +87,9 @@ def test_arbitrary_bytes_loaders(tmp_path_factory, data):
 @FUZZ
 @given(st.data())
 def test_mutated_valid_file(tmp_path_factory, valid_bytes, data):
-    buf = bytearray(valid_bytes)
-    for _ in range(data.draw(st.integers(1, 8))):
+    buf = bytearray(valid_bytes) if data.draw(st.booleans()) else \
+        bytearray(_bench_bytes(data.draw(st.sampled_from(SEMANTIC))))
+    for _ in range(data.draw(st.integers(0, 8))):
         i = data.draw(st.integers(0, len(buf) - 1))
         buf[i] = data.draw(st.integers(0, 255))
     if data.draw(st.booleans()):
@@ -69,9 +102,12 @@ def test_mutated_valid_file(tmp_path_factory, valid_bytes, data):
 def test_check_on_mutated_files(tmp_path_factory, valid_bytes, data):
     from vsensor.cli import main
 
-    buf = bytearray(valid_bytes)
-    i = data.draw(st.integers(0, len(buf) - 1))
-    buf[i] ^= data.draw(st.integers(1, 255))
+    if data.draw(st.booleans()):  # a byte flipped anywhere
+        buf = bytearray(valid_bytes)
+        i = data.draw(st.integers(0, len(buf) - 1))
+        buf[i] ^= data.draw(st.integers(1, 255))
+    else:  # a valid file whose content is wrong in one of the ways that crashed check before
+        buf = _bench_bytes(data.draw(st.sampled_from(SEMANTIC)))
     d = tmp_path_factory.mktemp("c", numbered=True)
     p = d / "x.npz"
     p.write_bytes(bytes(buf))
@@ -100,13 +136,16 @@ def test_perturbed_edges_through_the_chain(data):
     t = t.copy()
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
     t[idx] += noise * rng.standard_normal(len(idx)) * (0.5 / (rpm * 6.0))
-    if data.draw(st.booleans()):
+    deleted = data.draw(st.booleans())
+    if deleted:
         t = np.delete(t, idx)
     try:
         cad = chain_from_edges(t, OPTICAL, dc13(), first_edge_deg=0.0)
-        assert np.all(np.isfinite(cad.torque))
     except VsensorError:
-        pass
+        return
+    assert np.all(np.isfinite(cad.torque))
+    if deleted and any(0 < i < n - 1 for i in idx):  # lost edges inside the record: repaired and said so
+        assert cad.quality, "edges were lost but no quality flag says so"
 
 
 def _fluctuating_edges(wheel, revs):

@@ -91,14 +91,16 @@ def test_deeply_nested_json_and_unreadable_files(tmp_path, capsys):
 
 
 def test_check_checks_every_file(good, tmp_path, capsys):
+    deep = tmp_path / "deep.npz"  # crashed check before: the files after it went unchecked
+    np.savez(deep, meta=np.array("[" * 100000))
     empty = tmp_path / "empty.npz"
     empty.write_bytes(b"")
     loop = tmp_path / "loop.npz"
     os.symlink(loop, loop)
-    rc = main(["check", str(empty), str(loop), str(good)])
+    rc = main(["check", str(deep), str(empty), str(loop), str(good)])
     out, err = capsys.readouterr()
     assert rc == 2 and "good.npz" in out
-    assert "empty.npz" in err and "loop.npz" in err and "Traceback" not in err
+    assert "deep.npz" in err and "empty.npz" in err and "loop.npz" in err and "Traceback" not in err
 
 
 def test_check_refuses_what_torque_cannot_process(tmp_path, capsys):
@@ -327,8 +329,9 @@ def test_decompressed_size_is_capped_before_reading(tmp_path, monkeypatch):
     ("teeth", None, lambda m: m["sensors"]["inductive"].update(teeth=36, missing=1),
      "inductive_edge_times", "metadata"),
     ("epr", None, lambda m: m["sensors"]["optical"].update(edges_per_rev=360), "optical_edge_times", "edges_per_rev"),
-    ("short", lambda a: a.update(optical_edge_times=a["optical_edge_times"][: int(0.6 * a["optical_edge_times"].size)]),
-     lambda m: None, "optical_edge_times", ""),
+    # the optical edges cover 60 % of the record (its time stamps squeezed): the wheels disagree
+    ("cover", lambda a: a.update(optical_edge_times=a["optical_edge_times"] * 0.6), None,
+     "inductive_edge_times", "the optical"),
 ])
 def test_plausibility_errors(tmp_path, capsys, name, mutate_arrays, mutate_meta, channel, word):
     p = _variant(tmp_path, f"{name}.npz", mutate_arrays, mutate_meta)
