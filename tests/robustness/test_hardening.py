@@ -220,17 +220,17 @@ def test_force_through_a_symlinked_bench_never_touches_the_real_truth(real_wp, t
 
 
 def test_estimate_never_replaces_a_file_created_meanwhile(real_wp, tmp_path, capsys, monkeypatch):
-    import vsensor.io.estimate as est_mod
-
+    """Another process creates OUT while the estimate file is being written (after every
+    existence check): the finished file must not replace it."""
     out = tmp_path / "race.npz"
-    real_write = est_mod._write_temp
+    real_write = np.lib.format.write_array
 
-    def racing(path, *a, **k):
-        tmp = real_write(path, *a, **k)
-        out.write_bytes(b"written by another process")
-        return tmp
+    def racing(*a, **k):  # the first array written: the other process strikes
+        if not out.exists():
+            out.write_bytes(b"written by another process")
+        return real_write(*a, **k)
 
-    monkeypatch.setattr(est_mod, "_write_temp", racing)
+    monkeypatch.setattr(np.lib.format, "write_array", racing)
     rc = main(["estimate", str(real_wp), "-o", str(out), "--cylinder", "6", "-q"])
     assert rc == 2 and out.read_bytes() == b"written by another process"
     assert "already exists" in capsys.readouterr().err
