@@ -178,7 +178,7 @@ class PerCycleCalibration:
 
     def to_dict(self) -> dict:
         return {"mean_imep_pa": {str(k): float(v) for k, v in self.mean_imep_pa.items()},
-                "mean_work_J": {str(k): float(v) for k, v in self.mean_work.items()},
+                "mean_work_j": {str(k): float(v) for k, v in self.mean_work.items()},
                 "sigma_mean_pa": {str(k): float(v) for k, v in self.sigma_mean_pa.items()},
                 "leakage": [float(x) for x in self.leakage], "noise_pa": float(self.noise_pa),
                 "start_deg": self.start_deg, "window_deg": self.window_deg, "source": self.source}
