@@ -9,11 +9,14 @@ jupyter-book executing the notebooks itself.
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import shutil
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import papermill as pm
@@ -90,6 +93,12 @@ def build_book(executed_dir: Path, build_dir: Path) -> subprocess.CompletedProce
     return subprocess.run(cmd, capture_output=True, text=True)
 
 
+#: what a papermill run imports on first use (measured: sys.modules before and after a run)
+_LAZY_IMPORTS = ("IPython", "jupyter_client", "nbclient", "nbformat", "papermill.engines",
+                 "papermill.translators", "ipykernel.kernelspec", "ipykernel.connect", "psutil",
+                 "encodings.unicode_escape")
+
+
 class BookRun:
     """Execute each notebook at most once and build the book at most once.
 
@@ -98,6 +107,13 @@ class BookRun:
     the same HTML build, whichever runs first. ``execute(nb)`` runs one notebook (a failure
     is remembered and raised again on every later call); ``build()`` executes whatever has
     not run yet, then builds the book from the executed copies (``html_dir`` afterwards).
+
+    ``start(workers=1)`` executes the notebooks in the background, ``workers`` at a time, in
+    threads of this process (each papermill run drives its own kernel process), while the
+    caller goes on with other work, e.g. the unit tests. ``execute(nb)`` then waits for a
+    notebook that is running; a notebook no background worker has taken yet is run by the
+    caller itself, so a waiting caller is never idle. ``stop()`` lets no further notebook
+    start (the running ones finish).
 
     ``reuse_executed=True`` (a developer's shortcut, ``VSENSOR_REUSE_EXECUTED=1`` in the
     tests) keeps an executed copy that is newer than its notebook instead of running it
@@ -111,6 +127,12 @@ class BookRun:
         self.build_dir = build_dir or self.root / "_build" / "testbook"
         self.reuse_executed = reuse_executed
         self._executed: dict[Path, Path | BaseException] = {}
+        self._running: dict[Path, threading.Event] = {}
+        self._lock = threading.Lock()
+        self._stopped = False
+        self._threads: list[threading.Thread] = []
+        #: wall time [s] of each notebook's execution (0 for a reused copy)
+        self.seconds: dict[Path, float] = {}
         self._build: subprocess.CompletedProcess | None = None
 
     @property
@@ -118,17 +140,71 @@ class BookRun:
         """The built HTML (``index.html`` inside) of :meth:`build`."""
         return self.build_dir / "_build" / "html"
 
+    def _claim(self, nb: Path) -> bool:
+        """Mark ``nb`` as running in the calling thread; False if it is done or running."""
+        with self._lock:
+            if nb in self._executed or nb in self._running:
+                return False
+            self._running[nb] = threading.Event()
+            return True
+
+    def _run(self, nb: Path) -> None:
+        """Execute a claimed notebook and record its result (a path or the exception)."""
+        out = self.executed_dir / nb.relative_to(self.root.resolve())
+        t0 = time.perf_counter()
+        if self.reuse_executed and out.exists() and out.stat().st_mtime >= nb.stat().st_mtime:
+            result: Path | BaseException = out
+        else:
+            try:
+                result = execute_notebook(nb, self.executed_dir)
+            except BaseException as exc:  # noqa: BLE001 - remembered, raised by execute()
+                result = exc
+        with self._lock:
+            self.seconds[nb] = time.perf_counter() - t0
+            self._executed[nb] = result
+            self._running.pop(nb).set()
+
+    def start(self, workers: int = 1, notebooks: list[Path] | None = None) -> None:
+        """Execute ``notebooks`` (default: the book's, in table-of-contents order) in the
+        background, ``workers`` at a time; returns at once."""
+        queue = [Path(nb).resolve() for nb in (notebooks or toc_notebooks(self.root))]
+        # Modules papermill imports lazily are imported here, in the calling thread: a
+        # module half-imported by a worker thread is seen by the caller's code (matplotlib
+        # checks sys.modules for IPython) as a partially initialised module.
+        for name in _LAZY_IMPORTS:
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                pass
+
+        def worker():
+            while True:
+                with self._lock:
+                    if self._stopped:
+                        return
+                nb = next((nb for nb in queue if self._claim(nb)), None)
+                if nb is None:
+                    return
+                self._run(nb)
+
+        for i in range(max(0, int(workers))):
+            t = threading.Thread(target=worker, name=f"notebooks-{i}", daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def stop(self) -> None:
+        """Start no further background execution (notebooks already running finish)."""
+        with self._lock:
+            self._stopped = True
+
     def execute(self, nb: Path) -> Path:
         nb = Path(nb).resolve()
-        if nb not in self._executed:
-            out = self.executed_dir / nb.relative_to(self.root.resolve())
-            if self.reuse_executed and out.exists() and out.stat().st_mtime >= nb.stat().st_mtime:
-                self._executed[nb] = out
-            else:
-                try:
-                    self._executed[nb] = execute_notebook(nb, self.executed_dir)
-                except BaseException as exc:  # noqa: BLE001 - remembered, raised below
-                    self._executed[nb] = exc
+        if self._claim(nb):
+            self._run(nb)
+        with self._lock:
+            event = self._running.get(nb)
+        if event is not None:
+            event.wait()
         result = self._executed[nb]
         if isinstance(result, BaseException):
             raise result
