@@ -9,7 +9,11 @@ the estimate (signal chain + fit + metrics) per working point, per engine cycle 
 recording and as a real-time factor (record duration / compute time) at 1900 RPM.
 
     python benchmarks/bench_combustion.py [--points 800:0.25,...] [--wheels optical,inductive]
-        [--no-transducers] [--engine ENGINE.json] [--calibrate]
+        [--no-transducers] [--engine ENGINE.json] [--calibrate] [--data-dir DIR]
+
+``--data-dir DIR`` reads the bench files ``DIR/wp_<rpm>rpm_<load>pct.npz`` instead of the
+synthetic cache; a working point without its truth file (a real recording) gets its times
+only, its error columns show ``n/a``.
 
 ``--calibrate`` first runs the mechanical self-calibration jointly over the listed points
 (with or without transducers as the estimates) and estimates with the calibrated engine.
@@ -59,12 +63,13 @@ def main(argv=None):
     ap.add_argument("--no-transducers", action="store_true")
     ap.add_argument("--engine", default=None)
     ap.add_argument("--calibrate", action="store_true")
+    ap.add_argument("--data-dir", default=None, help="folder of bench files (default: the synthetic cache)")
     ap.add_argument("--json", default=None, help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     from vsensor.testcell.grid import bench_path  # the benchmark may generate/load the cell's points
 
     pts = [(float(a), float(b)) for a, b in (s.split(":") for s in args.points.split(","))]
-    benches = [(rpm, load, load_bench(bench_path(rpm, load))) for rpm, load in pts]
+    benches = [(rpm, load, load_bench(bench_path(rpm, load, data_dir=args.data_dir))) for rpm, load in pts]
     engine = EngineSpec.from_dict(json.load(open(args.engine))["engine"]) if args.engine else None
     tr = not args.no_transducers
     all_rows = []
@@ -84,16 +89,18 @@ def main(argv=None):
                                                           for _, n, t in KEYS) + ")")
         print(f"{'rpm':>5} {'load':>5} | " + " ".join(f"{n:>7s}" for _, n, _ in KEYS) + f" | {'ms':>6} {'RTx':>6}")
         for rpm, load, b in benches:
-            truth = load_truth(truth_path_for(b.path))
             t0 = time.perf_counter()
             res = estimate_bench(b, wheel=wheel, engine=eng, transducers=tr)
             dt = time.perf_counter() - t0
-            w = worst_errors(res, b, truth)
+            has_truth = truth_path_for(b.path).exists()
+            w = worst_errors(res, b, load_truth(truth_path_for(b.path))) if has_truth else \
+                {k: float("nan") for k, _, _ in KEYS}
             rec_s = res.calibration["fit"]["n_cycles"] * 120.0 / rpm
             rt = rec_s / dt
             flag = lambda k, t: "*" if abs(w[k]) > t * (1 if wheel == "optical" else 2) else " "  # noqa: E731
-            print(f"{rpm:5.0f} {load:5.2f} | " + " ".join(f"{w[k]:6.2f}{flag(k, t)}" for k, _, t in KEYS)
-                  + f" | {1e3 * dt:6.0f} {rt:6.1f}")
+            print(f"{rpm:5.0f} {load:5.2f} | " + " ".join(f"{w[k]:6.2f}{flag(k, t)}" if has_truth else f"{'n/a':>7s}"
+                                                         for k, _, t in KEYS)
+                  + f" | {1e3 * dt:6.0f} {rt:6.1f}" + ("" if has_truth else "  (no truth file: time only)"))
             all_rows.append({"wheel": wheel, "rpm": rpm, "load": load, **w, "time_s": dt, "realtime_factor": rt,
                              "fit_time_s": res.calibration["fit"]["time_s"], "nfev": res.calibration["fit"]["nfev"]})
     fast = [r for r in all_rows if r["rpm"] == max(p[0] for p in pts)]

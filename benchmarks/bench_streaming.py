@@ -4,11 +4,17 @@ Prints the batch per-cycle path's time per engine cycle and its ratio to real ti
 streaming path's (chunks of 0.5 ms of edges, as a DAQ would deliver them), and the latency
 of a firing's result after its segment ends, beside the issue's targets (≥ 100× real time;
 results no later than one cycle after the cycle ends). Run:
-``PYTHONPATH=. python benchmarks/bench_streaming.py``.
+
+    PYTHONPATH=. python benchmarks/bench_streaming.py [--rpm 1900] [--load 0.5] [--repeat 5]
+        [--chunk-ms 0.5,5] [--data-dir DIR]
+
+``--data-dir DIR`` reads ``DIR/wp_<rpm>rpm_<load>pct.npz`` instead of the synthetic cache
+(the benchmark needs no truth file).
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -20,8 +26,9 @@ from vsensor.pipeline.streaming import StreamingPerCycle
 from vsensor.testcell.grid import bench_path
 
 
-def main(rpm: int = 1900, load: float = 0.5, repeat: int = 5, chunk_ms: float = 0.5) -> dict:
-    bench = load_bench(bench_path(rpm, load))
+def main(rpm: int = 1900, load: float = 0.5, repeat: int = 5, chunk_ms: float = 0.5, data_dir=None) -> dict:
+    """Time the batch and the streaming per-cycle path on one working point; returns the figures."""
+    bench = load_bench(bench_path(rpm, load, data_dir=data_dir))
     t, a = bench_edges(bench)
     spec = bench.spec
     t_cycle = 120.0 / rpm
@@ -49,7 +56,7 @@ def main(rpm: int = 1900, load: float = 0.5, repeat: int = 5, chunk_ms: float = 
            "stream_ms_per_cycle": 1e3 * t_stream / n_cyc, "stream_x_real_time": t_cycle * n_cyc / t_stream,
            "latency_max_ms": 1e3 * max(lat), "latency_max_cycles": max(lat) / t_cycle,
            "max_buffer_edges": s.max_buffer, "cycle_ms": 1e3 * t_cycle}
-    print(f"per-cycle path, all {spec.n_cyl} cylinders, {rpm} RPM (engine cycle {fig['cycle_ms']:.1f} ms)")
+    print(f"per-cycle path, all {spec.n_cyl} cylinders, {rpm:g} RPM (engine cycle {fig['cycle_ms']:.1f} ms)")
     print(f"  batch     {fig['batch_ms_per_cycle']:.3f} ms/cycle = {fig['batch_x_real_time']:.0f}x real time"
           "   (target >= 100x)")
     print(f"  streaming {fig['stream_ms_per_cycle']:.3f} ms/cycle = {fig['stream_x_real_time']:.0f}x real time"
@@ -60,6 +67,17 @@ def main(rpm: int = 1900, load: float = 0.5, repeat: int = 5, chunk_ms: float = 
     return fig
 
 
+def cli(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rpm", type=float, default=1900.0)
+    ap.add_argument("--load", type=float, default=0.5)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--chunk-ms", default="0.5,5", help="comma-separated chunk lengths [ms]")
+    ap.add_argument("--data-dir", default=None)
+    a = ap.parse_args(argv)
+    for ms in (float(x) for x in a.chunk_ms.split(",")):
+        main(rpm=a.rpm, load=a.load, repeat=a.repeat, chunk_ms=ms, data_dir=a.data_dir)
+
+
 if __name__ == "__main__":
-    for ms in (0.5, 5.0):
-        main(chunk_ms=ms)
+    cli()
