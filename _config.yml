@@ -66,6 +66,14 @@ sphinx:
     # IDs (fig-5-9, tab-5-1, eq-2-13) so that a reader can compare
     numfig: true
     math_numfig: true
+    # per chapter: "Figure 6.2", "(6.3)" (the chapters are numbered in _toc.yml)
+    numfig_secnum_depth: 1
+    math_numsep: "."
+    numfig_format:
+      figure: "Figure %s"
+      table: "Table %s"
+      code-block: "Listing %s"
+      section: "Section %s"
     # light by default: the pydata theme logged "invalid theme mode" on a reader's first
     # visit without it, and the figures are drawn on white
     html_context:
