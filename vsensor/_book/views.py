@@ -19,7 +19,12 @@ __all__ = [
     "spec_table_markdown",
     "spec_table_html",
     "spec_differences",
+    "spec_unit",
+    "spec_difference_rows",
     "testcell_parameter_rows",
+    "loss_rows",
+    "first_peaks_after_tdc",
+    "wheel_differences",
 ]
 
 
@@ -200,6 +205,23 @@ def spec_differences(nominal: EngineSpec, other: EngineSpec) -> list[tuple[str, 
     return rows
 
 
+def spec_unit(key: str) -> str:
+    """Unit of an :class:`EngineSpec` parameter named as in :func:`spec_differences`
+    (``bore``, ``stiffness[0]``, ``friction.crank``...); "-" is dimensionless or a count."""
+    base, _, index = key.partition("[")
+    unit = _sub_unit(base, base.rsplit(".", 1)[1]) if "." in base else _UNITS.get(base, "-")
+    parts = unit.split(", ")
+    if index and len(parts) > 1:  # one unit per coefficient (K1, K2 n, K3 n²)
+        i = int(index.rstrip("]"))
+        unit = parts[i] if i < len(parts) else unit
+    return unit
+
+
+def spec_difference_rows(nominal: EngineSpec, other: EngineSpec) -> list[tuple[str, str, str, str, float]]:
+    """:func:`spec_differences` as table rows (parameter, unit, nominal, other, deviation [%])."""
+    return [(k, spec_unit(k), _fmt(a), _fmt(b), 100.0 * d) for k, a, b, d in spec_differences(nominal, other)]
+
+
 def _testcell_unit(name: str) -> str:
     low = name.lower()
     for suffix, unit in (("_degc", "°C"), ("_deg", "deg"), ("_hz", "Hz"), ("_bar", "bar"), ("_nm", "N m"),
@@ -227,3 +249,48 @@ def testcell_parameter_rows(cell=None) -> list[tuple[str, str, str]]:
     rows = [(k, _fmt(v), _testcell_unit(k)) for k, v in cell.to_dict().items()]
     rows += [(n, _fmt(getattr(combustion, n)), _testcell_unit(n)) for n in dir(combustion) if n.startswith("SIGMA_")]
     return rows
+
+
+def loss_rows(rpms, oil_degC: float, spec: EngineSpec) -> list[list]:
+    """Mean friction and auxiliary torques [N m] at each speed of ``rpms`` [RPM] and oil
+    temperature ``oil_degC`` [°C] (:func:`vsensor.pipeline.torque.loss_torques`, Eq. 4.1–4.13):
+    rows of (speed, crank train, piston group, valve train, friction total, auxiliaries)."""
+    from vsensor.pipeline.torque import loss_torques
+
+    rows = []
+    for n in rpms:
+        d = loss_torques(np.array(float(n)), oil_degC, spec)
+        rows.append([int(round(float(n)))] + [float(d[k]) for k in (
+            "friction_crank", "friction_piston", "friction_valve", "friction_total", "aux_total")])
+    return rows
+
+
+def first_peaks_after_tdc(grid_deg, trace, spec: EngineSpec, width_deg: float = 60.0) -> dict[int, float]:
+    """Largest value of ``trace`` (on ``grid_deg`` [deg], one cycle) within ``width_deg``
+    after each cylinder's firing TDC: ``{cylinder: peak}`` in the trace's unit."""
+    g = np.mod(np.asarray(grid_deg, dtype=float), 720.0)
+    tr = np.asarray(trace, dtype=float)
+    return {c: float(tr[(g >= t) & (g < t + width_deg)].max()) for c, t in enumerate(spec.tdc_deg, 1)}
+
+
+def wheel_differences(bench: BenchData, spec: EngineSpec, wheels: dict, orders=(15, 8),
+                      reference_order: int = 15):
+    """T_CAD of the inductive wheel against the optical disk (§4.3, Eq. 4.15).
+
+    ``wheels`` maps a label to a wheel argument of :func:`vsensor.signals.cad.crank_torque`
+    (``"inductive"`` or a calibrated wheel). Returns ``(grid_deg, optical, traces, rows)``:
+    the per-cycle optical T_CAD [N m] at ``reference_order``, ``traces[label]`` the per-cycle
+    T_CAD of each wheel at ``reference_order``, and rows of (wheel, cut-off order, rms
+    difference to the optical T_CAD [N m]), the last row the optical T_CAD's own rms."""
+    from vsensor.signals.cad import crank_torque
+
+    grid, _, opt = crank_torque(bench, spec, wheel="optical", cutoff_order=reference_order).per_cycle()
+    traces, rows = {}, []
+    for label, w in wheels.items():
+        for order in orders:
+            _, _, ti = crank_torque(bench, spec, wheel=w, cutoff_order=order).per_cycle()
+            if order == reference_order:
+                traces[label] = ti
+            rows.append([label, int(order), float(np.sqrt(np.mean((opt - ti) ** 2)))])
+    rows.append(["optical 0.5° disk (its own rms)", int(reference_order), float(np.sqrt(np.mean(opt ** 2)))])
+    return grid, opt, traces, rows
