@@ -54,3 +54,45 @@ def test_book_builds_without_warnings(book):
     log = proc.stdout[-6000:] + proc.stderr[-6000:]
     assert proc.returncode == 0, log
     assert (book.html_dir / "index.html").exists(), log
+
+
+def test_book_run_executes_each_notebook_once_in_the_background(tmp_path, monkeypatch):
+    """BookRun.start: background workers and a waiting caller share the notebooks, each runs
+    exactly once, a failure is raised to every caller, and results are the executed copies."""
+    import threading
+    import time
+
+    from vsensor._book import runner
+
+    calls, lock = [], threading.Lock()
+
+    def fake_execute(nb, out_dir, parameters=None, timeout=1200):
+        with lock:
+            calls.append((nb.name, threading.current_thread().name))
+        time.sleep(0.05)
+        if nb.stem == "bad":
+            raise ValueError("cell failed")
+        out = out_dir / nb.name
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("{}")
+        return out
+
+    monkeypatch.setattr(runner, "execute_notebook", fake_execute)
+    nbs = []
+    for name in ("a", "b", "bad", "c", "d"):
+        (tmp_path / f"{name}.ipynb").write_text("{}")
+        nbs.append(tmp_path / f"{name}.ipynb")
+    run = runner.BookRun(root=tmp_path, executed_dir=tmp_path / "out", build_dir=tmp_path / "build")
+    run.start(workers=1, notebooks=nbs)
+    assert run.execute(nbs[-1]) == tmp_path / "out" / "d.ipynb"  # taken by the caller if not yet started
+    for nb in nbs:
+        if nb.stem == "bad":
+            for _ in range(2):  # remembered, raised again
+                with pytest.raises(ValueError, match="cell failed"):
+                    run.execute(nb)
+        else:
+            assert run.execute(nb).read_text() == "{}"
+    names = sorted(n for n, _ in calls)
+    assert names == sorted(nb.name for nb in nbs), calls  # each exactly once
+    assert any(t.startswith("notebooks-") for _, t in calls), calls  # the worker ran some
+    assert set(run.seconds) == {nb.resolve() for nb in nbs}

@@ -150,19 +150,21 @@ class BookRun:
 
     def _run(self, nb: Path) -> None:
         """Execute a claimed notebook and record its result (a path or the exception)."""
-        out = self.executed_dir / nb.relative_to(self.root.resolve())
         t0 = time.perf_counter()
-        if self.reuse_executed and out.exists() and out.stat().st_mtime >= nb.stat().st_mtime:
-            result: Path | BaseException = out
-        else:
-            try:
+        result: Path | BaseException = RuntimeError(f"{nb.name}: not run")
+        try:
+            out = self.executed_dir / nb.relative_to(self.root.resolve())
+            if self.reuse_executed and out.exists() and out.stat().st_mtime >= nb.stat().st_mtime:
+                result = out
+            else:
                 result = execute_notebook(nb, self.executed_dir)
-            except BaseException as exc:  # noqa: BLE001 - remembered, raised by execute()
-                result = exc
-        with self._lock:
-            self.seconds[nb] = time.perf_counter() - t0
-            self._executed[nb] = result
-            self._running.pop(nb).set()
+        except BaseException as exc:  # noqa: BLE001 - remembered, raised by execute()
+            result = exc
+        finally:  # whatever happened, nobody waits for this notebook forever
+            with self._lock:
+                self.seconds[nb] = time.perf_counter() - t0
+                self._executed[nb] = result
+                self._running.pop(nb).set()
 
     def start(self, workers: int = 1, notebooks: list[Path] | None = None) -> None:
         """Execute ``notebooks`` (default: the book's, in table-of-contents order) in the

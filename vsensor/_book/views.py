@@ -217,9 +217,12 @@ def spec_unit(key: str) -> str:
     return unit
 
 
-def spec_difference_rows(nominal: EngineSpec, other: EngineSpec) -> list[tuple[str, str, str, str, float]]:
-    """:func:`spec_differences` as table rows (parameter, unit, nominal, other, deviation [%])."""
-    return [(k, spec_unit(k), _fmt(a), _fmt(b), 100.0 * d) for k, a, b, d in spec_differences(nominal, other)]
+def spec_difference_rows(nominal: EngineSpec, other: EngineSpec,
+                         fmt: str = ".4g") -> list[tuple[str, str, str, str, float]]:
+    """:func:`spec_differences` as table rows (parameter, unit, nominal, other, deviation [%]),
+    the values formatted with ``fmt``."""
+    return [(k, spec_unit(k), format(a, fmt), format(b, fmt), 100.0 * d)
+            for k, a, b, d in spec_differences(nominal, other)]
 
 
 def _testcell_unit(name: str) -> str:
