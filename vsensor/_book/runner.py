@@ -110,9 +110,9 @@ class BookRun:
 
     ``start(workers=1)`` executes the notebooks in the background, ``workers`` at a time, in
     threads of this process (each papermill run drives its own kernel process), while the
-    caller goes on with other work, e.g. the unit tests. ``execute(nb)`` then waits for a
-    notebook that is running; a notebook no background worker has taken yet is run by the
-    caller itself, so a waiting caller is never idle. ``stop()`` lets no further notebook
+    caller goes on with other work, e.g. the unit tests. ``execute(nb)`` runs a notebook no
+    worker has taken yet itself; while one is running elsewhere, it runs the next untaken
+    notebook of the queue before it waits, so a waiting caller is never idle. ``stop()`` lets no further notebook
     start (the running ones finish).
 
     ``reuse_executed=True`` (a developer's shortcut, ``VSENSOR_REUSE_EXECUTED=1`` in the
@@ -131,6 +131,7 @@ class BookRun:
         self._lock = threading.Lock()
         self._stopped = False
         self._threads: list[threading.Thread] = []
+        self._queue: list[Path] = []
         #: wall time [s] of each notebook's execution (0 for a reused copy)
         self.seconds: dict[Path, float] = {}
         self._build: subprocess.CompletedProcess | None = None
@@ -170,6 +171,7 @@ class BookRun:
         """Execute ``notebooks`` (default: the book's, in table-of-contents order) in the
         background, ``workers`` at a time; returns at once."""
         queue = [Path(nb).resolve() for nb in (notebooks or toc_notebooks(self.root))]
+        self._queue = queue
         # Modules papermill imports lazily are imported here, in the calling thread: a
         # module half-imported by a worker thread is seen by the caller's code (matplotlib
         # checks sys.modules for IPython) as a partially initialised module.
@@ -198,15 +200,23 @@ class BookRun:
         """Start no further background execution (notebooks already running finish)."""
         with self._lock:
             self._stopped = True
+            self._queue = []
 
     def execute(self, nb: Path) -> Path:
         nb = Path(nb).resolve()
         if self._claim(nb):
             self._run(nb)
-        with self._lock:
-            event = self._running.get(nb)
-        if event is not None:
-            event.wait()
+        while True:
+            with self._lock:
+                event = self._running.get(nb)
+            if event is None:
+                break
+            # running elsewhere: meanwhile run a notebook that no worker has taken yet
+            other = next((q for q in self._queue if self._claim(q)), None)
+            if other is None:
+                event.wait()
+                break
+            self._run(other)
         result = self._executed[nb]
         if isinstance(result, BaseException):
             raise result
