@@ -58,7 +58,8 @@ def _best(fn, repeat):
     return best, out
 
 
-def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5.0), block: int = 8) -> dict:
+def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5.0), block: int = 8,
+         quiet: bool = False) -> dict:
     bench = load_bench(bench_path(rpm, load))
     spec, _ = engine_with_load(bench.spec)
     t_cycle = 120.0 / rpm
@@ -103,6 +104,8 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5
                        "x_real_time": t_cycle * n_stream / b,
                        "latency_max_cycles": max(lt) / t_cycle if lt else float("nan")} for ms, ch, b, lt in streams],
            "max_buffer_edges": s.max_buffer, "block_cycles": block}
+    if quiet:
+        return fig
     print(f"per-cycle combustion, all {spec.n_cyl} cylinders, {rpm:g} RPM {100 * load:g} % load "
           f"(engine cycle {fig['cycle_ms']:.1f} ms, {n_cyc} cycles), one core")
     print(f"  signal chain (edges->speed)  {fig['signal_ms_per_cycle']:.3f} ms per cycle (tooth faults checked, shared)")
@@ -124,5 +127,10 @@ if __name__ == "__main__":
     ap.add_argument("--load", type=float, default=0.5)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--chunk-ms", type=float, nargs="+", default=[0.5, 5.0])
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON only")
     a = ap.parse_args()
-    main(a.rpm, a.load, a.repeat, a.chunk_ms)
+    out = main(a.rpm, a.load, a.repeat, a.chunk_ms, quiet=a.json)
+    if a.json:
+        import json
+
+        print(json.dumps(out))
