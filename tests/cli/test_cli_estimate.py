@@ -150,3 +150,19 @@ def test_a_malformed_per_cycle_array_is_refused(wp, tmp_path):
     np.savez(bad, **arrays)
     with pytest.raises(DataError, match="percycle_ca50_deg"):
         load_estimate(bad)
+
+
+def test_engine_option_reads_toml_and_never_fills_in_dc13(tmp_path):
+    """``--engine`` takes a user's engine file (JSON or TOML, its own defaulting rules: no
+    auxiliaries, nothing from the DC13 preset) or a complete description as calibrate writes it."""
+    from vsensor.cli.estimate import load_engine
+    from vsensor.spec import dc13
+
+    toml = tmp_path / "six.toml"
+    toml.write_text('name = "six"\nn_cyl = 6\nbore = 0.13\nstroke = 0.16\nconrod_length = 0.255\n'
+                    'compression_ratio = 17.0\nflywheel_inertia = 1.0\n')
+    spec = load_engine(toml)
+    assert spec.n_cyl == 6 and spec.auxiliaries.alternator_torque_crank == 0.0 and spec != dc13()
+    full = tmp_path / "calibrated.json"
+    full.write_text(json.dumps({"engine": dc13().to_dict(), "report": {}}))
+    assert load_engine(full) == dc13()

@@ -3,7 +3,7 @@ parameters from a bench file, and their errors against the measured (and, for sy
 files, the true) pressures.
 
 ``vsensor estimate FILE -o OUT [--cylinder N|all] [--method combustion|rts|kalman|inverse]
-[--engine ENGINE.json] [--no-transducers] [--others measured|model|motored] [--reference-cylinder N]
+[--engine ENGINE.json|.toml] [--no-transducers] [--others measured|model|motored] [--reference-cylinder N]
 [--wheel optical|inductive] [--debias] [--crankshaft rigid|dynamic] [--force]`` writes OUT,
 an ``.npz`` estimate file (format: book, "The estimate file"): the estimated pressure trace
 of each cylinder with its 1-σ uncertainty and validity mask, and a per-cylinder summary
@@ -24,6 +24,7 @@ reason under ``null_reasons``.
 from __future__ import annotations
 
 import hashlib
+import dataclasses
 import json
 import math
 import sys
@@ -177,15 +178,22 @@ def cmd_estimate(args) -> int:
 
 
 def load_engine(path) -> EngineSpec:
-    """An engine JSON file (``EngineSpec.to_dict``, e.g. written by ``vsensor calibrate``)."""
+    """An engine file, JSON or TOML: a user's engine description (the rules of
+    :func:`vsensor.io.engine.load_engine_file`: nothing taken from the DC13 preset unless
+    asked for) or a complete ``EngineSpec.to_dict`` (e.g. written by ``vsensor calibrate``,
+    possibly under an ``"engine"`` key beside its report)."""
+    from vsensor.io.engine import _read_mapping, engine_from_dict
+
     p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise
-    except (OSError, json.JSONDecodeError) as e:
-        raise VsensorError(f"{p}: not a readable engine JSON file ({e})") from None
-    return EngineSpec.from_dict(data.get("engine", data) if isinstance(data, dict) else data)
+    if not p.exists():
+        raise FileNotFoundError(str(p))
+    data = _read_mapping(p)
+    if isinstance(data.get("engine"), dict):
+        data = data["engine"]
+    fields = {f.name for f in dataclasses.fields(EngineSpec)}
+    if fields <= set(data):  # a complete description, as vsensor calibrate writes it
+        return EngineSpec.from_dict(data)
+    return engine_from_dict(data, source=str(p)).spec  # a user's engine file: its rules, never DC13 silently
 
 
 def _pm(v, s, scale=1.0, fmt="{:.2f}"):
@@ -282,8 +290,9 @@ def register(subparsers) -> None:
                    help="combustion: model-based joint fit of all cylinders to the flywheel harmonics (default where the "
                         "engine's load side is described, else rts); "
                         "rts: Kalman + RTS smoother (the thesis); kalman: filter only; inverse: inverse crank-slider")
-    p.add_argument("--engine", default=None, metavar="ENGINE.json",
-                   help="engine description to use (e.g. written by 'vsensor calibrate'); default the bench file's")
+    p.add_argument("--engine", default=None, metavar="ENGINE",
+                   help="engine file to use, JSON or TOML (a user's engine file, or one written by 'vsensor "
+                        "calibrate'); default the bench file's")
     p.add_argument("--no-transducers", action="store_true",
                    help="combustion: do not use the recorded cylinder pressures (crank-angle sensor only)")
     p.add_argument("--others", default=None, choices=("measured", "model", "motored"),
