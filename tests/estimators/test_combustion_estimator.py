@@ -160,3 +160,23 @@ def test_default_estimate_on_the_test_cell_is_within_stated_bounds(rpm, load):
     lt = truth.meta["mean_losses"]
     true_loss = lt["friction_torque"] + lt["auxiliary_torque"]
     assert res.combustion.loss_torque == pytest.approx(true_loss, rel=0.12)
+
+
+def test_flywheel_response_chain_solve_equals_a_dense_solve():
+    """The tridiagonal (Thomas) solve of the engine + load-side chain gives the dense
+    solve's throw → flywheel-speed responses at every frequency, resonances included."""
+    import math
+
+    from vsensor.estimators.combustion import engine_with_load, flywheel_response
+    from vsensor.models.crankshaft import torsional_matrices
+    from vsensor.spec import dc13
+
+    spec, _ = engine_with_load(dc13().without_load())
+    J, C, K = torsional_matrices(spec, with_load=True)
+    f = np.linspace(0.05, 600.0, 2001)
+    w = 2 * math.pi * f
+    Z = -w[:, None, None] ** 2 * J[None] + 1j * w[:, None, None] * C[None] + K[None]
+    e = np.zeros((w.size, J.shape[0], 1))
+    e[:, spec.n_cyl + 2, 0] = 1.0
+    dense = (1j * w[:, None] * np.linalg.solve(Z, e)[..., 0][:, 2:2 + spec.n_cyl]).T
+    np.testing.assert_allclose(flywheel_response(spec, f), dense, rtol=1e-9, atol=0)

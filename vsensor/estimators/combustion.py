@@ -140,11 +140,45 @@ def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
     fw = spec.n_cyl + 2
     throws = np.arange(2, 2 + spec.n_cyl)
     w = 2.0 * math.pi * np.asarray(f_hz, float)
-    Z = -w[:, None, None] ** 2 * J[None] + 1j * w[:, None, None] * C[None] + K[None]
-    e = np.zeros((w.size, J.shape[0], 1))
-    e[:, fw, 0] = 1.0
-    x = np.linalg.solve(Z, e)[..., 0]
+    n = J.shape[0]
+    banded = all(np.all(np.triu(M, 2) == 0) and np.all(np.tril(M, -2) == 0) for M in (J, C, K))
+    if banded:  # a chain: the tridiagonal impedance, solved for all frequencies at once
+        x = _tridiagonal_response(J, C, K, w, fw)
+    else:
+        Z = -w[:, None, None] ** 2 * J[None] + 1j * w[:, None, None] * C[None] + K[None]
+        e = np.zeros((w.size, n, 1))
+        e[:, fw, 0] = 1.0
+        x = np.linalg.solve(Z, e)[..., 0]
     return (1j * w[:, None] * x[:, throws]).T
+
+
+def _tridiagonal_response(J, C, K, w, node: int) -> np.ndarray:
+    """x(ω) = Z(ω)⁻¹ e_node for a tridiagonal impedance Z = −ω²J + jωC + K (a chain of
+    inertias), every ω at once by the Thomas algorithm: (len(w), n) complex. Without
+    pivoting; the damping keeps the pivots away from zero (checked against a dense solve in
+    the tests)."""
+    n = J.shape[0]
+    w = np.asarray(w, float)[:, None]
+    d = -w**2 * np.diag(J)[None] + 1j * w * np.diag(C)[None] + np.diag(K)[None]  # (F, n)
+    off = -w**2 * np.diag(J, 1)[None] + 1j * w * np.diag(C, 1)[None] + np.diag(K, 1)[None]  # (F, n-1), symmetric
+    b = np.zeros(d.shape, complex)
+    b[:, node] = 1.0
+    cp = np.empty((w.shape[0], max(n - 1, 1)), complex)
+    bp = np.empty_like(b)
+    piv = d[:, 0]
+    if n > 1:
+        cp[:, 0] = off[:, 0] / piv
+    bp[:, 0] = b[:, 0] / piv
+    for i in range(1, n):
+        piv = d[:, i] - off[:, i - 1] * cp[:, i - 1]
+        if i < n - 1:
+            cp[:, i] = off[:, i] / piv
+        bp[:, i] = (b[:, i] - off[:, i - 1] * bp[:, i - 1]) / piv
+    x = np.empty_like(b)
+    x[:, -1] = bp[:, -1]
+    for i in range(n - 2, -1, -1):
+        x[:, i] = bp[:, i] - cp[:, i] * x[:, i + 1]
+    return x
 
 
 def nominal_loss_torque(rpm: float, oil_degC: float, spec: EngineSpec) -> float:

@@ -450,7 +450,7 @@ def _posterior(A, scale, prior_var, idx):
     """Batched per-bin normal equations: ``(M (B, E, P), C (B, P, P))`` with the weighted
     equations M and the posterior covariance C = (Mᴴ M + Λ⁻¹)⁻¹."""
     M = _stack(A * scale[:, None])[idx]
-    H = np.einsum("bep,beq->bpq", M.conj(), M) + np.diag(1.0 / prior_var)[None]
+    H = np.matmul(M.conj().transpose(0, 2, 1), M) + np.diag(1.0 / prior_var)[None]
     return M, np.linalg.inv(H)
 
 
@@ -490,8 +490,8 @@ def _solve_bins(A, y, idx, N, scale, prior_var):
     (R,) in the units of y."""
     M, C = _posterior(A, scale, prior_var, idx)
     v = _stack(y * scale)[idx]
-    xb = np.einsum("bpq,bq->bp", C, np.einsum("bep,be->bp", M.conj(), v))
-    e = np.abs(v - np.einsum("bep,bp->be", M, xb))
+    xb = np.matmul(C, np.matmul(M.conj().transpose(0, 2, 1), v[..., None]))[..., 0]
+    e = np.abs(v - np.matmul(M, xb[..., None])[..., 0])
     R = y.size
     full = np.zeros(2 * R + 1)
     full[idx] = e
