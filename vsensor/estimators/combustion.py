@@ -107,6 +107,8 @@ __all__ = [
     "Problem",
     "fit_working_point",
     "traces_on_engine_grid",
+    "metrics_batch",
+    "METRIC_KEYS",
 ]
 
 NG = 4  # engine-wide thermodynamic parameters: c_ivc, gamma_c, gamma_e, dp_pump

@@ -9,7 +9,7 @@ flywheel speed's deviation from its mean cycle, by the linear model of the mean 
 
 1. **Record spectrum.** The speed on a uniform crank-angle grid over N complete cycles
    (length L = 720 N deg), minus the record's mean cycle, times a Tukey window w(θ)
-   (:attr:`CycleOptions.taper_cycles` at each end: the record is not periodic), Fourier
+   (``CycleOptions.taper_cycles`` at each end: the record is not periodic), Fourier
    transformed at record harmonics r (ν_r = r / N cycles per 720°) with the tooth-interval
    boxcar corrected by sinc(ν_r Δ/720), as in :func:`~vsensor.estimators.combustion.measure`.
 2. **Linear model.** A firing's torque change is δT_k(φ) = Σ_p τ_{k,p}(φ) δx_{k,p,j}, with
@@ -24,13 +24,13 @@ flywheel speed's deviation from its mean cycle, by the linear model of the mean 
 
    G_k the throw-k → flywheel-speed response of the engine and its load side (Eq. 2.26,
    :func:`~vsensor.estimators.combustion.flywheel_response`), f_r = ν_r ω̄/4π. Only orders
-   :attr:`CycleOptions.order_min` … ``order_max`` are used (below order ½ the speed follows
+   ``CycleOptions.order_min`` … ``order_max`` are used (below order ½ the speed follows
    the dynamometer's control and the record's drift, not the firings); bin s collects the
    harmonics r ≡ s and, conjugated, r ≡ −s (mod N).
 3. **Per-bin solve.** A regularised weighted least squares per bin (2 n_cyl complex unknowns,
    about 2·order_max equations): weights from the residual scatter per frequency band
    (two passes, the noise is estimated from the data), and a white prior on δx with the
-   spreads :attr:`CycleOptions.sigma_soc_deg`, ``sigma_energy_rel`` (a cycle the data do not
+   spreads ``CycleOptions.sigma_soc_deg``, ``sigma_energy_rel`` (a cycle the data do not
    resolve falls back to the mean). The inverse DFT over the bins gives w_j δx_{k,j}; divided
    by the window at the firing, δx_{k,j}. Its variance follows from the per-bin posterior
    covariances.
