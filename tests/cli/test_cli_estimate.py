@@ -166,3 +166,22 @@ def test_engine_option_reads_toml_and_never_fills_in_dc13(tmp_path):
     full = tmp_path / "calibrated.json"
     full.write_text(json.dumps({"engine": dc13().to_dict(), "report": {}}))
     assert load_engine(full) == dc13()
+
+
+def test_estimate_over_a_folder_writes_a_summary(wp, tmp_path, capsys):
+    """``vsensor estimate DIR -o summary.csv``: every bench file of the folder (truth files
+    skipped), one row per file and cylinder, a broken file listed with its error (exit 1)."""
+    import csv
+
+    d = tmp_path / "runs"
+    d.mkdir()
+    shutil.copy2(wp, d / wp.name)
+    shutil.copy2(truth_path_for(wp), truth_path_for(d / wp.name))
+    (d / "broken.npz").write_bytes(b"not a zip")
+    out = tmp_path / "summary.csv"
+    assert main(["estimate", str(d), "-o", str(out), "--method", "inverse", "--workers", "1", "-q"]) == 1
+    rows = list(csv.DictReader(out.open()))
+    assert [r["status"] for r in rows].count("ok") == 6 and [r["status"] for r in rows].count("failed") == 1
+    capsys.readouterr()
+    assert main(["estimate", str(d), "-o", str(tmp_path / "s.npz"), "-q"]) == 2  # a folder writes a table
+    assert "give -o NAME.csv" in capsys.readouterr().err

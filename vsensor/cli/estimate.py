@@ -4,13 +4,16 @@ files, the true) pressures.
 
 ``vsensor estimate FILE -o OUT [--cylinder N|all] [--method combustion|rts|kalman|inverse]
 [--engine ENGINE.json|.toml] [--no-transducers] [--others measured|model|motored] [--reference-cylinder N]
-[--wheel optical|inductive] [--debias] [--crankshaft rigid|dynamic] [--force]`` writes OUT,
+[--wheel optical|inductive] [--debias] [--crankshaft rigid|dynamic] [--per-cycle] [--force]`` writes OUT,
 an ``.npz`` estimate file (format: book, "The estimate file"): the estimated pressure trace
 of each cylinder with its 1-σ uncertainty and validity mask, and a per-cylinder summary
 (net and gross IMEP, peak pressure and its location, CA10/CA50/CA90, burn duration; with
 the default ``combustion`` method each with its 1-σ, and the Wiebe parameters). OUT is written atomically,
 never over an existing file without ``--force``, and never over an input: the bench file
-or its truth file (refused even with ``--force``).
+or its truth file (refused even with ``--force``). FILE may also be a folder or a glob
+pattern: every bench file in it is estimated in parallel (``--workers``, or a Dask cluster
+with ``--scheduler``, as ``vsensor batch``) and ``-o NAME.csv`` gets one summary row per
+file and cylinder, a failed file one row with its error.
 
 ``vsensor score FILE OUT [--json]`` prints the errors of OUT against FILE's measured
 pressures (cylinders with a transducer) and, if FILE has a truth file beside it, against
@@ -113,7 +116,32 @@ def check_output(out: Path, inputs, force: bool) -> None:
         raise FileExistsError(f"{out} already exists; refusing to overwrite (pass --force)")
 
 
+def _estimate_many(args) -> int:
+    """``vsensor estimate DIR|GLOB -o SUMMARY.csv``: every bench file, as ``vsensor batch``."""
+    from vsensor.pipeline.batch import estimate_many, find_recordings, write_summary_csv
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".csv":
+        raise VsensorError(f"-o {out}: a folder or glob of recordings writes a summary table; give -o NAME.csv")
+    paths = find_recordings(args.file)
+    if not paths:
+        raise VsensorError(f"{args.file}: no bench files (*.npz) found")
+    check_output(out, [Path(p) for p in paths], args.force)
+    rows = estimate_many([str(p) for p in paths], workers=args.workers, scheduler=args.scheduler,
+                         progress=not args.quiet, method=args.method, others=args.others or "measured",
+                         wheel=args.wheel or "optical", per_cycle=True)
+    write_summary_csv(rows, out)
+    failed = [r for r in rows if r["status"] == "failed"]
+    if not args.quiet:
+        print(f"wrote {out}: {len(paths) - len(failed)} of {len(paths)} files estimated (one row per file and cylinder)")
+        for r in failed:
+            print(f"failed: {r['file']}: {r['error']}")
+    return 1 if failed else 0
+
+
 def cmd_estimate(args) -> int:
+    if Path(args.file).is_dir() or any(ch in args.file for ch in "*?["):  # many recordings (issue 12)
+        return _estimate_many(args)
     src = Path(args.file)
     out = Path(args.output)
     if not out.name.endswith(".npz"):
@@ -283,8 +311,13 @@ def cmd_score(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("estimate", help="estimate cylinder pressures from the crank-angle sensor",
                               description=__doc__.split("\n\n")[1])
-    p.add_argument("file", help="bench file (.npz)")
-    p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
+    p.add_argument("file", help="bench file (.npz); or a folder or glob pattern of them (then -o NAME.csv: one "
+                                "summary row per file and cylinder, as 'vsensor batch')")
+    p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz), or the summary (.csv)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="folder/glob: local processes (default: all cores)")
+    p.add_argument("--scheduler", default=None,
+                   help="folder/glob: a Dask scheduler address instead of local processes (pip install vsensor[dask])")
     p.add_argument("--cylinder", default="all", help="'all' (default) or cylinder numbers, e.g. 6 or 1,6")
     p.add_argument("--method", default=None, choices=ALL_METHODS,
                    help="combustion: model-based joint fit of all cylinders to the flywheel harmonics (default where the "
