@@ -14,23 +14,32 @@ from __future__ import annotations
 
 from vsensor.pipeline.bench import ALL_METHODS
 
-__all__ = ["cmd_batch", "register"]
+__all__ = ["cmd_batch", "run_many", "register"]
 
 
-def cmd_batch(args) -> int:
-    from vsensor.pipeline.batch import estimate_many, find_recordings, write_summary_csv
+def run_many(paths, output, workers=None, scheduler=None, quiet: bool = False, **kwargs) -> int:
+    """Estimate ``paths`` (``vsensor.pipeline.batch.estimate_many`` with ``kwargs``), write the
+    summary CSV ``output``, list the failed files; exit status 1 if any failed (shared by
+    ``vsensor batch`` and ``vsensor estimate DIR``)."""
+    from vsensor.pipeline.batch import estimate_many, write_summary_csv
 
-    paths = [p for spec in args.paths for p in find_recordings(spec)]
-    rows = estimate_many([str(p) for p in paths], workers=args.workers, scheduler=args.scheduler,
-                         progress=not args.quiet, method=args.method, others=args.others, wheel=args.wheel,
-                         per_cycle=not args.no_per_cycle)
-    write_summary_csv(rows, args.output)
+    rows = estimate_many([str(p) for p in paths], workers=workers, scheduler=scheduler, progress=not quiet, **kwargs)
+    write_summary_csv(rows, output)
     failed = [r for r in rows if r["status"] == "failed"]
-    if not args.quiet:
-        print(f"wrote {args.output}: {len(paths) - len(failed)} of {len(paths)} files estimated")
+    if not quiet:
+        print(f"wrote {output}: {len(paths) - len(failed)} of {len(paths)} files estimated "
+              "(one row per file and cylinder)")
         for r in failed:
             print(f"failed: {r['file']}: {r['error']}")
     return 1 if failed else 0
+
+
+def cmd_batch(args) -> int:
+    from vsensor.pipeline.batch import find_recordings
+
+    paths = [p for spec in args.paths for p in find_recordings(spec)]
+    return run_many(paths, args.output, args.workers, args.scheduler, args.quiet, method=args.method,
+                    others=args.others, wheel=args.wheel, per_cycle=not args.no_per_cycle)
 
 
 def register(subparsers) -> None:

@@ -118,7 +118,8 @@ def check_output(out: Path, inputs, force: bool) -> None:
 
 def _estimate_many(args) -> int:
     """``vsensor estimate DIR|GLOB -o SUMMARY.csv``: every bench file, as ``vsensor batch``."""
-    from vsensor.pipeline.batch import estimate_many, find_recordings, write_summary_csv
+    from vsensor.cli.batch import run_many
+    from vsensor.pipeline.batch import find_recordings
 
     out = Path(args.output)
     if out.suffix.lower() != ".csv":
@@ -127,16 +128,8 @@ def _estimate_many(args) -> int:
     if not paths:
         raise VsensorError(f"{args.file}: no bench files (*.npz) found")
     check_output(out, [Path(p) for p in paths], args.force)
-    rows = estimate_many([str(p) for p in paths], workers=args.workers, scheduler=args.scheduler,
-                         progress=not args.quiet, method=args.method, others=args.others or "measured",
-                         wheel=args.wheel or "optical", per_cycle=True)
-    write_summary_csv(rows, out)
-    failed = [r for r in rows if r["status"] == "failed"]
-    if not args.quiet:
-        print(f"wrote {out}: {len(paths) - len(failed)} of {len(paths)} files estimated (one row per file and cylinder)")
-        for r in failed:
-            print(f"failed: {r['file']}: {r['error']}")
-    return 1 if failed else 0
+    return run_many(paths, out, args.workers, args.scheduler, args.quiet, method=args.method,
+                    others=args.others or "measured", wheel=args.wheel or "optical", per_cycle=True)
 
 
 def cmd_estimate(args) -> int:

@@ -69,6 +69,7 @@ from vsensor.estimators.combustion import (
     record_speed,
     throw_torque,
 )
+from vsensor.estimators.percycle import FiringTable
 from vsensor.spec import EngineSpec
 
 __all__ = ["CycleOptions", "CycleCombustion", "FlatPerCycle", "CycleModel", "tukey", "record_spectrum", "record_cycles",
@@ -117,7 +118,7 @@ class CycleOptions:
 
 
 @dataclass
-class FlatPerCycle:
+class FlatPerCycle(FiringTable):
     """Per-firing results as flat arrays: ``cylinder``, ``cycle``, ``imep_pa`` and
     ``sigma_pa`` [Pa], every metric in ``metrics`` and its 1-σ in ``sigma`` (same order)."""
 
@@ -128,18 +129,6 @@ class FlatPerCycle:
     metrics: dict
     sigma: dict
 
-    def table(self, cylinder: int):
-        """(cycles, imep_pa, sigma_pa) of one cylinder."""
-        m = self.cylinder == cylinder
-        return self.cycle[m], self.imep_pa[m], self.sigma_pa[m]
-
-    def cov(self) -> dict:
-        """Coefficient of variation of IMEP per cylinder [-]."""
-        out = {}
-        for c in np.unique(self.cylinder):
-            v = self.imep_pa[self.cylinder == c]
-            out[int(c)] = float(np.std(v, ddof=1) / np.mean(v)) if v.size > 2 else float("nan")
-        return out
 
 
 @dataclass

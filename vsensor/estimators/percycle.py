@@ -62,6 +62,7 @@ __all__ = [
     "GAIN_UNCERTAINTY",
     "PerCycleCalibration",
     "PerCycleResult",
+    "FiringTable",
     "firing_order",
     "leakage_fractions",
     "boundary_energies",
@@ -184,8 +185,26 @@ class PerCycleCalibration:
                 "start_deg": self.start_deg, "window_deg": self.window_deg, "source": self.source}
 
 
+class FiringTable:
+    """Per-cylinder views of per-firing arrays ``cylinder``, ``cycle``, ``imep_pa`` and
+    ``sigma_pa`` (shared by the per-cycle results of both paths)."""
+
+    def table(self, cylinder: int):
+        """(cycles, imep_pa, sigma_pa) of one cylinder."""
+        m = self.cylinder == cylinder
+        return self.cycle[m], self.imep_pa[m], self.sigma_pa[m]
+
+    def cov(self) -> dict:
+        """Coefficient of variation of IMEP per cylinder [-] (std / mean over its firings)."""
+        out = {}
+        for c in np.unique(self.cylinder):
+            v = self.imep_pa[self.cylinder == c]
+            out[int(c)] = float(np.std(v, ddof=1) / np.mean(v)) if v.size > 1 else float("nan")
+        return out
+
+
 @dataclass
-class PerCycleResult:
+class PerCycleResult(FiringTable):
     """Per-firing results, one entry per complete firing segment, in firing order.
 
     ``cylinder``, ``cycle`` (firing at tdc + 720·cycle deg), ``work`` segment work [J],
@@ -202,18 +221,6 @@ class PerCycleResult:
     end_angle_deg: np.ndarray
     calibration: PerCycleCalibration
 
-    def table(self, cylinder: int):
-        """(cycles, imep_pa, sigma_pa) of one cylinder."""
-        m = self.cylinder == cylinder
-        return self.cycle[m], self.imep_pa[m], self.sigma_pa[m]
-
-    def cov(self) -> dict:
-        """Coefficient of variation of IMEP per cylinder [-] (std / mean over its firings)."""
-        out = {}
-        for c in np.unique(self.cylinder):
-            v = self.imep_pa[self.cylinder == c]
-            out[int(c)] = float(np.std(v, ddof=1) / np.mean(v)) if v.size > 1 else float("nan")
-        return out
 
 
 def calibrate(cylinders, works, mean_imep_pa: dict, spec: EngineSpec, sigma_mean_pa: dict | None = None,
