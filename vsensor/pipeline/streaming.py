@@ -52,6 +52,15 @@ class FiringResult:
     available_time: float
 
 
+def _checked_chunk(edge_times, last_t: float) -> np.ndarray:
+    """A chunk of edge times [s] as a flat array; refused unless strictly increasing and
+    after the previous chunk's last edge ``last_t``."""
+    t_new = np.asarray(edge_times, float).ravel()
+    if t_new.size and (t_new[0] <= last_t or (t_new.size > 1 and (t_new[1:] <= t_new[:-1]).any())):
+        raise VsensorError("edge times must be strictly increasing across chunks")
+    return t_new
+
+
 class StreamingPerCycle:
     """Incremental per-firing IMEP from edge time stamps (module docstring).
 
@@ -88,11 +97,9 @@ class StreamingPerCycle:
         return self.tdc0 + self.cal.start_deg + self.seg * i
 
     def feed(self, edge_times) -> list[FiringResult]:
-        t_new = np.asarray(edge_times, float).ravel()
+        t_new = _checked_chunk(edge_times, self._last_t)
         if t_new.size == 0:
             return []
-        if t_new[0] <= self._last_t or (t_new.size > 1 and (t_new[1:] <= t_new[:-1]).any()):
-            raise VsensorError("edge times must be strictly increasing across chunks")
         self._last_t = float(t_new[-1])
         self._t = np.concatenate([self._t, t_new])
         if self._next is None:  # the batch path's first boundary for this record
@@ -187,11 +194,9 @@ class StreamingCombustion:
         """A chunk of edge times [s] (increasing, continuing the previous chunk); returns the
         results completed by it (:meth:`~vsensor.estimators.cyclefit.BlockEstimator.push`),
         each with ``available_time`` [s], the time stamp of the edge that completed it."""
-        t_new = np.asarray(edge_times, float).ravel()
+        t_new = _checked_chunk(edge_times, self._last_t)
         if t_new.size == 0:
             return []
-        if t_new[0] <= self._last_t or (t_new.size > 1 and (t_new[1:] <= t_new[:-1]).any()):
-            raise VsensorError("edge times must be strictly increasing across chunks")
         self._last_t = float(t_new[-1])
         self._t = np.concatenate([self._t, t_new]) if self._t.size else t_new
         self.max_buffer = max(self.max_buffer, self._t.size)
