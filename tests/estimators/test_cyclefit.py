@@ -281,3 +281,15 @@ def test_combustion_stream_from_an_estimate(cell_point):
     assert np.max(np.abs(d)) < 0.5 and np.sqrt(np.mean(d**2)) < 0.15
     with pytest.raises(VsensorError, match="method='combustion'"):
         combustion_stream(bench, SimpleNamespace(combustion=None, measurement=None))
+
+
+def test_stream_refuses_edges_out_of_order(engine):
+    from vsensor.pipeline.streaming import StreamingCombustion
+
+    spec, fit, meas, _, _, _ = engine
+    s = StreamingCombustion(CycleModel(fit, spec, meas, 8, 0.5, OPT))
+    assert s.feed([]) == [] and s.feed([0.001, 0.002, 0.003]) == []
+    with pytest.raises(VsensorError, match="strictly increasing"):
+        s.feed([0.0025, 0.004])
+    with pytest.raises(VsensorError, match="strictly increasing"):
+        s.feed([0.005, 0.005])
