@@ -152,15 +152,6 @@ class CycleCombustion:
     mean: list
     options: CycleOptions
 
-    def cov_imep(self) -> dict:
-        """Coefficient of variation of the net IMEP per cylinder [-] over the reported cycles."""
-        out = {}
-        v = self.metrics["imep_net_pa"]
-        for k in range(v.shape[0]):
-            x = v[k][np.isfinite(v[k])]
-            out[k + 1] = float(np.std(x, ddof=1) / np.mean(x)) if x.size > 2 else float("nan")
-        return out
-
     def flat(self) -> "FlatPerCycle":
         """The reported firings as flat arrays (cylinder-major), the interface of
         :mod:`vsensor.estimators.misfire`."""
@@ -169,21 +160,6 @@ class CycleCombustion:
                             imep_pa=self.metrics["imep_net_pa"][k, j], sigma_pa=self.sigma["imep_net_pa"][k, j],
                             metrics={key: v[k, j] for key, v in self.metrics.items()},
                             sigma={key: v[k, j] for key, v in self.sigma.items()})
-
-    def rows(self):
-        """One dict per cylinder and cycle (a table's rows): cylinder, cycle, the metrics and
-        their 1-σ (``sigma_<key>``)."""
-        out = []
-        for k in range(self.delta.shape[0]):
-            for j, c in enumerate(self.cycles):
-                if not np.isfinite(self.metrics["imep_net_pa"][k, j]):
-                    continue
-                row = {"cylinder": k + 1, "cycle": int(c)}
-                for key in self.metrics:
-                    row[key] = float(self.metrics[key][k, j])
-                    row[f"sigma_{key}"] = float(self.sigma[key][k, j])
-                out.append(row)
-        return out
 
 
 def tukey(n_cycles: int, n_per: int, taper_cycles: float) -> np.ndarray:
@@ -200,6 +176,17 @@ def tukey(n_cycles: int, n_per: int, taper_cycles: float) -> np.ndarray:
     return w
 
 
+def _deviation(per, mean_cycle=None, detrend: bool = False) -> np.ndarray:
+    """The record's speed deviation from ``mean_cycle`` (default its own mean cycle), flat
+    (N·n,) [rad/s]; ``detrend`` removes its least-squares straight line."""
+    ref = per.mean(axis=0) if mean_cycle is None else np.asarray(mean_cycle, float)
+    dev = (per - ref[None, :]).ravel()
+    if detrend:
+        x = np.arange(dev.size, dtype=float) - 0.5 * (dev.size - 1)
+        dev = dev - dev.mean() - x * (float(x @ dev) / float(x @ x))
+    return dev
+
+
 def record_spectrum(per, wheel_pitch_deg: float, taper_cycles: float = 1.0, mean_cycle=None,
                     detrend: bool = False, window=None):
     """The windowed spectrum of a record's speed deviation from its mean cycle (step 1).
@@ -213,11 +200,7 @@ def record_spectrum(per, wheel_pitch_deg: float, taper_cycles: float = 1.0, mean
     ν_r = r/N."""
     per = np.asarray(per, float)
     n_c, n = per.shape
-    ref = per.mean(axis=0) if mean_cycle is None else np.asarray(mean_cycle, float)
-    dev = (per - ref[None, :]).ravel()
-    if detrend:
-        x = np.arange(dev.size, dtype=float) - 0.5 * (dev.size - 1)
-        dev = dev - dev.mean() - x * (float(x @ dev) / float(x @ x))
+    dev = _deviation(per, mean_cycle, detrend)
     w = tukey(n_c, n, taper_cycles) if window is None else window
     D = np.fft.rfft(dev * w) / dev.size
     nu = np.arange(D.size) / n_c
@@ -288,10 +271,8 @@ class CycleModel:
         sig_prior[1::2] = opt.sigma_energy_rel * np.maximum(fit.params[:, 3], 1e-3)
         w = tukey(N, self.n_per, opt.taper_cycles)
         self._w = w
-        self._x = np.arange(w.size, dtype=float) - 0.5 * (w.size - 1)
-        self._xx = float(self._x @ self._x)
         self._sinc = np.sinc(nu * self.pitch / 720.0)  # the tooth-interval boxcar at nu_r
-        self.window = _firing_window(w, tdc, N, self.n_per, opt.step_deg)  # (n, N)
+        self.window = _firing_window(w, tdc, N, opt.step_deg)  # (n, N)
         self.prior_var = N * float(np.mean(w**2)) * sig_prior**2
         self.band = np.minimum((np.arange(r.size) * opt.n_bands) // max(r.size, 1), opt.n_bands - 1)
         self.noise = None if noise is None else np.asarray(noise, float)
@@ -341,11 +322,7 @@ class CycleModel:
         if per.shape != (self.N, self.n_per):
             raise VsensorError(f"per-cycle model prepared for {self.N} cycles x {self.n_per} samples, "
                                f"got speed of shape {per.shape}")
-        ref = per.mean(axis=0) if mean_cycle is None else np.asarray(mean_cycle, float)
-        dev = (per - ref[None, :]).ravel()
-        if detrend:
-            x = self._x
-            dev = dev - dev.mean() - x * (float(x @ dev) / self._xx)
+        dev = _deviation(per, mean_cycle, detrend)
         D = np.zeros(self.r[-1] + 1, complex)
         D[self.r] = np.fft.rfft(dev * self._w)[self.r] / (dev.size * self._sinc)
         delta, dsig, noise = self.solve(D)
@@ -406,7 +383,7 @@ def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, m
     return CycleModel(fit, spec, meas, cycles.size, pitch, options).estimate(cycles, per)
 
 
-def _firing_window(w_rec, tdc, N, n_per, step_deg):
+def _firing_window(w_rec, tdc, N, step_deg):
     """The record window at every firing's TDC + 30° (the heat release's centre), (n, N)."""
     pos = (np.asarray(tdc)[:, None] + 30.0 + 720.0 * np.arange(N)[None, :]) / step_deg
     idx = np.clip(np.round(pos).astype(int), 0, w_rec.size - 1)

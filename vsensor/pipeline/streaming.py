@@ -261,15 +261,8 @@ def combustion_stream(bench, base, block: int = 8, engine=None, options=None, fi
     meas = base.measurement
     src = meas.speed if (meas.speed is not None and meas.wheel == "optical") else bench
     cycles, per, pitch = record_cycles(src, "optical", opt.step_deg, opt.offset_deg)
-    full = CycleModel(base.combustion, spec, base.measurement, cycles.size, pitch, opt)
-    noise = full.solve(_spectrum(full, per))[2]
+    noise = CycleModel(base.combustion, spec, base.measurement, cycles.size, pitch, opt).estimate(cycles, per).noise
     model = CycleModel(base.combustion, spec, base.measurement, block, pitch, opt, noise=noise)
     first = bench.optical_first_edge_deg if first_edge_deg is None else first_edge_deg
     return StreamingCombustion(model, pitch, first, mean_cycle=per.mean(axis=0))
 
-
-def _spectrum(model, per):
-    from vsensor.estimators.cyclefit import record_spectrum
-
-    D, _ = record_spectrum(per, model.pitch, model.opt.taper_cycles, window=model._w)
-    return D
