@@ -8,31 +8,21 @@ import time
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsensor.analysis import combustion_metrics, imep
 
 __all__ = ["true_cycle_imep", "true_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors",
            "per_cycle_accuracy_map", "PER_CYCLE_TARGETS", "per_cycle_target_summary",
            "detection_summary", "imbalance_summary"]
 
 
-def true_cycle_imep(truth, spec) -> dict:
+def true_cycle_imep(truth, spec, metrics: dict | None = None) -> dict:
     """{cylinder: {cycle: net IMEP [Pa]}} of every firing whose whole cycle (own angle
-    −360…360°, firing TDC at tdc + 720·cycle) lies inside the truth's pressure record."""
-    a = np.asarray(truth.pressure_angle_deg, float)
-    step = float(a[1] - a[0])
-    m = int(round(720.0 / step))
-    out = {}
-    for k in range(spec.n_cyl):
-        tdc = float(spec.tdc_deg[k])
-        res = {}
-        for j in range(-1, int(a[-1] // 720.0) + 2):
-            i0 = int(round((tdc + 720.0 * j - 360.0 - a[0]) / step))
-            if i0 < 0 or i0 + m > a.size:
-                continue
-            res[j] = float(imep(np.asarray(truth.pressures[k, i0:i0 + m], float), a[i0:i0 + m], spec,
-                                tdc_deg=tdc + 720.0 * j))
-        out[k + 1] = res
-    return out
+    −360…360°, firing TDC at tdc + 720·cycle) lies inside the truth's pressure record, from
+    :func:`true_cycle_metrics` (``metrics``: its result for the record's cycles, if already
+    computed)."""
+    tm = true_cycle_metrics(truth, spec) if metrics is None else metrics
+    v = tm["imep_net_pa"]
+    return {k + 1: {int(c): float(v[k, j]) for j, c in enumerate(tm["cycles"]) if np.isfinite(v[k, j])}
+            for k in range(spec.n_cyl)}
 
 
 def per_cycle_errors(cylinders, cycles, imep_pa, truth_imep: dict) -> dict:
@@ -61,8 +51,9 @@ def per_cycle_errors(cylinders, cycles, imep_pa, truth_imep: dict) -> dict:
 def true_cycle_metrics(truth, spec, cycles=None) -> dict:
     """{key: (n_cyl, N) array} of :func:`vsensor.analysis.combustion_metrics` of every true
     firing (cylinder k's firing j at tdc_k + 720 j, own angle −360…360°) for the engine
-    ``cycles`` (default every cycle inside the record); NaN where the firing's cycle is not
-    inside the truth's pressure record. Also ``"cycles"``: the cycles.
+    ``cycles`` (default every cycle that may lie inside the record, −1 … last + 1); NaN where
+    the firing's cycle is not inside the truth's pressure record. Also ``"cycles"``: the
+    cycles.
 
     Computed in one batch by :func:`vsensor.estimators.combustion.metrics_batch` (the same
     definitions and discretisation, checked in the tests) on the truth's own grid."""
@@ -72,7 +63,7 @@ def true_cycle_metrics(truth, spec, cycles=None) -> dict:
     step = float(a[1] - a[0])
     m = int(round(720.0 / step))
     if cycles is None:
-        cycles = np.arange(0, int(a[-1] // 720.0) + 1)
+        cycles = np.arange(-1, int(a[-1] // 720.0) + 2)
     cycles = np.asarray(cycles, int)
     grid = make_grid(spec, PressureSettings(step_deg=step))
     out = {k: np.full((spec.n_cyl, cycles.size), np.nan) for k in METRIC_KEYS}
@@ -129,14 +120,19 @@ def cycle_metric_errors(est: dict, true: dict, keys=("imep_net_pa", "ca50_deg", 
     return out
 
 
-def flat_metric_errors(est: dict, truth, spec) -> dict:
+def flat_metric_errors(est: dict, truth, spec, metrics: dict | None = None) -> dict:
     """Per-cylinder errors of an estimate file's per-cycle CA50, peak pressure and location
     (``percycle_*`` arrays) against the truth: ``{cyl: {"ca50_rms_deg", "ca50_max_deg",
-    "p_max_rms_pct", "p_max_max_pct", "theta_max_rms_deg", "theta_max_max_deg"}}``."""
+    "p_max_rms_pct", "p_max_max_pct", "theta_max_rms_deg", "theta_max_max_deg"}}``
+    (``metrics``: :func:`true_cycle_metrics` of the truth, if already computed)."""
     cyl = np.asarray(est["percycle_cylinder"], int)
     cyc = np.asarray(est["percycle_cycle"], int)
     cycles = np.unique(cyc)
-    tm = true_cycle_metrics(truth, spec, cycles)
+    full = true_cycle_metrics(truth, spec) if metrics is None else metrics
+    where = {int(c): j for j, c in enumerate(full["cycles"])}
+    nan = np.full(spec.n_cyl, np.nan)  # a cycle outside the truth's record has no true value
+    tm = {k: np.stack([v[:, where[c]] if c in where else nan for c in cycles], axis=1)
+          for k, v in full.items() if k != "cycles"}
     col = np.searchsorted(cycles, cyc)
     e = {}
     for key in ("ca50_deg", "p_max_pa", "theta_max_deg", "imep_net_pa"):

@@ -74,18 +74,17 @@ def score_estimate(bench_path, estimate_path) -> dict:
             res["null_reasons"]["truth"] = "no truth file beside the bench file"
         out["cylinders"][cyl] = res
     if truth is not None and "percycle_imep_pa" in est:  # issue 12: per-cycle errors
-        from vsensor.evaluation.percycle import per_cycle_errors, true_cycle_imep
+        from vsensor.evaluation.percycle import flat_metric_errors, per_cycle_errors, true_cycle_imep, true_cycle_metrics
 
         bad = sorted({int(c) for c in est["percycle_cylinder"]} - set(range(1, spec.n_cyl + 1)))
         if bad:
             raise DataError(estimate_path, "percycle_cylinder", f"cylinder {bad[0]} does not exist on the "
                                                                 f"{spec.n_cyl}-cylinder engine of {bench_path}")
+        tm = true_cycle_metrics(truth, spec)  # every true firing, analysed once
         out["per_cycle"] = per_cycle_errors(est["percycle_cylinder"], est["percycle_cycle"],
-                                            est["percycle_imep_pa"], true_cycle_imep(truth, spec))
+                                            est["percycle_imep_pa"], true_cycle_imep(truth, spec, tm))
         if "percycle_ca50_deg" in est:  # the combustion path: CA50, peak pressure and location too
-            from vsensor.evaluation.percycle import flat_metric_errors
-
-            for c, e in flat_metric_errors(est, truth, spec).items():
+            for c, e in flat_metric_errors(est, truth, spec, tm).items():
                 out["per_cycle"].setdefault(c, {}).update(e)
     return out
 
