@@ -16,16 +16,9 @@ from vsensor.io.estimate import load_estimate
 
 
 @pytest.fixture(scope="module")
-def wp(tmp_path_factory):
+def wp(working_point_copy):
     """A copy of the cached 800 RPM / 100 % working point (bench + truth) in a temp dir."""
-    from vsensor.testcell.grid import bench_path
-
-    src = bench_path(800, 1.0)
-    d = tmp_path_factory.mktemp("wp")
-    dst = d / src.name
-    shutil.copy2(src, dst)
-    shutil.copy2(truth_path_for(src), truth_path_for(dst))
-    return dst
+    return working_point_copy(800, 1.0)
 
 
 @pytest.fixture(scope="module")

@@ -8,13 +8,11 @@ from __future__ import annotations
 import csv
 import json
 import re
-import shutil
 
 import numpy as np
 import pytest
 
 from vsensor.cli import main
-from vsensor.io.bench import truth_path_for
 
 #: Unit suffixes of the convention (book/data.md).
 SUFFIXES = ("_pa", "_bar", "_deg", "_rad", "_rad_s", "_nm", "_j", "_kj", "_s", "_hz", "_rpm", "_pct", "_pp",
@@ -48,15 +46,8 @@ def test_the_checker_catches_a_key_without_unit():
 
 
 @pytest.fixture(scope="module")
-def wp(tmp_path_factory):
-    from vsensor.testcell.grid import bench_path
-
-    src = bench_path(1200, 0.5)
-    d = tmp_path_factory.mktemp("units")
-    dst = d / src.name
-    shutil.copy2(src, dst)
-    shutil.copy2(truth_path_for(src), truth_path_for(dst))
-    return dst
+def wp(working_point_copy):
+    return working_point_copy(1200, 0.5)
 
 
 def test_estimate_score_torque_and_batch_name_their_units(wp, capsys):
