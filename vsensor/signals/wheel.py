@@ -428,6 +428,40 @@ def _drop_spurious(t, allowed, file, channel, quality, max_rounds: int = 10):
     return t
 
 
+def _unless_displaced_teeth(r, off, k, wheel: Wheel, quality):
+    """Off-pitch intervals that repeat every revolution at the same place (their median
+    over the revolutions more than 0.15 pitch off a whole number, all within 0.3 pitch of
+    each other) are the wheel's own geometry, a displaced tooth (typically beside the
+    gap), not a sensor fault, as long as they are few (at most a tenth of the intervals of a
+    revolution; more means another wheel than the metadata says): they are accepted (rounded
+    to whole pitches) and reported as a quality flag ``displaced_teeth``; the tooth angles are then learned by
+    :func:`vsensor.calibration.teeth.learn_tooth_offsets`. A systematic interval longer than
+    two pitches is the gap (``missing + 1`` pitches, ``k`` set in place), the others whole
+    pitches. Returns the remaining faults."""
+    per = wheel.edges_per_rev
+    cand = off | ((r > 2.0) & (k != wheel.missing + 1))  # also a gap stretched past its whole pitches
+    idx = np.flatnonzero(cand)
+    if idx.size == 0 or r.size < 2 * per:
+        return off
+    systematic = np.zeros_like(off)
+    for p in np.unique(idx % per):
+        same = np.arange(p, r.size, per)
+        med = float(np.median(r[same]))
+        if same.size >= 2 and abs(med - max(1.0, round(med))) > 0.15 and np.ptp(r[same]) < 0.3:
+            systematic[same] = True
+    pos = sorted({int(i % per) for i in np.flatnonzero(systematic)})
+    if len(pos) > max(2, per // 10):  # most of the wheel off its pitch: another wheel, not displaced teeth
+        return off
+    if systematic.any():
+        k[systematic] = np.where(r[systematic] > 2.0, wheel.missing + 1, np.maximum(1.0, np.round(r[systematic])))
+        sizes = ", ".join(f"{np.median(r[systematic & (np.arange(r.size) % per == p)]):.2f}" for p in pos)
+        quality.append({"flag": "displaced_teeth", "count": len(pos),
+                        "detail": f"{len(pos)} interval(s) per revolution consistently off the pitch "
+                                  f"({sizes} pitches): teeth displaced on the wheel, taken as whole "
+                                  "pitches; learn their angles (vsensor.calibration.teeth)"})
+    return off & ~systematic
+
+
 def _repair_gapped(t, wheel: Wheel, file, channel, quality):
     """Extra and lost edges of a wheel with a gap (:func:`repair_edges`): returns the edge
     times without the spurious ones and the pitches each interval spans."""
@@ -437,6 +471,7 @@ def _repair_gapped(t, wheel: Wheel, file, channel, quality):
     r = dt / _running_median(dt)
     k = np.maximum(1.0, np.round(r))
     off = np.abs(r - k) >= 0.3 * np.sqrt(k)
+    off = _unless_displaced_teeth(r, off, k, wheel, quality)
     if off.any():
         i = int(np.flatnonzero(off)[0])
         raise DataError(file, channel, f"interval after edge {i} is {r[i]:.2f} pitches: neither "
