@@ -51,10 +51,40 @@ def _check_trace(p, theta_deg):
 def imep(p, theta_deg, spec: EngineSpec, tdc_deg: float = 0.0, gross: bool = False):
     """Indicated mean effective pressure [Pa]: ∮ p dV / V_d (net, over the whole 720° cycle).
 
-    ``p`` [Pa], shape (..., N), sampled at ``theta_deg`` [deg] covering one cycle on a
-    uniform grid (periodic: the last sample need not repeat the first). ``gross=True``
-    integrates only the compression and expansion strokes (own angle −180…180°).
-    The volume is Eq. (2.2) through V = V_c + A_p s.
+    The trace covers one cycle on a uniform grid and is taken as periodic (the last sample
+    need not repeat the first; the loop is closed by a trapezoid from the last sample back
+    to the first). A trace shorter than a cycle is integrated open. The volume is the
+    piston position of Eq. (2.2) through V = V_c + A_p s.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., N)
+        Cylinder pressure [Pa]; leading axes are separate traces.
+    theta_deg : array_like, shape (N,)
+        Engine crank angle [deg] of the samples, strictly increasing.
+    spec : vsensor.spec.EngineSpec
+        Engine geometry (bore, stroke, rod length, compression ratio).
+    tdc_deg : float
+        Engine crank angle [deg] of the cylinder's firing TDC (0: ``theta_deg`` is already
+        the cylinder's own angle).
+    gross : bool
+        Integrate only the compression and expansion strokes (own angle −180…180°): the
+        gross IMEP, without the pumping loop.
+
+    Returns
+    -------
+    float or ndarray, shape (...)
+        IMEP [Pa] (net, or gross with ``gross=True``) of each trace.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        The angle axis is not strictly increasing, does not match ``p``, or ``p`` holds a
+        NaN or inf.
+
+    References
+    ----------
+    Gustafsson (2015), §2.1.2, Eq. (2.2).
     """
     p, th = _check_trace(p, theta_deg)
     phi = np.deg2rad(own_angle_deg(th, tdc_deg))
@@ -77,9 +107,28 @@ def imep(p, theta_deg, spec: EngineSpec, tdc_deg: float = 0.0, gross: bool = Fal
 
 def peak_pressure(p, theta_deg, valid=None):
     """Peak pressure [Pa] and its location [deg], refined by a parabola through the maximum
-    sample and its neighbours. ``valid`` (bool, shape (N,)) restricts the search.
+    sample and its neighbours.
 
-    Returns ``(p_max, theta_at_max_deg)`` (floats).
+    Parameters
+    ----------
+    p : array_like, shape (N,)
+        One pressure trace [Pa].
+    theta_deg : array_like, shape (N,)
+        Crank angle [deg] of the samples, strictly increasing.
+    valid : array_like of bool, shape (N,), optional
+        Restricts the search to these samples; default every sample.
+
+    Returns
+    -------
+    p_max : float
+        Peak pressure [Pa].
+    theta_at_max_deg : float
+        Crank angle of the peak [deg], in the frame of ``theta_deg``.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        ``p`` is not one trace, or no sample is valid.
     """
     p, th = _check_trace(p, theta_deg)
     if p.ndim != 1:
@@ -102,10 +151,34 @@ def peg(p_measured, theta_deg, p_ref, tdc_deg: float = 0.0, window_deg=PEGGING_W
     """Pegging: remove the unknown offset of a piezo-electric transducer trace [Pa].
 
     The trace is shifted so that its mean over ``window_deg`` (the cylinder's own angle,
-    default −200…−160°, around intake BDC when the intake valve is still open; assumed)
-    equals the mean of the reference ``p_ref`` [Pa] (the intake manifold pressure, same
-    grid) there. Meant for one (cycle-averaged) cycle; on a multi-cycle trace one offset is
-    fitted over every window sample. ``p_measured`` may have leading axes (..., N).
+    around intake BDC when the intake valve is still open; assumed procedure) equals the
+    mean of the reference ``p_ref`` (the intake manifold pressure) there. Meant for one
+    (cycle-averaged) cycle; on a multi-cycle trace one offset is fitted over every window
+    sample.
+
+    Parameters
+    ----------
+    p_measured : array_like, shape (..., N)
+        Transducer trace [Pa] with an unknown offset; leading axes are separate traces.
+    theta_deg : array_like, shape (N,)
+        Engine crank angle [deg] of the samples.
+    p_ref : array_like, shape (N,) or broadcastable to ``p_measured``
+        Reference pressure [Pa] on the same samples (the intake manifold pressure).
+    tdc_deg : float
+        Engine crank angle [deg] of the cylinder's firing TDC.
+    window_deg : (float, float)
+        Own-angle window [deg] where the cylinder pressure equals the reference; default
+        :data:`vsensor.conventions.PEGGING_WINDOW_DEG` (−200…−160°).
+
+    Returns
+    -------
+    ndarray, shape (..., N)
+        The pegged trace [Pa].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        No sample lies in the window.
     """
     p, th = np.asarray(p_measured, dtype=float), np.asarray(theta_deg, dtype=float)
     ref = np.broadcast_to(np.asarray(p_ref, dtype=float), p.shape)
@@ -117,12 +190,29 @@ def peg(p_measured, theta_deg, p_ref, tdc_deg: float = 0.0, window_deg=PEGGING_W
 
 
 def combustion_peak(p, theta_deg, tdc_deg: float = 0.0, valid=None, window_deg=PEAK_WINDOW_DEG):
-    """The combustion peak of one cylinder's cycle trace: ``(p_max [Pa], location [deg after
-    the cylinder's firing TDC])``, searched within ``window_deg`` of its own angle (default
-    :data:`vsensor.conventions.PEAK_WINDOW_DEG`) and, if given, where ``valid`` (bool, N).
+    """The combustion peak of one cylinder's cycle trace, searched within ``window_deg`` of
+    its own angle and refined by :func:`peak_pressure`'s parabola.
 
-    ``p`` [Pa] and ``theta_deg`` [deg] on the engine's 0–720° grid; ``tdc_deg`` the
-    cylinder's firing TDC [deg]. Refined by :func:`peak_pressure`'s parabola.
+    Parameters
+    ----------
+    p : array_like, shape (N,)
+        One cycle's pressure [Pa] on the engine's 0–720° grid.
+    theta_deg : array_like, shape (N,)
+        Engine crank angle [deg] of the samples.
+    tdc_deg : float
+        Engine crank angle [deg] of the cylinder's firing TDC.
+    valid : array_like of bool, shape (N,), optional
+        Restricts the search to these samples (e.g. an estimate's valid samples).
+    window_deg : (float, float)
+        Own-angle search window [deg]; default
+        :data:`vsensor.conventions.PEAK_WINDOW_DEG` (−60…90°).
+
+    Returns
+    -------
+    p_max : float
+        Peak pressure [Pa].
+    theta_max_deg : float
+        Location of the peak [deg after the cylinder's firing TDC].
     """
     phi = own_angle_deg(theta_deg, tdc_deg)
     order = np.argsort(phi)
@@ -142,10 +232,35 @@ def apparent_heat_release(p, theta_deg, spec: EngineSpec, tdc_deg: float = 0.0,
         dQ = γ/(γ−1) p dV + 1/(γ−1) V dp
 
     discretised per segment with the segment means of p and V (exact for a trace that obeys
-    this ODE with a piecewise-linear heat release). ``p`` [Pa] on ``theta_deg`` [deg]
-    (engine angle, the cylinder's firing TDC at ``tdc_deg``; the trace is re-ordered by its
-    own angle). Returns ``(phi_deg, q)``: own angles [deg] in the window and Q(φ) [J],
-    Q = 0 at the window start.
+    this ODE with a piecewise-linear heat release). The trace is re-ordered by the
+    cylinder's own angle; the volume is Eq. (2.2) through V = V_c + A_p s.
+
+    Parameters
+    ----------
+    p : array_like, shape (N,)
+        One cycle's pressure [Pa].
+    theta_deg : array_like, shape (N,)
+        Engine crank angle [deg] of the samples, strictly increasing.
+    spec : vsensor.spec.EngineSpec
+        Engine geometry.
+    tdc_deg : float
+        Engine crank angle [deg] of the cylinder's firing TDC.
+    gamma : float
+        Ratio of specific heats γ [-]; default :data:`HEAT_RELEASE_GAMMA`.
+    window_deg : (float, float)
+        Own-angle window [deg]; default :data:`HEAT_RELEASE_WINDOW_DEG`.
+
+    Returns
+    -------
+    phi_deg : ndarray, shape (M,)
+        Own crank angles [deg] of the samples in the window, increasing.
+    q : ndarray, shape (M,)
+        Cumulative apparent heat release Q(φ) [J], 0 at the window start.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        A bad trace (see :func:`imep`) or fewer than 3 samples in the window.
     """
     p, th = _check_trace(p, theta_deg)
     phi = own_angle_deg(th, tdc_deg)
@@ -166,18 +281,38 @@ def combustion_metrics(p, theta_deg, spec: EngineSpec, tdc_deg: float = 0.0,
     """Combustion metrics of one cylinder's cycle trace, the same for estimates, measured
     (pegged) and true traces.
 
-    ``p`` [Pa] on ``theta_deg`` [deg] covering one 720° cycle (uniform grid), the cylinder's
-    firing TDC at ``tdc_deg``. Returns floats:
+    The apparent heat release (:func:`apparent_heat_release`) is taken from its minimum
+    before TDC (start of burn) to its maximum in the window (end of burn: afterwards
+    wall-heat loss makes it fall), normalised to 0…1 and made monotone by a running
+    maximum; the CA values are where it crosses 10/50/90 % (linear interpolation).
 
-    * ``imep_net_pa``, ``imep_gross_pa`` [Pa] (:func:`imep`);
-    * ``p_max_pa`` [Pa] and ``theta_max_deg`` [deg after firing TDC], searched in
-      :data:`HEAT_RELEASE_WINDOW_DEG` (:func:`peak_pressure`'s parabola);
-    * apparent heat release (:func:`apparent_heat_release`, constant γ =
-      :data:`HEAT_RELEASE_GAMMA`): Q(φ) from its minimum before TDC (start of burn) to its
-      maximum in the window (end of burn: afterwards wall-heat loss makes it fall),
-      normalised to 0…1 (made monotone by a running maximum); ``ca10_deg``, ``ca50_deg``,
-      ``ca90_deg`` [deg after firing TDC] where it crosses 10/50/90 % (linear
-      interpolation), ``burn_duration_deg`` = CA90 − CA10, ``q_apparent_j`` [J] its rise.
+    Parameters
+    ----------
+    p : array_like, shape (N,)
+        One cycle's pressure [Pa] covering the whole 720° cycle on a uniform grid.
+    theta_deg : array_like, shape (N,)
+        Engine crank angle [deg] of the samples.
+    spec : vsensor.spec.EngineSpec
+        Engine geometry.
+    tdc_deg : float
+        Engine crank angle [deg] of the cylinder's firing TDC.
+    gamma : float
+        Ratio of specific heats γ [-] of the heat-release analysis; default
+        :data:`HEAT_RELEASE_GAMMA`.
+
+    Returns
+    -------
+    dict
+        Floats:
+
+        * ``imep_net_pa``, ``imep_gross_pa`` [Pa] (:func:`imep`);
+        * ``p_max_pa`` [Pa] and ``theta_max_deg`` [deg after firing TDC], searched in
+          :data:`HEAT_RELEASE_WINDOW_DEG` (:func:`peak_pressure`'s parabola);
+        * ``ca10_deg``, ``ca50_deg``, ``ca90_deg`` [deg after firing TDC] and
+          ``burn_duration_deg`` = CA90 − CA10 [deg] (NaN when the heat release does not
+          rise);
+        * ``q_apparent_j`` [J], the rise of the apparent heat release (0 when it does not
+          rise).
     """
     out = {"imep_net_pa": float(imep(p, theta_deg, spec, tdc_deg)),
            "imep_gross_pa": float(imep(p, theta_deg, spec, tdc_deg, gross=True))}
