@@ -1,4 +1,20 @@
-"""vsensor.signals.wheel."""
+"""Crank-angle sensor wheels and the first step of the crank-angle signal chain: tooth
+(edge) times → crank angle of every edge → instantaneous speed, Eq. (4.14) (thesis §2.1.3
+and §4.3).
+
+A :class:`Wheel` describes a sensor wheel: the bench's 0.5° optical marker disk
+(:data:`OPTICAL`) or the production 6° inductive wheel with two missing teeth
+(:data:`INDUCTIVE`, its gap position from the bench metadata, :func:`wheel_from_meta`).
+:func:`edge_angles_from_times` finds the gap (:func:`detect_gaps`), synchronises to it and
+resolves the 720° ambiguity with the camshaft pulses; :func:`speed_from_edges` applies
+Eq. (4.14) generalised to the actual pitch. :func:`repair_edges` detects and repairs sensor
+faults (lost, extra or duplicated edges, counter wrap-around, jitter) before that
+(:func:`speed_from_edges_repaired`). Without cam pulses the firing revolution can come from
+the engine's own compression dip (:func:`firing_revolution_from_speed`) when the firing
+order allows it (:func:`speed_phase_observable`).
+
+Units: s, rad, rad/s inside; degrees only in names ending ``_deg``.
+"""
 
 from __future__ import annotations
 
@@ -39,6 +55,8 @@ class Wheel:
     Attributes
     ----------
     name : str
+        Wheel name (``"optical"``, ``"inductive"`` or e.g. ``"inductive 36-1"``); also names
+        its channel, ``<name>_edge_times``, in error messages.
     positions_per_rev : int
         Tooth (hole) positions per revolution, including missing ones (720 for the 0.5°
         optical disk, 60 for the 6° inductive wheel).
@@ -71,22 +89,60 @@ class Wheel:
 
     @property
     def edges_per_rev(self) -> int:
-        """Edges actually present per revolution (720 optical, 58 inductive)."""
+        """Edges actually present per revolution [-] (720 optical, 58 inductive)."""
         return self.positions_per_rev - self.missing
 
     def with_gap_end(self, gap_end_deg: float) -> "Wheel":
-        """The same wheel with another gap position [deg]."""
+        """The same wheel with another gap position.
+
+        Parameters
+        ----------
+        gap_end_deg : float
+            Crank angle [deg, mod 360] of the first edge after the gap.
+
+        Returns
+        -------
+        Wheel
+            A copy with ``gap_end_deg`` replaced (tooth offsets kept).
+        """
         return Wheel(self.name, self.positions_per_rev, self.missing, float(gap_end_deg),
                      self.tooth_offsets_deg)
 
     def with_offsets(self, tooth_offsets_deg) -> "Wheel":
-        """The same wheel with learned tooth-angle deviations [deg] (or ``None``)."""
+        """The same wheel with learned tooth-angle deviations.
+
+        Parameters
+        ----------
+        tooth_offsets_deg : sequence of float or None
+            Deviation [deg] of each of the ``positions_per_rev`` tooth positions (index 0 =
+            the first edge after the gap); ``None``: nominal pitch.
+
+        Returns
+        -------
+        Wheel
+            A copy with ``tooth_offsets_deg`` replaced.
+
+        Raises
+        ------
+        vsensor.errors.VsensorError
+            Not one offset per tooth position.
+        """
         offs = None if tooth_offsets_deg is None else tuple(float(x) for x in tooth_offsets_deg)
         return Wheel(self.name, self.positions_per_rev, self.missing, self.gap_end_deg, offs)
 
     def slots(self, angles_rad) -> np.ndarray:
-        """Tooth-position index (0 … positions_per_rev−1, 0 at ``gap_end_deg``) of edges at
-        nominal angles ``angles_rad`` [rad]."""
+        """Tooth-position index of edges at nominal angles.
+
+        Parameters
+        ----------
+        angles_rad : array_like
+            Nominal crank angles [rad] of edges (any shape).
+
+        Returns
+        -------
+        ndarray of int, same shape as ``angles_rad``
+            Tooth position 0 … ``positions_per_rev`` − 1 [-], 0 at ``gap_end_deg``.
+        """
         k = np.round((np.degrees(np.asarray(angles_rad, float)) - self.gap_end_deg) / self.pitch_deg)
         return np.mod(k, self.positions_per_rev).astype(int)
 
@@ -101,8 +157,29 @@ INDUCTIVE = Wheel("inductive", 60, 2, 0.0)
 
 
 def wheel_from_meta(name: str, meta: dict | None = None) -> Wheel:
-    """The named wheel (``"optical"`` or ``"inductive"``), with the inductive gap position
-    taken from ``meta["sensors"]["inductive"]["gap_end_deg"]`` when given."""
+    """The named wheel, with the inductive gap position from a bench's metadata.
+
+    Parameters
+    ----------
+    name : {"optical", "inductive"}
+        Which wheel.
+    meta : dict, optional
+        Bench metadata: ``meta["sensors"]["inductive"]["gap_end_deg"]`` [deg] places the
+        inductive wheel's gap; ``teeth`` and ``missing`` there describe a wheel other than
+        60−2. Without it the inductive gap is at 0°.
+
+    Returns
+    -------
+    Wheel
+        :data:`OPTICAL`, or the inductive wheel with its gap position.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        ``meta`` lacks the inductive wheel's gap position.
+    vsensor.errors.VsensorError
+        An unknown wheel name.
+    """
     if name == "optical":
         return OPTICAL
     if name == "inductive":
@@ -123,8 +200,21 @@ def wheel_from_meta(name: str, meta: dict | None = None) -> Wheel:
 
 
 def edge_angles(wheel: Wheel, start_deg: float, stop_deg: float) -> np.ndarray:
-    """Crank angles [deg] of every edge of ``wheel`` in [start_deg, stop_deg), skipping the
-    missing teeth (the pattern repeats every 360°). Used by sensor models and tests."""
+    """Crank angles of every edge of a wheel in an angle range, skipping the missing teeth
+    (the pattern repeats every 360°). Used by sensor models and tests.
+
+    Parameters
+    ----------
+    wheel : Wheel
+        The sensor wheel (its nominal pitch; tooth offsets are not applied).
+    start_deg, stop_deg : float
+        The half-open range [start_deg, stop_deg) of crank angle [deg].
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        Crank angle [deg] of every edge in the range, increasing.
+    """
     p = wheel.pitch_deg
     k0 = math.floor((start_deg - wheel.gap_end_deg) / p)
     k1 = math.ceil((stop_deg - wheel.gap_end_deg) / p)
@@ -139,12 +229,32 @@ def edge_angles(wheel: Wheel, start_deg: float, stop_deg: float) -> np.ndarray:
 # ----------------------------------------------------------------------------- Eq. (4.14)
 def detect_gaps(edge_times, wheel: Wheel, threshold: float = 2.0, file: str = "bench",
                 channel: str = "inductive_edge_times") -> np.ndarray:
-    """Indices i of the gap intervals (edge i → i+1) of a wheel with missing teeth.
+    """Indices of the gap intervals of a wheel with missing teeth.
 
     An interval is a gap when it is more than ``threshold`` times the mean of its two
     neighbours (nominally ``missing + 1`` = 3 times). The gaps must be exactly one
-    revolution apart (``edges_per_rev`` intervals); otherwise a :class:`DataError` names
-    the channel (lost or extra edges).
+    revolution apart (``edges_per_rev`` intervals).
+
+    Parameters
+    ----------
+    edge_times : array_like, shape (K,)
+        Edge times [s].
+    wheel : Wheel
+        The wheel (its ``edges_per_rev``).
+    threshold : float
+        Ratio [-] of an interval to its neighbours' mean above which it is a gap.
+    file, channel : str
+        Named in error messages.
+
+    Returns
+    -------
+    ndarray of int, shape (G,)
+        Index i of every gap interval (edge i → i+1).
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Too few edges, no gap, or gaps not one revolution apart (lost or extra edges).
     """
     t = np.asarray(edge_times, dtype=float)
     dt = np.diff(t)
@@ -181,9 +291,41 @@ def edge_angles_from_times(edge_times, wheel: Wheel, first_edge_deg: float | Non
     by a multiple of 720° so that its first edge lies within ±360° of ``reference_deg``
     (the recording's nominal start angle; 0 on the bench). Learned tooth offsets of the
     wheel (:func:`vsensor.calibration.wheel.calibrate_wheel`) are added to the nominal angles.
-    ``steps``: pitches spanned by each interval, from :func:`repair_edges` (bridged missing
-    pulses; on a wheel with a gap the gap is then found by :func:`gap_phase`); default one
-    each and, with a gap, the gaps from :func:`detect_gaps`.
+
+    Parameters
+    ----------
+    edge_times : array_like, shape (K,)
+        Edge times [s], strictly increasing.
+    wheel : Wheel
+        The wheel the edges come from.
+    first_edge_deg : float, optional
+        Crank angle [deg] of the first edge; needed for a wheel without a gap.
+    cam_pulse_times : array_like, optional
+        Camshaft pulse times [s].
+    cam_pulse_deg : float, optional
+        Crank angle [deg, 0–720] of the cam pulse; needed with ``cam_pulse_times``.
+    reference_deg : float
+        The recording's nominal start angle [deg] (0 on the bench).
+    file : str
+        Named in error messages.
+    channel : str, optional
+        Named in error messages; default ``<wheel name>_edge_times``.
+    steps : array_like, shape (K-1,), optional
+        Pitches spanned by each interval, from :func:`repair_edges` (bridged missing
+        pulses; on a wheel with a gap the gap is then found by :func:`gap_phase`); default
+        one each and, with a gap, the gaps from :func:`detect_gaps`.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        Unwrapped crank angle [rad] of every edge.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Bad edge times, no gap, or cam pulses that disagree on the 720° phase.
+    vsensor.errors.VsensorError
+        ``first_edge_deg`` or ``cam_pulse_deg`` missing where needed.
     """
     t = np.asarray(edge_times, dtype=float)
     channel = channel or f"{wheel.name}_edge_times"
@@ -257,10 +399,7 @@ def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
 def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | None = None):
     """Detect and repair sensor faults in one wheel's edge times, by the expected pitch.
 
-    Returns ``(t, steps, quality)``: the repaired time stamps [s], the number of pitches
-    each interval spans (for a wheel with a gap the gap intervals span ``missing + 1``; see
-    :func:`gap_phase`) and a list of quality flags ``{"flag", "detail", "count"}`` saying
-    what was repaired:
+    The faults repaired, each reported by a quality flag:
 
     * ``counter_wrap`` — time stamps that jump back (a counter wrapped around): every later
       stamp is moved on so that the interval equals its neighbours';
@@ -278,7 +417,32 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
     * ``jitter_burst`` — (wheel without a gap) edges displaced by more than a quarter of a
       pitch from their neighbours' speed: re-timed from the surrounding edges.
 
-    Anything not repairable (NaN, too few edges, a long dropout) raises :class:`DataError`.
+    Parameters
+    ----------
+    edge_times : array_like, shape (K,)
+        Recorded edge times [s].
+    wheel : Wheel
+        The wheel the edges come from.
+    file : str
+        Named in error messages.
+    channel : str, optional
+        Named in error messages; default ``<wheel name>_edge_times``.
+
+    Returns
+    -------
+    t : ndarray, shape (M,)
+        Repaired edge times [s].
+    steps : ndarray, shape (M-1,)
+        Pitches [-] each interval spans (for a wheel with a gap the gap intervals span
+        ``missing + 1``, see :func:`gap_phase`).
+    quality : list of dict
+        Quality flags ``{"flag", "detail", "count"}`` saying what was repaired; empty for a
+        clean record.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Anything not repairable (NaN, too few edges, a long dropout).
     """
     channel = channel or f"{wheel.name}_edge_times"
     t = np.array(edge_times, dtype=float, copy=True).ravel()
@@ -493,11 +657,32 @@ def _repair_gapped(t, wheel: Wheel, file, channel, quality):
 
 
 def gap_phase(steps, wheel: Wheel, file: str = "bench", channel: str | None = None) -> int:
-    """Tooth position (pitches from edge 0, mod ``positions_per_rev``) of the first edge after
-    the gap, from the pitches each interval spans (:func:`repair_edges`): the position most
-    intervals of exactly ``missing + 1`` pitches end at. Raises :class:`DataError` when no
-    such interval exists or the gap-sized intervals disagree (fewer than half of the
-    revolutions show the gap at one position)."""
+    """Tooth position of the first edge after the gap, from the pitches each interval spans
+    (:func:`repair_edges`): the position most intervals of exactly ``missing + 1`` pitches
+    end at.
+
+    Parameters
+    ----------
+    steps : array_like of int, shape (K-1,)
+        Pitches [-] spanned by each interval.
+    wheel : Wheel
+        The wheel (its ``positions_per_rev`` and ``missing``).
+    file : str
+        Named in error messages.
+    channel : str, optional
+        Named in error messages; default ``<wheel name>_edge_times``.
+
+    Returns
+    -------
+    int
+        Pitches [-] from edge 0 to the first edge after the gap, mod ``positions_per_rev``.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        No gap-sized interval, or the gap-sized intervals disagree (fewer than half of the
+        revolutions show the gap at one position).
+    """
     channel = channel or f"{wheel.name}_edge_times"
     steps = np.asarray(steps)
     n = wheel.positions_per_rev
@@ -515,7 +700,20 @@ def gap_phase(steps, wheel: Wheel, file: str = "bench", channel: str | None = No
 
 def speed_ramp_flag(t, ang) -> dict | None:
     """Quality flag ``speed_ramp`` when the mean speed of the first and the last tenth of
-    the record differ by more than 3 % (a "stationary" point that is not)."""
+    the record differ by more than 3 % (a "stationary" point that is not).
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+        Edge times [s].
+    ang : ndarray, shape (K,)
+        Unwrapped crank angle [rad] of every edge.
+
+    Returns
+    -------
+    dict or None
+        The flag ``{"flag": "speed_ramp", "count", "detail"}``, or None for a steady record.
+    """
     n = max(2, t.size // 10)
     w0 = (ang[n - 1] - ang[0]) / (t[n - 1] - t[0])
     w1 = (ang[-1] - ang[-n]) / (t[-1] - t[-n])
@@ -531,8 +729,46 @@ def speed_ramp_flag(t, ang) -> dict | None:
 def speed_from_edges_repaired(edge_times, wheel: Wheel, first_edge_deg: float | None = None,
                               cam_pulse_times=None, cam_pulse_deg: float | None = None,
                               reference_deg: float = 0.0, file: str = "bench"):
-    """:func:`speed_from_edges` after :func:`repair_edges`: returns
-    ``(t, edge_theta, t_mid, theta_mid, omega, quality)`` with the repaired edge times."""
+    """:func:`speed_from_edges` after :func:`repair_edges`, Eq. (4.14) on the repaired edges.
+
+    A ``speed_ramp`` quality flag is added when the record's speed drifts by more than 3 %.
+
+    Parameters
+    ----------
+    edge_times : array_like, shape (K,)
+        Recorded edge times [s].
+    wheel : Wheel
+        The wheel the edges come from.
+    first_edge_deg : float, optional
+        Crank angle [deg] of the first edge (a wheel without a gap).
+    cam_pulse_times : array_like, optional
+        Camshaft pulse times [s].
+    cam_pulse_deg : float, optional
+        Crank angle [deg, 0–720] of the cam pulse.
+    reference_deg : float
+        The recording's nominal start angle [deg].
+    file : str
+        Named in error messages.
+
+    Returns
+    -------
+    t : ndarray, shape (M,)
+        Repaired edge times [s].
+    edge_theta : ndarray, shape (M,)
+        Unwrapped crank angle [rad] of every edge.
+    t_mid : ndarray, shape (M-1,)
+        Midpoint time [s] of every interval.
+    theta_mid : ndarray, shape (M-1,)
+        Midpoint angle [rad] of every interval.
+    omega : ndarray, shape (M-1,)
+        Speed [rad/s] of every interval.
+    quality : list of dict
+        Quality flags ``{"flag", "detail", "count"}`` of what was repaired.
+
+    References
+    ----------
+    Gustafsson (2015), §4.3, Eq. (4.14).
+    """
     t, steps, quality = repair_edges(edge_times, wheel, file=file)
     ang = edge_angles_from_times(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg,
                                  reference_deg, file=file, steps=steps)
@@ -554,9 +790,38 @@ def speed_from_edges(edge_times, wheel: Wheel, first_edge_deg: float | None = No
     gap is bridged by the average speed over the gap). The value is assigned to the
     interval's midpoint in time and angle.
 
-    Returns ``(edge_theta, t_mid, theta_mid, omega)``: the unwrapped angle of every edge
-    [rad] (shape (K,)), and per interval the midpoint time [s], midpoint angle [rad] and
-    speed [rad/s] (shape (K−1,)). See :func:`edge_angles_from_times` for the angles.
+    Parameters
+    ----------
+    edge_times : array_like, shape (K,)
+        Edge times [s], strictly increasing (no repair; see
+        :func:`speed_from_edges_repaired`).
+    wheel : Wheel
+        The wheel the edges come from.
+    first_edge_deg : float, optional
+        Crank angle [deg] of the first edge (a wheel without a gap).
+    cam_pulse_times : array_like, optional
+        Camshaft pulse times [s].
+    cam_pulse_deg : float, optional
+        Crank angle [deg, 0–720] of the cam pulse.
+    reference_deg : float
+        The recording's nominal start angle [deg].
+    file : str
+        Named in error messages.
+
+    Returns
+    -------
+    edge_theta : ndarray, shape (K,)
+        Unwrapped crank angle [rad] of every edge (:func:`edge_angles_from_times`).
+    t_mid : ndarray, shape (K-1,)
+        Midpoint time [s] of every interval.
+    theta_mid : ndarray, shape (K-1,)
+        Midpoint angle [rad] of every interval.
+    omega : ndarray, shape (K-1,)
+        Speed θ̇_i [rad/s] of every interval.
+
+    References
+    ----------
+    Gustafsson (2015), §4.3, Eq. (4.14).
     """
     t = np.asarray(edge_times, dtype=float)
     ang = edge_angles_from_times(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg,
@@ -588,11 +853,23 @@ def firing_revolution_from_speed(edge_times, angle, tdc_deg, half_width_deg: flo
         Unwrapped angle [rad] of every edge, known mod 360° (gap-synchronised).
     tdc_deg : sequence of float
         Firing TDC [deg] of every cylinder (the spec's ``tdc_deg``).
+    half_width_deg : float
+        Half width w [deg] of the dip measure.
+    min_ratio : float
+        Least ratio [-] of the two revolutions' dips that decides.
+    file, channel : str
+        Named in error messages.
 
     Returns
     -------
     float
         0.0 or 360.0 [deg], to add to ``angle``.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        The firing order makes the revolutions indistinguishable, the record is shorter
+        than a cycle, or the dips are too alike.
     """
     require_speed_phase_observable(tdc_deg, file=file, channel=channel)
     tdc = np.mod(np.asarray(tdc_deg, float), 720.0)
@@ -631,14 +908,25 @@ PHASE_ALTERNATIVES = ("give cam pulses (a cam channel with meta.sensors.cam.puls
 
 
 def speed_phase_pairs(tdc_deg, tol_deg: float = 1e-6) -> list[tuple[int, int]]:
-    """Cylinder pairs (1-based) whose firing TDCs lie 360° apart.
+    """Cylinder pairs whose firing TDCs lie 360° apart.
 
-    ``tdc_deg`` [deg] the firing TDC of every cylinder, cylinder 1 first (the spec's
-    ``tdc_deg``). When *every* cylinder has such a partner (every even-firing four-stroke
-    with an even number of cylinders, e.g. the inline four 1-3-4-2: cylinders 1 & 4 and
-    2 & 3), the gas and mass torques of the whole engine repeat every revolution, so the
-    crank speed is 360°-periodic and cannot tell which revolution holds cylinder 1's
-    firing TDC (:func:`speed_phase_observable`).
+    When *every* cylinder has such a partner (every even-firing four-stroke with an even
+    number of cylinders, e.g. the inline four 1-3-4-2: cylinders 1 & 4 and 2 & 3), the gas
+    and mass torques of the whole engine repeat every revolution, so the crank speed is
+    360°-periodic and cannot tell which revolution holds cylinder 1's firing TDC
+    (:func:`speed_phase_observable`).
+
+    Parameters
+    ----------
+    tdc_deg : sequence of float
+        Firing TDC [deg] of every cylinder, cylinder 1 first (the spec's ``tdc_deg``).
+    tol_deg : float
+        Tolerance [deg] on the 360° spacing.
+
+    Returns
+    -------
+    list of (int, int)
+        The pairs of cylinder numbers (1-based), lower first.
     """
     tdc = np.mod(np.asarray(tdc_deg, float), 720.0)
     pairs = []
@@ -659,6 +947,18 @@ def speed_phase_observable(tdc_deg, tol_deg: float = 1e-6) -> bool:
     cylinders, and only cylinder-to-cylinder differences (of unknown sign) or the
     720°-periodic valve train tell them apart — too weak and of unknown sign to decide on.
     True for one cylinder and for odd cylinder counts (e.g. 1, 3, 5 cylinders).
+
+    Parameters
+    ----------
+    tdc_deg : sequence of float
+        Firing TDC [deg] of every cylinder (the spec's ``tdc_deg``).
+    tol_deg : float
+        Tolerance [deg] on the 360° shift.
+
+    Returns
+    -------
+    bool
+        Whether the speed tells the firing revolution.
     """
     tdc = np.sort(np.mod(np.asarray(tdc_deg, float), 720.0))
     if tdc.size < 2:
@@ -669,9 +969,22 @@ def speed_phase_observable(tdc_deg, tol_deg: float = 1e-6) -> bool:
 
 
 def require_speed_phase_observable(tdc_deg, file: str = "bench", channel: str = "inductive_edge_times") -> None:
-    """Raise :class:`~vsensor.errors.DataError` (naming ``file``, ``channel``, the TDC pairs
-    and the alternatives) when the firing revolution cannot come from the speed
-    (:func:`speed_phase_observable`); return None otherwise."""
+    """Raise :class:`~vsensor.errors.DataError` when the firing revolution cannot come from
+    the speed (:func:`speed_phase_observable`); return None otherwise.
+
+    Parameters
+    ----------
+    tdc_deg : sequence of float
+        Firing TDC [deg] of every cylinder (the spec's ``tdc_deg``).
+    file, channel : str
+        Named in the error, with the TDC pairs 360° apart and what else fixes the phase
+        (:data:`PHASE_ALTERNATIVES`).
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Every cylinder's firing TDC pairs with another's 360° away.
+    """
     if speed_phase_observable(tdc_deg):
         return
     pairs = speed_phase_pairs(tdc_deg)
