@@ -1,7 +1,7 @@
 """The CAD signal chain (thesis §4.3): tooth times → speed → resampling → zero-phase
 low-pass → derivative → crank torque T_CAD = J(θ) θ̈ (Eq. 4.14–4.15).
 
-The chain works for any wheel described by a :class:`Wheel`:
+The chain works for any wheel described by a :class:`vsensor.signals.wheel.Wheel`:
 
 * the 0.5° optical marker disk of the test bench (:data:`vsensor.signals.wheel.OPTICAL`, 720 edges per
   revolution, the disk's index mark tells the bench the angle of the first edge);
@@ -29,6 +29,10 @@ Steps (each a public function):
 4. :func:`central_difference` — θ̈ by the central difference rule (no phase shift).
 5. :func:`crank_torque` — T_CAD = J(θ) θ̈, Eq. (4.15), J(θ) (Eq. 2.18) evaluated at the
    crank angle of every resampled time sample (the phasing the thesis calls crucial).
+
+The whole chain on one wheel's edge times is :func:`chain_from_edges`; on a bench
+recording, :func:`crank_torque` (the wheel chosen by :func:`default_wheel`, the inductive
+wheel's 720° phase by :func:`inductive_phase`). The result is a :class:`CadTorque`.
 
 Edge effects: ``sosfiltfilt`` pads the record by odd reflection, and the cubic spline is
 least accurate at the ends, so the first and the last engine cycle of a record are not
@@ -78,12 +82,36 @@ __all__ = [
 # ----------------------------------------------------------------------------- §4.3.1
 def resample_uniform(t, x, ts: float, method: str = "cubic", t_start: float | None = None,
                      t_stop: float | None = None):
-    """Resample samples (t [s], x) onto equidistant times with step ``ts`` [s] (§4.3.1).
+    """Resample samples (t, x) onto equidistant times (§4.3.1).
 
-    The thesis uses t_s = t_360/720 (one sample per 0.5° at the mean speed). ``method``:
-    ``"cubic"`` (not-a-knot cubic spline, default) or ``"pchip"`` (monotone piecewise
-    cubic, no overshoot). Returns ``(t_uniform, x_uniform)`` on [t_start, t_stop]
-    (default: the span of ``t``).
+    The thesis uses t_s = t_360/720 (one sample per 0.5° at the mean speed) and Matlab's
+    ``interp1``; here a spline.
+
+    Parameters
+    ----------
+    t : array_like, shape (K,)
+        Sample times [s], strictly increasing.
+    x : array_like, shape (K,)
+        Samples (any unit; e.g. speed [rad/s]).
+    ts : float
+        Step [s] of the equidistant grid.
+    method : {"cubic", "pchip"}
+        ``"cubic"``: not-a-knot cubic spline (default); ``"pchip"``: monotone piecewise
+        cubic, no overshoot.
+    t_start, t_stop : float, optional
+        Span [s] of the grid; default the span of ``t``.
+
+    Returns
+    -------
+    t_uniform : ndarray, shape (S,)
+        Equidistant times [s] from ``t_start`` on, step ``ts``, up to ``t_stop``.
+    x_uniform : ndarray, shape (S,)
+        The interpolated samples (unit of ``x``).
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        A step that is not a positive number, or an unknown method.
     """
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
@@ -102,9 +130,33 @@ def resample_uniform(t, x, ts: float, method: str = "cubic", t_start: float | No
 
 
 def butterworth_orders(fs: float, rpm: float, cutoff_order: float = 15.0, order: int = 5):
-    """Butterworth low-pass as second-order sections with its cut-off at ``cutoff_order``
-    engine orders for ``rpm`` (f_c = cutoff_order · rpm/60 Hz); ``fs`` [Hz]. Returns
-    ``(sos, f_c)``."""
+    """Butterworth low-pass as second-order sections with its cut-off in engine orders
+    (§4.3.1): f_c = ``cutoff_order`` · rpm/60 [Hz].
+
+    Parameters
+    ----------
+    fs : float
+        Sampling frequency [Hz].
+    rpm : float
+        Engine speed [rpm] of the working point.
+    cutoff_order : float
+        Cut-off [engine orders] (the thesis's 15th by default).
+    order : int
+        Filter order [-] (the thesis's fifth).
+
+    Returns
+    -------
+    sos : ndarray, shape (n_sections, 6)
+        Second-order sections (``scipy.signal.butter(..., output="sos")``).
+    f_c : float
+        Cut-off frequency [Hz].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        A non-positive cut-off, speed or sampling frequency, or a cut-off at or above the
+        Nyquist frequency.
+    """
     if not (math.isfinite(cutoff_order) and cutoff_order > 0):
         raise VsensorError(f"the cut-off must be a positive number of engine orders, got {cutoff_order!r}")
     if not (math.isfinite(rpm) and rpm > 0 and math.isfinite(fs) and fs > 0):
@@ -117,32 +169,95 @@ def butterworth_orders(fs: float, rpm: float, cutoff_order: float = 15.0, order:
 
 
 def lowpass_orders(x, fs: float, rpm: float, cutoff_order: float = 15.0, order: int = 5):
-    """Zero-phase low-pass of ``x`` (sampled at ``fs`` [Hz]) with the cut-off in engine
-    orders (§4.3.1): fifth-order Butterworth (``order``) applied forwards and backwards
-    (``sosfiltfilt``, Matlab ``filtfilt``). f_c = ``cutoff_order`` · rpm/60 Hz; combined
-    gain at f_c is −6 dB."""
+    """Zero-phase low-pass with the cut-off in engine orders (§4.3.1): a Butterworth filter
+    (:func:`butterworth_orders`) applied forwards and backwards (``sosfiltfilt``, Matlab's
+    ``filtfilt``). f_c = ``cutoff_order`` · rpm/60 [Hz]; the combined gain at f_c is −6 dB.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., S)
+        Equidistant samples (any unit), filtered along the last axis.
+    fs : float
+        Sampling frequency [Hz].
+    rpm : float
+        Engine speed [rpm].
+    cutoff_order : float
+        Cut-off [engine orders].
+    order : int
+        Filter order [-] (5 in the thesis).
+
+    Returns
+    -------
+    ndarray, same shape as ``x``
+        The filtered samples (unit of ``x``).
+    """
     sos, _ = butterworth_orders(fs, rpm, cutoff_order, order)
     return sosfiltfilt(sos, np.asarray(x, dtype=float))
 
 
 def central_difference(x, dt: float) -> np.ndarray:
-    """Derivative by the central difference rule (x_{k+1} − x_{k−1})/(2 dt) (§4.3.1), with
-    one-sided differences at the two ends; ``dt`` [s]."""
+    """Derivative by the central difference rule (x_{k+1} − x_{k−1})/(2 dt) (§4.3.1, no phase
+    shift), with one-sided differences at the two ends.
+
+    Parameters
+    ----------
+    x : array_like, shape (S,)
+        Equidistant samples (e.g. speed [rad/s]).
+    dt : float
+        Sample step [s].
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        dx/dt [unit of ``x`` per s] (e.g. θ̈ [rad/s²]).
+    """
     return np.gradient(np.asarray(x, dtype=float), dt)
 
 
 # ----------------------------------------------------------------------------- Eq. (4.15)
 @dataclass
 class CadTorque:
-    """The CAD chain's result on an equidistant time grid.
+    """The CAD chain's result on an equidistant time grid (:func:`chain_from_edges`).
 
-    Attributes: ``t`` [s] (step ``ts``), ``theta`` unwrapped crank angle [rad] at ``t``,
-    ``omega_raw`` resampled Eq. (4.14) speed [rad/s], ``omega`` filtered speed [rad/s],
-    ``alpha`` θ̈ [rad/s²], ``torque`` T_CAD = J(θ) θ̈ [N m] (Eq. 4.15), ``rpm`` mean speed
-    of the record, ``fs`` [Hz], ``cutoff_order`` and ``cutoff_hz``, ``wheel`` name; the
-    raw Eq. (4.14) samples ``t_mid``, ``theta_mid``, ``omega_mid``; ``phase_from`` how the
-    inductive wheel's 720° phase was fixed (:func:`inductive_phase`; empty for the optical
-    disk, whose index mark gives it).
+    The per-cycle views (:attr:`grid_deg`, :attr:`omega_cycles`, :attr:`alpha_cycles`,
+    :attr:`torque_cycles`) put the record on the 0–720° grid, first and last cycle dropped.
+
+    Attributes
+    ----------
+    t : ndarray, shape (S,)
+        Equidistant time [s], step ``ts``.
+    theta : ndarray, shape (S,)
+        Unwrapped crank angle [rad] at ``t``.
+    omega_raw : ndarray, shape (S,)
+        The Eq. (4.14) speed resampled onto ``t`` [rad/s], before the low-pass.
+    omega : ndarray, shape (S,)
+        Low-pass filtered speed θ̇ [rad/s].
+    alpha : ndarray, shape (S,)
+        Acceleration θ̈ [rad/s²] (central difference of ``omega``).
+    torque : ndarray, shape (S,)
+        T_CAD = J(θ) θ̈ [N m], Eq. (4.15).
+    rpm : float
+        Mean speed of the record [rpm].
+    ts : float
+        Resampling step t_360/720 [s].
+    cutoff_order : float
+        Low-pass cut-off [engine orders].
+    cutoff_hz : float
+        Low-pass cut-off [Hz] at ``rpm``.
+    wheel : str
+        Name of the wheel the edges came from.
+    t_mid : ndarray, shape (K-1,)
+        Midpoint time [s] of every tooth interval (the raw Eq. (4.14) samples).
+    theta_mid : ndarray, shape (K-1,)
+        Midpoint angle [rad] of every tooth interval.
+    omega_mid : ndarray, shape (K-1,)
+        Eq. (4.14) speed [rad/s] of every tooth interval.
+    phase_from : str
+        How the inductive wheel's 720° phase was fixed (:func:`inductive_phase`); empty for
+        the optical disk, whose index mark gives it.
+    quality : list of dict
+        Sensor faults the chain repaired: ``{"flag", "detail", "count"}`` per kind
+        (:func:`vsensor.signals.wheel.repair_edges`); empty for a clean record.
     """
 
     t: np.ndarray
@@ -160,8 +275,6 @@ class CadTorque:
     theta_mid: np.ndarray = field(repr=False, default=None)
     omega_mid: np.ndarray = field(repr=False, default=None)
     phase_from: str = ""
-    #: Sensor faults the chain repaired: ``{"flag", "detail", "count"}`` per kind
-    #: (:func:`vsensor.signals.wheel.repair_edges`); empty for a clean record.
     quality: list = field(repr=False, default_factory=list)
 
     @property
@@ -189,7 +302,8 @@ class CadTorque:
 
     @property
     def cycles(self) -> np.ndarray:
-        """Indices of the complete cycles kept (first and last of the record dropped)."""
+        """Indices k [-] of the complete cycles kept, cycle k at 720k…720(k+1)° (first and
+        last of the record dropped)."""
         return self._cycles()["cycles"]
 
     @property
@@ -209,8 +323,27 @@ class CadTorque:
 
     def per_cycle(self, values=None, step_deg: float = 0.5, skip_start: int = 1,
                   skip_end: int = 1):
-        """``values`` (default: the torque) per complete cycle on a crank-angle grid; see
-        :func:`vsensor.conventions.per_cycle`."""
+        """Values per complete cycle on a crank-angle grid
+        (:func:`vsensor.conventions.per_cycle`).
+
+        Parameters
+        ----------
+        values : array_like, shape (S,) or (M, S), optional
+            Values on :attr:`t` (any unit); default :attr:`torque` [N m].
+        step_deg : float
+            Grid step [deg].
+        skip_start, skip_end : int
+            Cycles [-] dropped at the start and the end of the record (edge effects).
+
+        Returns
+        -------
+        grid_deg : ndarray, shape (G,)
+            Crank-angle grid 0 … 720 − ``step_deg`` [deg].
+        cycles : ndarray of int, shape (n_cycles,)
+            Indices of the kept cycles.
+        values : ndarray, shape (n_cycles, G) or (M, n_cycles, G)
+            The values on the grid (unit of ``values``).
+        """
         return per_cycle(self.theta, self.torque if values is None else values, step_deg,
                          skip_start, skip_end)
 
@@ -221,8 +354,50 @@ def chain_from_edges(edge_times, wheel: Wheel, spec: EngineSpec, first_edge_deg=
                      file: str = "bench") -> CadTorque:
     """The whole chain of §4.3 from the edge times of one wheel to T_CAD (Eq. 4.14–4.15).
 
-    θ(t) at the resampled times comes from a cubic spline through the edges' (t, θ)
-    (exact at every edge); J(θ) (Eq. 2.18) is evaluated at that angle.
+    The edges are repaired (:func:`vsensor.signals.wheel.speed_from_edges_repaired`), the
+    Eq. (4.14) speed is resampled at t_s = t_360/720, low-passed in engine orders and
+    differentiated. θ(t) at the resampled times comes from a cubic spline through the
+    edges' (t, θ) (exact at every edge); J(θ) (Eq. 2.18) is evaluated at that angle.
+
+    Parameters
+    ----------
+    edge_times : array_like, shape (K,)
+        Edge times [s] of the wheel.
+    wheel : vsensor.signals.wheel.Wheel
+        The wheel the edges come from.
+    spec : vsensor.spec.EngineSpec
+        Engine (its inertia J(θ), Eq. 2.18).
+    first_edge_deg : float, optional
+        Crank angle [deg] of the first edge (a wheel without a gap).
+    cam_pulse_times : array_like, optional
+        Camshaft pulse times [s] (the 720° phase of a wheel with a gap).
+    cam_pulse_deg : float, optional
+        Crank angle [deg, 0–720] of the cam pulse.
+    cutoff_order : float
+        Low-pass cut-off [engine orders] (thesis 15).
+    filter_order : int
+        Butterworth order [-] (thesis 5).
+    method : {"cubic", "pchip"}
+        Resampling interpolant (:func:`resample_uniform`).
+    reference_deg : float
+        The recording's nominal start angle [deg].
+    file : str
+        Named in error messages.
+
+    Returns
+    -------
+    CadTorque
+        Speed [rad/s], acceleration [rad/s²] and T_CAD [N m] on the equidistant grid, with
+        the repairs made (``quality``).
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Unusable edge times, or a record too short to leave one complete cycle.
+
+    References
+    ----------
+    Gustafsson (2015), §4.3, Eq. (4.14)–(4.15), Eq. (2.18).
     """
     t, ang, t_mid, th_mid, om, quality = speed_from_edges_repaired(
         edge_times, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg, reference_deg, file=file)
@@ -247,7 +422,23 @@ def chain_from_edges(edge_times, wheel: Wheel, spec: EngineSpec, first_edge_deg=
 
 def default_wheel(bench) -> str:
     """The wheel a command uses when none is asked for: the optical disk if the bench
-    recorded it, else the production inductive wheel."""
+    recorded it, else the production inductive wheel.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+
+    Returns
+    -------
+    {"optical", "inductive"}
+        The wheel's name.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        The bench recorded no crank wheel.
+    """
     if len(bench.optical_edge_times) >= 2:
         return "optical"
     if len(bench.inductive_edge_times) >= 3:
@@ -267,6 +458,28 @@ def inductive_phase(bench, wheel: Wheel | None = None, spec: EngineSpec | None =
       (:func:`vsensor.signals.wheel.firing_revolution_from_speed`).
 
     ``sensors.cam.pulse_deg`` is only needed when there are cam pulses.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (its inductive edge times, cam pulses and metadata).
+    wheel : vsensor.signals.wheel.Wheel, optional
+        The inductive wheel (e.g. calibrated); default from ``bench.meta``.
+    spec : vsensor.spec.EngineSpec, optional
+        Engine (its firing TDCs, for the speed); default ``bench.spec``.
+
+    Returns
+    -------
+    dict
+        ``cam_pulse_times`` [s], ``cam_pulse_deg`` [deg] and ``reference_deg`` [deg]
+        (cam), or ``reference_deg`` [deg] alone (the crank angle of the first edge), and
+        ``phase_from`` (str): which of the three fixed the phase.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Cam pulses without ``meta.sensors.cam.pulse_deg``, or a speed that cannot tell the
+        firing revolution.
     """
     spec = spec or bench.spec
     file = bench.path or "bench"
