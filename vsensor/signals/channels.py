@@ -1,12 +1,19 @@
-"""vsensor.signals.channels: a bench file's pressure and per-cycle channels as the
-estimators use them, and what is assumed in place of a channel the bench did not record.
+"""A bench file's pressure and per-cycle channels as the estimators use them, and what is
+assumed in place of a channel the bench did not record.
 
-Partial channels (issue 10): the manifold pressures, the brake torque and the
-temperatures may be missing (empty arrays). :func:`complete_channels` returns a copy of
-the bench with each missing channel replaced by a documented assumption
-(:data:`SUBSTITUTES`) and ``meta["assumed_channels"]`` saying which assumption replaced
-what; every consumer (separation, pressure pipeline, torque comparison) calls it and copies
-that record into its result.
+The cylinder-pressure transducers are piezo-electric: their offset is unknown, so every
+measured trace is pegged to the intake-manifold pressure around intake BDC
+(:func:`vsensor.analysis.peg`; :func:`pegged_pressure` cycle by cycle,
+:func:`bench_cycle_channels` on the cycle average, :class:`CycleChannels`).
+:func:`cycle_channels` gives the per-cycle brake torque and oil temperature at any crank
+angle (the load and friction inputs of the torque balance, thesis §2.2 and §4.1).
+
+Partial channels: the manifold pressures, the brake torque and the temperatures may be
+missing (empty arrays). :func:`complete_channels` returns a copy of the bench with each
+missing channel replaced by a documented assumption (:data:`SUBSTITUTES`) and
+``meta["assumed_channels"]`` saying which assumption replaced what; every consumer
+(separation, pressure pipeline, torque comparison) calls it and copies that record into
+its result.
 """
 
 from __future__ import annotations
@@ -54,8 +61,10 @@ class CycleChannels:
     ----------
     grid_deg : ndarray, shape (N,)
         Engine crank angle [deg].
-    intake, exhaust : ndarray, shape (N,)
-        Intake- and exhaust-manifold pressure [Pa].
+    intake : ndarray, shape (N,)
+        Intake-manifold pressure [Pa].
+    exhaust : ndarray, shape (N,)
+        Exhaust-manifold pressure [Pa].
     pressure : dict[int, ndarray]
         Measured cylinder pressure [Pa], pegged to the intake pressure
         (:func:`vsensor.analysis.peg`), keyed by cylinder number (1-based).
@@ -68,8 +77,24 @@ class CycleChannels:
 
 
 def bench_cycle_channels(bench, grid_deg) -> CycleChannels:
-    """Cycle-averaged bench channels on ``grid_deg`` [deg] (:class:`CycleChannels`): the
-    manifold pressures and every measured cylinder pressure, pegged."""
+    """Cycle-averaged bench channels: the manifold pressures and every measured cylinder
+    pressure, pegged to the intake pressure (:func:`vsensor.analysis.peg`).
+
+    Missing manifold pressures are first replaced by :func:`complete_channels`.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    grid_deg : array_like, shape (N,)
+        The 0–720° crank-angle grid [deg] (uniform, starting at 0).
+
+    Returns
+    -------
+    CycleChannels
+        Intake and exhaust pressure [Pa] and each measured cylinder's pegged pressure [Pa]
+        on ``grid_deg``.
+    """
     if not (len(bench.intake_pressure) and len(bench.exhaust_pressure)):
         bench = complete_channels(bench)
     spec = bench.spec
@@ -86,7 +111,25 @@ def bench_cycle_channels(bench, grid_deg) -> CycleChannels:
 
 # ----------------------------------------------------------------------------- pressures
 def bench_pressure(bench, cylinder: int) -> np.ndarray:
-    """The bench's measured pressure of ``cylinder`` [Pa] (raw, with transducer offset)."""
+    """The bench's measured pressure of one cylinder, raw (with the transducer's offset).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    cylinder : int
+        Cylinder number (1-based).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Pressure [Pa] at ``bench.pressure_angle_deg``.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        The cylinder's pressure was not recorded.
+    """
     for key, trace in bench.pressure.items():
         if int(key) == int(cylinder):
             return np.asarray(trace, dtype=float)
@@ -96,8 +139,26 @@ def bench_pressure(bench, cylinder: int) -> np.ndarray:
 
 def pegged_pressure(bench, cylinder: int, spec: EngineSpec | None = None,
                     window_deg=PEGGING_WINDOW_DEG) -> np.ndarray:
-    """Measured pressure of ``cylinder`` pegged cycle by cycle to the intake manifold
-    pressure around its intake BDC [Pa] (see the module docstring; assumed procedure)."""
+    """Measured pressure of one cylinder pegged cycle by cycle to the intake manifold
+    pressure around its intake BDC (:func:`vsensor.analysis.peg`; assumed procedure).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (a missing intake pressure is replaced by :func:`complete_channels`).
+    cylinder : int
+        Cylinder number (1-based).
+    spec : vsensor.spec.EngineSpec, optional
+        Engine (the cylinder's firing TDC); default ``bench.spec``.
+    window_deg : (float, float)
+        Own-angle pegging window [deg]; default
+        :data:`vsensor.conventions.PEGGING_WINDOW_DEG`.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Pegged pressure [Pa] at ``bench.pressure_angle_deg``.
+    """
     spec = spec or bench.spec
     if not len(bench.intake_pressure):
         bench = complete_channels(bench, spec)
@@ -113,7 +174,24 @@ def pegged_pressure(bench, cylinder: int, spec: EngineSpec | None = None,
 
 
 def cycle_channels(bench, theta_deg):
-    """Brake torque [N m] and oil temperature [°C] of the cycle holding each angle (N,)."""
+    """Brake torque and oil temperature of the cycle holding each crank angle (missing
+    channels replaced by :func:`complete_channels`).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (one brake torque and oil temperature per cycle).
+    theta_deg : array_like, shape (N,)
+        Continuous crank angle [deg], 0 at the record's first cycle; angles beyond the
+        record take its first or last cycle.
+
+    Returns
+    -------
+    brake_torque : ndarray, shape (N,)
+        Brake torque [N m].
+    oil_temp_degC : ndarray, shape (N,)
+        Oil temperature [°C].
+    """
     if not (len(bench.brake_torque) and len(bench.oil_temp_degC)):
         bench = complete_channels(bench)
     th = np.asarray(theta_deg, dtype=float)
@@ -123,8 +201,19 @@ def cycle_channels(bench, theta_deg):
 
 
 def default_reference_cylinder(bench):
-    """The cylinder whose transducer stands in for the others when none is asked for: 6 if
-    it is measured (the thesis's choice), else the lowest measured cylinder, else ``None``."""
+    """The cylinder whose transducer stands in for the others when none is asked for.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+
+    Returns
+    -------
+    int or None
+        6 if it is measured (the thesis's choice), else the lowest measured cylinder
+        (1-based), else None (no transducer).
+    """
     cyls = sorted(int(c) for c in bench.pressure)
     if not cyls:
         return None
@@ -145,7 +234,21 @@ def complete_channels(bench, spec: EngineSpec | None = None):
       friction and auxiliaries from the spec's models; 0 N m (an unloaded engine) when no
       cylinder pressure is measured either.
 
-    A complete bench is returned unchanged (same object) with an empty record.
+    A complete bench, or one already completed, is returned unchanged (the same object).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : vsensor.spec.EngineSpec, optional
+        Engine (friction and auxiliary models, crankcase pressure); default ``bench.spec``.
+
+    Returns
+    -------
+    vsensor.io.bench.BenchData
+        The bench with every missing channel filled in: intake and exhaust pressure [Pa]
+        per sample, oil temperature [°C] and brake torque [N m] per cycle, and (when
+        something was replaced) ``meta["assumed_channels"]`` = {channel: assumption}.
     """
     from vsensor.models.torques import (  # models are below signals
         auxiliary_torque,
