@@ -1,4 +1,5 @@
-"""Mechanical self-calibration of the engine + load-side chain from bench data (issue 9, item 4).
+"""Mechanical self-calibration of the engine + load-side chain from bench data (beyond the
+thesis, whose crankshaft model of §2.4 takes the mechanical parameters as known).
 
 The uncertain mechanical parameters (shaft stiffness scale, damper stiffness and damping,
 shaft material damping, flywheel inertia, coupling stiffness and damping, dyno inertia) are
@@ -17,6 +18,9 @@ forward differences. 1-σ of the log factors from s²(JᵀJ)⁻¹ as in the esti
 The mean loss torque is fitted per working point (speed dependent); a single factor on the
 friction model's coefficients (Eq. 4.2–4.4) is then fitted to those by least squares and
 written into the calibrated engine.
+
+Entry points: :func:`calibrate_mechanics` (the joint fit, returning a
+:class:`MechanicsCalibration`) and :func:`apply_factors` (an engine with given factors).
 """
 
 from __future__ import annotations
@@ -42,10 +46,32 @@ MECH_PARAMS = ("stiffness_scale", "damper_stiffness", "damper_damping", "couplin
 
 
 def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:
-    """``spec`` with the named mechanical parameters multiplied by exp(v) (:data:`MECH_PARAMS`):
+    """An engine with the named mechanical parameters multiplied by exp(v).
+
     ``stiffness_scale`` scales the shaft sections (elements 1…, not the damper),
     ``shaft_damping`` their relative damping, ``damper_*`` element 0, ``flywheel_inertia``
-    the flywheel node, the others the load side's fields of the same name."""
+    the flywheel node, the others the load side's fields of the same name.
+
+    Parameters
+    ----------
+    spec : vsensor.spec.EngineSpec
+        Base engine (without a load side the DC13 data sheet's is used).
+    names : sequence of str
+        Parameters to scale (of :data:`MECH_PARAMS`, or the load side's
+        ``coupling_inertia`` and ``shaft_stiffness``).
+    v : sequence of float
+        Log factor [-] of each named parameter.
+
+    Returns
+    -------
+    vsensor.spec.EngineSpec
+        The scaled engine, with its load side.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        An unknown parameter name.
+    """
     spec, _ = engine_with_load(spec)
     k = list(spec.stiffness)
     c = list(spec.relative_damping)
@@ -72,9 +98,28 @@ def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:
 
 @dataclass
 class MechanicsCalibration:
-    """Result of :func:`calibrate_mechanics`: the calibrated ``engine`` (EngineSpec with load
-    side and friction factor), the log factors ``v`` and their 1-σ ``sigma_log`` by name,
-    the per-working-point fitted loss torques [N m] and ``friction_factor`` [-]."""
+    """Result of :func:`calibrate_mechanics`.
+
+    Attributes
+    ----------
+    engine : vsensor.spec.EngineSpec
+        The calibrated engine: mechanical factors applied, with its load side and the
+        friction factor on the friction model's coefficients.
+    names : tuple of str
+        The identified parameters (:data:`MECH_PARAMS`), in the order of ``v``.
+    v : ndarray, shape (P,)
+        Log factor [-] of each parameter (value = base · exp(v)).
+    sigma_log : ndarray, shape (P,)
+        1-σ [-] of each log factor.
+    loss_torques : list of float
+        Fitted mean loss torque [N m] of each working point.
+    friction_factor : float
+        Factor [-] on the friction MEP coefficients (Eq. 4.2–4.4), clipped to 0.5…2.
+    cost : float
+        Final cost ½‖r‖² [-] of the joint least squares (weighted residuals and prior).
+    nfev : int
+        Residual evaluations [-] the least squares used.
+    """
 
     engine: EngineSpec
     names: tuple
@@ -86,7 +131,13 @@ class MechanicsCalibration:
     nfev: int
 
     def factors(self) -> dict:
-        """{name: (factor, 1-σ of its log)}."""
+        """The identified factors by name.
+
+        Returns
+        -------
+        dict[str, (float, float)]
+            {name: (factor exp(v) [-], 1-σ of its log [-])}.
+        """
         return {n: (float(math.exp(x)), float(s)) for n, x, s in zip(self.names, self.v, self.sigma_log)}
 
 
@@ -106,6 +157,8 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
         Parameters to identify (subset of :data:`MECH_PARAMS`).
     sigma_log : float
         Prior spread of every log factor [-].
+    max_nfev : int
+        Most residual evaluations [-] of the joint least squares.
     low_band : float
         The start's per-point fits use harmonics below ``low_band`` × the first torsional
         mode [Hz] of the base engine.
@@ -113,6 +166,13 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
     Returns
     -------
     MechanicsCalibration
+        The calibrated engine, the log factors [-] with their 1-σ, the per-point loss
+        torques [N m] and the friction factor [-].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        No measurement, or an unknown parameter name.
     """
     if not measurements:
         raise VsensorError("calibrate_mechanics needs at least one measurement")
