@@ -1,4 +1,5 @@
-"""Identification from engine-off run-downs and motored pressure (issue 10, item 5).
+"""Identification from engine-off run-downs and motored pressure (beyond the thesis, which
+takes the inertia of Eq. (2.18) and the friction models of §4.1 as known).
 
 **Run-down (coast-down).** With the engine switched off the crankshaft decelerates under
 its drag alone, J dω/dt = −T_f(ω), where T_f is everything that takes energy out of the
@@ -42,6 +43,10 @@ transducer offset. For fixed (δ, Δp) the model is linear in (ln K, n, k); the 
 are found by nonlinear least squares on the pressure residual.
 :func:`polytropic_exponents` gives the apparent exponents of compression and expansion
 (slopes of ln p over ln V in two windows).
+
+Entry points: :func:`rundown_segment` → :func:`rundown_curve` → :func:`identify_rundown`
+(a :class:`RundownFit`) for the run-down; :func:`fit_motored` (a :class:`MotoredFit`) for
+the motored pressure.
 
 Units: s, rad, rad/s, kg m², N m, Pa inside; degrees in ``..._deg`` names.
 """
@@ -127,7 +132,12 @@ def rundown_segment(edge_times, edges_per_rev: int, min_speed: float, revs_per_w
     Returns
     -------
     slice
-        Into ``edge_times``.
+        The engine-off run-down's edges, an index range into ``edge_times``.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Too few edges, or a run-down shorter than three windows above ``min_speed``.
     """
     t = np.asarray(edge_times, float)
     n = revs_per_window * edges_per_rev
@@ -172,6 +182,12 @@ def rundown_curve(edge_times, edge_angle, window_rev: int = 2, rev_starts=None,
     Returns
     -------
     RundownCurve
+        Rms speed [rad/s], deceleration T_f/J [rad/s²] and time [s] of every window.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Mismatched edge times and angles, or too few revolutions or windows.
     """
     t = np.asarray(edge_times, float)
     th = np.asarray(edge_angle, float)
@@ -201,8 +217,21 @@ def rundown_curve(edge_times, edge_angle, window_rev: int = 2, rev_starts=None,
 
 
 def fit_deceleration(curve: RundownCurve, degree: int = 2) -> np.ndarray:
-    """Coefficients [rad/s², rad/s per rad/s, …] of T_f(ω)/J = Σ_j q_j ω^j (j = 0…degree)
-    by least squares: the identifiable part of a single run-down."""
+    """The deceleration polynomial T_f(ω)/J = Σ_j q_j ω^j (j = 0…degree) by least squares:
+    the identifiable part of a single run-down.
+
+    Parameters
+    ----------
+    curve : RundownCurve
+        The run-down (:func:`rundown_curve`).
+    degree : int
+        Polynomial degree [-].
+
+    Returns
+    -------
+    ndarray, shape (degree + 1,)
+        Coefficients q_j, lowest power first [rad/s², 1/s, 1/rad, …].
+    """
     A = np.vander(curve.omega, degree + 1, increasing=True)
     q, *_ = np.linalg.lstsq(A, curve.decel, rcond=None)
     return q
@@ -233,7 +262,18 @@ class RundownFit:
     rms_residual: float
 
     def friction_torque(self, omega) -> np.ndarray:
-        """T_f [N m] at speed ``omega`` [rad/s]."""
+        """The identified drag at given speeds.
+
+        Parameters
+        ----------
+        omega : array_like
+            Speed [rad/s] (any shape; within :attr:`omega_range`).
+
+        Returns
+        -------
+        ndarray, same shape as ``omega``
+            Friction torque T_f(ω) [N m].
+        """
         return np.polynomial.polynomial.polyval(np.asarray(omega, float), self.coefficients)
 
 
@@ -261,11 +301,15 @@ def identify_rundown(curve: RundownCurve, inertia: float | None = None,
     Returns
     -------
     RundownFit
+        Inertia J [kg m²], the drag polynomial T_f(ω) [N m] and the speed range [rad/s] it
+        covers.
 
     Raises
     ------
-    VsensorError
-        Not exactly one reference given (one run-down identifies only T_f/J).
+    vsensor.errors.VsensorError
+        Not exactly one reference given (one run-down identifies only T_f/J), or a
+        reference the run-down cannot use (no deceleration or outside the speed range at
+        ``friction_ref``, a non-positive inertia from ``added_inertia``).
     """
     given = [n for n, v in (("inertia", inertia), ("friction_ref", friction_ref),
                             ("added_inertia", added_inertia)) if v is not None]
@@ -314,7 +358,19 @@ def identify_rundown(curve: RundownCurve, inertia: float | None = None,
 @dataclass(frozen=True)
 class CylinderGeometry:
     """The geometry :func:`fit_motored` needs (an :class:`~vsensor.spec.EngineSpec` works
-    too): bore, stroke, connecting-rod length [m], compression ratio [-]."""
+    too), for the cylinder volume of Eq. (2.2).
+
+    Attributes
+    ----------
+    bore : float
+        Cylinder bore [m].
+    stroke : float
+        Piston stroke [m].
+    conrod_length : float
+        Connecting-rod length l [m].
+    compression_ratio : float
+        Compression ratio [-].
+    """
 
     bore: float
     stroke: float
@@ -323,17 +379,17 @@ class CylinderGeometry:
 
     @property
     def crank_radius(self) -> float:
-        """[m]"""
+        """Crank radius r = stroke/2 [m]."""
         return 0.5 * self.stroke
 
     @property
     def piston_area(self) -> float:
-        """[m²]"""
+        """Piston area A_p = π bore²/4 [m²]."""
         return math.pi * self.bore**2 / 4.0
 
     @property
     def clearance_volume(self) -> float:
-        """[m³]"""
+        """Clearance volume V_c = A_p · stroke/(compression ratio − 1) [m³]."""
         return self.piston_area * self.stroke / (self.compression_ratio - 1.0)
 
 
@@ -353,10 +409,13 @@ class MotoredFit:
         Δp [Pa] (the measured trace minus the model's absolute pressure).
     loss_angle_deg : float
         How far the model's peak lies before TDC [deg].
-    n_compression, n_expansion : float
-        Apparent exponents (:func:`polytropic_exponents`) about the fitted TDC.
+    n_compression : float
+        Apparent exponent of compression [-] (:func:`polytropic_exponents`) about the
+        fitted TDC.
+    n_expansion : float
+        Apparent exponent of expansion [-], likewise.
     rms_residual : float
-        [Pa]
+        Rms of the fit's pressure residual [Pa].
     """
 
     tdc_deg: float
@@ -436,6 +495,15 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     Returns
     -------
     MotoredFit
+        TDC [deg], polytropic exponent [-], loss rates [1/rad], transducer offset [Pa],
+        loss angle [deg] and the apparent exponents [-].
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        Angle and pressure shapes differ, or fewer than 20 samples in the window.
+    ValueError
+        An unknown ``loss_model``.
     """
     th = np.asarray(angle_deg, float)
     p = np.asarray(pressure, float)
@@ -497,13 +565,17 @@ def polytropic_exponents(phi_deg, pressure, geometry, compression_deg=(-60.0, -2
     pressure : array_like
         Absolute (pegged) pressure [Pa].
     geometry : CylinderGeometry or EngineSpec
+        Bore, stroke, rod length [m] and compression ratio [-] (the volume, Eq. 2.2).
     compression_deg, expansion_deg : (float, float)
-        Windows [deg].
+        Own-angle windows [deg] of compression and expansion.
 
     Returns
     -------
-    (float, float)
-        n_compression, n_expansion [-] (NaN where a window holds fewer than 5 samples).
+    n_compression : float
+        Apparent exponent of compression [-] (NaN where the window holds fewer than 5
+        samples of positive pressure).
+    n_expansion : float
+        Apparent exponent of expansion [-], likewise.
     """
     ph = np.asarray(phi_deg, float)
     p = np.asarray(pressure, float)
