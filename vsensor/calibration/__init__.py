@@ -1,2 +1,10 @@
-"""Calibration: what the data identify about the sensors and the engine (tooth-pitch errors
-of a wheel, :mod:`vsensor.calibration.wheel`)."""
+"""Calibration: what the bench data identify about the sensors and the engine, beyond the
+thesis's nominal parameters.
+
+* :mod:`vsensor.calibration.wheel` — tooth-pitch errors of a crank wheel, learned against
+  the bench's optical disk;
+* :mod:`vsensor.calibration.rundown` — inertia and drag from engine-off run-downs, TDC
+  offset, polytropic exponent and loss angle from motored pressure;
+* :mod:`vsensor.calibration.mechanics` — shaft, damper, flywheel and load-side parameters
+  fitted jointly over several working points.
+"""
