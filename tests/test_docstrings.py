@@ -43,6 +43,7 @@ CHECKED_MODULES = [
     "vsensor.calibration.wheel",
     "vsensor.calibration.mechanics",
     "vsensor.calibration.rundown",
+    "vsensor.calibration.teeth",
     "vsensor.signals.wheel",
     "vsensor.signals.cad",
     "vsensor.signals.channels",
