@@ -6,26 +6,24 @@ by up to half a pitch. Each such error is fixed to its tooth, so it repeats ever
 revolution, at every speed and load, while the crankshaft's real motion is smooth in
 angle and its pattern changes with the working point. :func:`learn_tooth_offsets` separates
 the two with no reference encoder, from one or more records of the same wheel (fired at
-any speed, a run-down, a motored stretch):
+any speed, a run-down, a motored stretch).
 
-    t_k = τ_r(θ_k + δ_{s(k)}) ≈ τ_r(θ_k) + δ_{s(k)} / ω_r(θ_k)
+Each edge's angle deviation from the record's smooth motion (a drift spline of time over
+angle) is averaged per tooth position, separately over even and odd revolutions. A
+tooth error repeats every revolution, so it sits at integer crank orders only; the engine
+cycle lasts two revolutions, so its motion fills the half orders as well. The half
+difference of the two averages therefore holds engine motion alone and measures, order by
+order, how much of it sits beside each integer order of the mean; the tooth content of an
+order is the records' inverse-variance weighted mean, shrunk by that variance (a Wiener
+estimate). At the *balanced* orders (:func:`balanced_orders`) every cylinder's torque adds
+up and the engine's motion is far larger than beside them: those orders up to
+``max_physical_order`` are never attributed to the teeth.
 
-where ``t_k`` is the time of edge ``k`` of record ``r``, ``θ_k`` its nominal angle, ``δ_s``
-the angle error of tooth position ``s`` (common to all records) and τ_r the record's own
-time-of-angle function: a cubic B-spline over a few engine cycles (the slow speed drift)
-plus a Fourier series at every half order of the crank (the engine cycle's own
-fluctuation) and at the integer orders at which the cylinders' torques add up
-(:func:`balanced_orders`; the mass and gas torques of identical cylinders appear only
-there). Whatever is left that repeats every revolution at the other integer orders is
-the wheel's. The problem is linear; it is solved through the normal equations with each
-record's own parameters eliminated (a Schur complement), so its cost grows linearly with
-the number of edges and records.
-
-What the data cannot tell is said, not guessed: the tooth pattern's content at the
-balanced orders (and its mean, a synchronisation offset) is not identified and is set to
-zero (``unidentified_orders``); each tooth's 1-σ comes from the residual; a cylinder
-imbalance leaks into the identified orders from a single record and averages out over
-several records at different working points (quality flag ``single_record``).
+What the data cannot tell is said, not guessed: the tooth pattern's mean (a
+synchronisation offset), its balanced orders and every order swamped by the engine's
+motion are not identified and set to zero (``unidentified_orders``); each tooth's 1-σ
+comes from the same variances; records at several working points make more orders
+identifiable (a cylinder imbalance moves with the working point, the teeth do not).
 """
 
 from __future__ import annotations
@@ -60,27 +58,25 @@ class ToothCalibration:
         Learned angle error of each tooth position [deg] (index 0 = the first edge after
         the gap); 0 at missing teeth. Zero mean and no content at ``unidentified_orders``.
     sigma_deg : ndarray, shape (positions_per_rev,)
-        1-σ of each offset [deg] (from the residual; 0 at missing teeth).
+        1-σ of each offset [deg] (from the engine motion beside each order and the
+        averaging noise; 0 at missing teeth).
     unidentified_orders : tuple of int
         Integer crank orders [per revolution] whose content the data cannot separate from
         the engine's own motion (0, the mean, and the balanced orders up to
         ``max_physical_order``).
-    residual_rms_s : float
-        Root-mean-square residual of the edge times [s] after the fit.
     records : list of dict
-        Per record: ``edges`` (count), ``rpm_min`` / ``rpm_max`` [1/min], ``residual_rms_s`` [s].
+        Per record: ``edges`` (count), ``rpm_min`` / ``rpm_max`` [1/min] and
+        ``deviation_rms_deg`` [deg], the rms angle deviation from the smooth motion.
     quality : list of dict
-        Quality flags ``{"flag", "detail"}``: ``single_record`` (cylinder imbalance may
-        leak into the offsets), ``poorly_determined`` (the 1-σ is large against the offsets),
-        ``unexplained_edges`` (edges whose residual exceeds 6 σ: a fault the wheel model
-        cannot explain).
+        Quality flags ``{"flag", "detail"}``: ``single_record`` (the engine's motion beside
+        each order judged from one record only), ``poorly_determined`` (fewer than half of the
+        orders stand out of the engine's motion).
     """
 
     wheel: Wheel
     offsets_deg: np.ndarray
     sigma_deg: np.ndarray
     unidentified_orders: tuple
-    residual_rms_s: float
     records: list = field(default_factory=list)
     quality: list = field(default_factory=list)
 
@@ -245,7 +241,7 @@ def learn_tooth_offsets(edge_records, wheel: Wheel, tdc_deg, max_physical_order:
     knot = math.radians(drift_knot_deg)
     num = np.zeros(orders.size)
     wsum = np.zeros(orders.size)
-    records, rms_all = [], []
+    records = []
     for i, raw in enumerate(edge_records):
         t, steps, _ = repair_edges(raw, nominal, file=file, channel=channel)
         ang = edge_angles_from_times(t, nominal, first_edge_deg=0.0, file=file, channel=channel, steps=steps)
@@ -264,7 +260,6 @@ def learn_tooth_offsets(edge_records, wheel: Wheel, tdc_deg, max_physical_order:
         wsum += 1.0 / v
         records.append({"edges": int(t.size), "rpm_min": rmin, "rpm_max": rmax,
                         "deviation_rms_deg": math.degrees(rms)})
-        rms_all.append(rms)
     if not records:
         raise VsensorError("learn_tooth_offsets needs at least one edge record")
     est = num / wsum
@@ -293,8 +288,7 @@ def learn_tooth_offsets(edge_records, wheel: Wheel, tdc_deg, max_physical_order:
                         "detail": f"only {n_id} of {len(set(orders.tolist()))} crank orders of the tooth "
                                   "pattern stand out of the engine's own motion"})
     return ToothCalibration(wheel=wheel.with_offsets(offs), offsets_deg=offs, sigma_deg=sig,
-                            unidentified_orders=tuple(unident),
-                            residual_rms_s=float("nan"), records=records, quality=quality)
+                            unidentified_orders=tuple(unident), records=records, quality=quality)
 
 
 def learn_wheel_from_benches(benches, wheel: str = "inductive", **kwargs) -> ToothCalibration:
