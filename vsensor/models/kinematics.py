@@ -29,6 +29,18 @@ def piston_position(theta, spec: EngineSpec) -> np.ndarray:
 
     s = r (1 - cos θ + (l/r)(1 - sqrt(1 - (r/l)^2 sin^2 θ))), θ [rad] the cylinder's own
     angle (0 at its TDC).
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        The cylinder's own crank angle θ [rad] (0 at its TDC), any shape.
+    spec : EngineSpec
+        Engine geometry: crank radius r [m] and connecting-rod length l [m].
+
+    Returns
+    -------
+    ndarray
+        s(θ) [m], the shape of ``theta``.
     """
     th = np.asarray(theta, dtype=float)
     r, lam = spec.crank_radius, _lam(spec)
@@ -37,7 +49,22 @@ def piston_position(theta, spec: EngineSpec) -> np.ndarray:
 
 
 def piston_velocity(theta, spec: EngineSpec) -> np.ndarray:
-    """ds/dθ [m/rad], Eq. (2.3): r (sin θ + (r/l) sin θ cos θ / sqrt(1 - (r/l)^2 sin^2 θ))."""
+    """Piston velocity in the crank-angle domain ds/dθ [m/rad], Eq. (2.3).
+
+    ds/dθ = r (sin θ + (r/l) sin θ cos θ / sqrt(1 - (r/l)^2 sin^2 θ)).
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        The cylinder's own crank angle θ [rad] (0 at its TDC), any shape.
+    spec : EngineSpec
+        Engine geometry: crank radius r [m] and connecting-rod length l [m].
+
+    Returns
+    -------
+    ndarray
+        ds/dθ [m/rad], the shape of ``theta``.
+    """
     th = np.asarray(theta, dtype=float)
     r, lam = spec.crank_radius, _lam(spec)
     s, c = np.sin(th), np.cos(th)
@@ -52,6 +79,18 @@ def piston_acceleration(theta, spec: EngineSpec) -> np.ndarray:
     Note: the thesis prints the last numerator term as (r²/l²) sin⁴θ; differentiating
     Eq. (2.3) gives (r/l)³ sin⁴θ, which is what is implemented (the test suite checks it
     against a numerical derivative of Eq. 2.3).
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        The cylinder's own crank angle θ [rad] (0 at its TDC), any shape.
+    spec : EngineSpec
+        Engine geometry: crank radius r [m] and connecting-rod length l [m].
+
+    Returns
+    -------
+    ndarray
+        d²s/dθ² [m/rad²], the shape of ``theta``.
     """
     th = np.asarray(theta, dtype=float)
     r, lam = spec.crank_radius, _lam(spec)
@@ -64,18 +103,60 @@ def cylinder_angles(theta, spec: EngineSpec) -> np.ndarray:
     """Each cylinder's own angle θ_i = θ - θ_TDC,i [rad] (§2.1.2), shape (n_cyl, ...).
 
     θ [rad] is the engine crank angle (0 = cylinder 1 at firing TDC). The result is not
-    wrapped; trigonometric functions do not need it. Use :func:`vsensor.conventions.wrap_deg` for the 0–720°
-    cycle position.
+    wrapped; trigonometric functions do not need it. Use
+    :func:`vsensor.conventions.wrap_deg` for the 0–720° cycle position.
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        Engine crank angle θ [rad] (0 = cylinder 1 at its firing TDC), any shape.
+    spec : EngineSpec
+        The engine: firing TDC angles ``spec.tdc_rad`` (n_cyl,) [rad].
+
+    Returns
+    -------
+    ndarray, shape (n_cyl, ...)
+        θ_i [rad], one row per cylinder (1-based cylinder i in row i − 1), followed by the
+        shape of ``theta``.
     """
     th = np.asarray(theta, dtype=float)
     return th[None, ...] - spec.tdc_rad.reshape((-1,) + (1,) * th.ndim)
 
 
 def cylinder_volume(theta, spec: EngineSpec) -> np.ndarray:
-    """Cylinder volume V(θ) = V_c + A_p s(θ) [m^3], θ [rad] the cylinder's own angle."""
+    """Cylinder volume V(θ) = V_c + A_p s(θ) [m³], Eq. (2.2) scaled by the piston area.
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        The cylinder's own crank angle θ [rad] (0 at its TDC), any shape.
+    spec : EngineSpec
+        Engine geometry: crank radius [m], connecting-rod length [m], piston area A_p [m²]
+        and clearance volume V_c [m³].
+
+    Returns
+    -------
+    ndarray
+        V(θ) [m³], the shape of ``theta``.
+    """
     return spec.clearance_volume + spec.piston_area * piston_position(theta, spec)
 
 
 def cylinder_volume_derivative(theta, spec: EngineSpec) -> np.ndarray:
-    """dV/dθ = A_p ds/dθ [m^3/rad], θ [rad] the cylinder's own angle."""
+    """Volume change per crank angle dV/dθ = A_p ds/dθ [m³/rad], Eq. (2.3) times A_p.
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        The cylinder's own crank angle θ [rad] (0 at its TDC), any shape.
+    spec : EngineSpec
+        Engine geometry: crank radius [m], connecting-rod length [m] and piston area
+        A_p [m²].
+
+    Returns
+    -------
+    ndarray
+        dV/dθ [m³/rad], the shape of ``theta`` (equal to the crank lever A_p ds/dθ in
+        N m/Pa).
+    """
     return spec.piston_area * piston_velocity(theta, spec)
