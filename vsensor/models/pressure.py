@@ -1,4 +1,22 @@
-"""vsensor.models.pressure."""
+"""Simple parametric cylinder-pressure models (thesis §2.5, beyond its equations).
+
+The separation (Eq. 5.3) must know the pressures of the cylinders it does not estimate,
+and the per-cycle estimator needs the shape of a firing's work. This module gives them
+without a transducer:
+
+* :class:`PressureModel` — a single-zone trace of one cylinder at its own angle: polytropic
+  compression and expansion between IVC and EVO, a Wiebe-shaped combustion term, an
+  exponential blow-down after EVO and the manifold pressures during gas exchange (all
+  parameters assumed data-sheet values, thesis §2.1.1 and §2.5 where it gives them);
+* :func:`model_pressures` — that trace for every cylinder on the engine grid, its
+  combustion amplitude solved for a target net IMEP;
+* :func:`torque_balance_imep` — the net IMEP the mean torque balance asks of every
+  cylinder (Eq. 4.1 inverted);
+* :func:`shifted_pressures` — one measured cylinder's cycle standing in for all, shifted by
+  the TDC differences (the thesis's use of cylinder 6, §2.5).
+
+Units: Pa, m³, N m; angles in rad unless the name ends in ``_deg``.
+"""
 
 from __future__ import annotations
 
@@ -29,6 +47,27 @@ class PressureModel:
     term A·x_b(φ)·(V_c/V)^κ_e with a Wiebe burned fraction x_b; exponential blow-down
     after EVO to the exhaust manifold pressure; intake manifold pressure from gas-exchange
     TDC to IVC. Angles in deg (own angle, 0 = firing TDC), exponents dimensionless.
+
+    Attributes
+    ----------
+    ivc_deg : float
+        Inlet valve closing [deg own angle]; thesis §2.1.1: just before BDC (assumed value).
+    evo_deg : float
+        Exhaust valve opening [deg own angle]; thesis §2.1.1: about 140° after TDC.
+    kappa : float
+        Polytropic exponent [-] of the motored compression and expansion (assumed).
+    kappa_e : float
+        Polytropic exponent [-] of the burned-gas expansion (assumed).
+    soc_deg : float
+        Start of combustion [deg own angle]; thesis §2.5: about 5° before TDC.
+    duration_deg : float
+        Combustion duration [deg]; thesis §2.5: finished about 40° after TDC.
+    wiebe_a : float
+        Wiebe efficiency parameter a [-] (assumed).
+    wiebe_m : float
+        Wiebe form factor m [-] (assumed).
+    blowdown_deg : float
+        Decay angle [deg] of the exponential blow-down after EVO (assumed).
     """
 
     ivc_deg: float = -185.0  # thesis §2.1.1: intake valve closes just before BDC (assumed value)
@@ -62,13 +101,51 @@ class PressureModel:
 
     def pressure(self, theta_i, spec: EngineSpec, p_intake: float, p_exhaust: float,
                  amplitude: float = 0.0) -> np.ndarray:
-        """Cylinder pressure [Pa] at own angle ``theta_i`` [rad]; manifold pressures [Pa];
-        ``amplitude`` [Pa] scales the combustion term (0 = motored)."""
+        """Cylinder pressure [Pa] at own angle ``theta_i`` [rad]: p = base + A·shape.
+
+        Parameters
+        ----------
+        theta_i : float or ndarray
+            The cylinder's own crank angle [rad] (0 at its firing TDC), any shape.
+        spec : EngineSpec
+            Engine geometry (cylinder volume, clearance volume [m³]).
+        p_intake : float
+            Intake-manifold pressure [Pa] (also the pressure at IVC).
+        p_exhaust : float
+            Exhaust-manifold pressure [Pa].
+        amplitude : float
+            Combustion amplitude A [Pa] scaling the combustion term (0 = motored).
+
+        Returns
+        -------
+        ndarray
+            Cylinder pressure [Pa], the shape of ``theta_i``.
+        """
         base, shape = self.parts(theta_i, spec, p_intake, p_exhaust)
         return base + amplitude * shape
 
     def parts(self, theta_i, spec: EngineSpec, p_intake: float, p_exhaust: float):
-        """(motored pressure [Pa], combustion shape [-]) so that p = base + A·shape."""
+        """The motored pressure and the combustion shape, so that p = base + A·shape.
+
+        Parameters
+        ----------
+        theta_i : float or ndarray
+            The cylinder's own crank angle [rad] (0 at its firing TDC), any shape.
+        spec : EngineSpec
+            Engine geometry (cylinder volume, clearance volume [m³]).
+        p_intake : float
+            Intake-manifold pressure [Pa] (also the pressure at IVC).
+        p_exhaust : float
+            Exhaust-manifold pressure [Pa].
+
+        Returns
+        -------
+        base : ndarray
+            Motored pressure [Pa], the shape of ``theta_i``.
+        shape : ndarray
+            Combustion shape [-] x_b (V_c/V)^κ_e (blown down after EVO), the shape of
+            ``theta_i``; multiplied by the amplitude [Pa] it is the combustion's pressure.
+        """
         phi, closed, exhaust, mot, comb, mot_evo, comb_evo, decay = self._parts(theta_i, spec)
         base = np.where(closed, p_intake * mot, p_intake)
         base = np.where(exhaust, p_exhaust + (p_intake * mot_evo - p_exhaust) * decay, base)
@@ -78,8 +155,26 @@ class PressureModel:
 
 
 def torque_balance_imep(brake_torque: float, spec: EngineSpec, *, t_fric: float, t_aux: float) -> float:
-    """Net IMEP [Pa] every cylinder must deliver for the mean torque balance:
-    IMEP = 4π (T_load + T_fric + T_aux)/V_D (Eq. 4.1 inverted, four-stroke). Torques [N m]."""
+    """Net IMEP [Pa] every cylinder must deliver for the mean torque balance.
+
+    IMEP = 4π (T_load + T_fric + T_aux)/V_D (Eq. 4.1 inverted, four-stroke: n_r = 2).
+
+    Parameters
+    ----------
+    brake_torque : float
+        Mean load (brake) torque T_load [N m].
+    spec : EngineSpec
+        The engine: displaced volume V_D [m³] of all cylinders.
+    t_fric : float
+        Mean friction torque [N m] (positive, resisting).
+    t_aux : float
+        Mean auxiliary torque [N m] (positive, resisting).
+
+    Returns
+    -------
+    float
+        Net IMEP [Pa].
+    """
     return 4.0 * math.pi * (brake_torque + t_fric + t_aux) / spec.displacement
 
 
@@ -93,8 +188,30 @@ def model_pressures(theta_deg, spec: EngineSpec, p_intake: float, p_exhaust: flo
     """Transducer-free pressures of every cylinder on the engine grid ``theta_deg`` [deg].
 
     With ``imep_target`` [Pa] the combustion amplitude is solved (linear) so that the
-    cylinder's net IMEP equals it; ``None`` gives motored traces. Returns
-    ``(pressures (n_cyl, N) [Pa], amplitude [Pa])``.
+    cylinder's net IMEP equals it; ``None`` gives motored traces.
+
+    Parameters
+    ----------
+    theta_deg : ndarray, shape (N,)
+        Engine crank angle [deg] (0 = cylinder 1 at its firing TDC).
+    spec : EngineSpec
+        The engine (geometry and firing TDC angles).
+    p_intake : float
+        Intake-manifold pressure [Pa].
+    p_exhaust : float
+        Exhaust-manifold pressure [Pa].
+    imep_target : float, optional
+        Net IMEP [Pa] every cylinder delivers (e.g. :func:`torque_balance_imep`); default
+        None: motored traces.
+    model : PressureModel
+        The single-zone model (default its assumed parameters).
+
+    Returns
+    -------
+    pressures : ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] on ``theta_deg``.
+    amplitude : float
+        The combustion amplitude [Pa] used (0 when motored; never negative).
     """
     th = np.asarray(theta_deg, dtype=float)
     ref_phi = np.linspace(-360.0, 360.0, 1440, endpoint=False)
@@ -109,9 +226,25 @@ def model_pressures(theta_deg, spec: EngineSpec, p_intake: float, p_exhaust: flo
 
 
 def shifted_pressures(p_ref_cycle, grid_deg, spec: EngineSpec, reference_cylinder: int):
-    """Every cylinder's pressure [Pa] on ``grid_deg`` [deg] from one cylinder's cycle trace
-    (same grid), shifted by the TDC differences: p_i(θ) = p_ref(θ − θ_TDC,i + θ_TDC,ref).
-    Shape (n_cyl, N)."""
+    """Every cylinder's pressure from one cylinder's cycle trace, shifted by the TDC
+    differences: p_i(θ) = p_ref(θ − θ_TDC,i + θ_TDC,ref).
+
+    Parameters
+    ----------
+    p_ref_cycle : ndarray, shape (N,)
+        The reference cylinder's pressure [Pa] over one cycle on ``grid_deg``.
+    grid_deg : ndarray, shape (N,)
+        Engine crank-angle grid [deg] over one 0–720° cycle (periodic).
+    spec : EngineSpec
+        The engine: firing TDC angles [deg].
+    reference_cylinder : int
+        The cylinder (1-based) ``p_ref_cycle`` belongs to.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] on ``grid_deg``.
+    """
     g = np.asarray(grid_deg, dtype=float)
     p = np.asarray(p_ref_cycle, dtype=float)
     tdc_ref = spec.tdc_deg[reference_cylinder - 1]
