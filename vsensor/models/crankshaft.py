@@ -72,11 +72,32 @@ def _chain_matrix(element_values, n_nodes: int) -> np.ndarray:
 def chain_elements(spec: EngineSpec, with_load: bool = False) -> dict:
     """Element and node values of the lumped chain, front to back.
 
-    Returns ``{"J": (n,), "k": (n−1,), "c": (n−1,), "c_abs": (n,), "k_ground": float,
-    "names": tuple}`` [kg m², N m/rad, N m s/rad]. Without the load side the n = n_cyl + 3
-    nodes of Fig. 2.6; with ``with_load=True`` (needs ``spec.load``) two more behind the
-    flywheel: the coupling flange and the dynamometer, whose PI speed controller is an
-    absolute damper ``dyno_damping + kp`` and a spring ``ki`` to ground (``k_ground``).
+    Without the load side the n = n_cyl + 3 nodes of Fig. 2.6; with ``with_load=True``
+    (needs ``spec.load``) two more behind the flywheel: the coupling flange and the
+    dynamometer, whose PI speed controller is an absolute damper ``dyno_damping + kp`` and a
+    spring ``ki`` to ground (``k_ground``).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine: node inertias [kg m²], relative springs [N m/rad] and dampers
+        [N m s/rad], absolute dampers [N m s/rad], and the load side ``spec.load``.
+    with_load : bool
+        Append the load side's coupling and dynamometer nodes.
+
+    Returns
+    -------
+    dict
+        ``"J"`` (n,) node inertias [kg m²]; ``"k"`` (n−1,) relative springs [N m/rad];
+        ``"c"`` (n−1,) relative dampers [N m s/rad] (element k between node k and k+1,
+        0-based); ``"c_abs"`` (n,) absolute dampers to the block [N m s/rad];
+        ``"k_ground"`` the controller's spring to ground [N m/rad] (0 without the load
+        side); ``"names"`` the n node names.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        ``with_load=True`` but ``spec.load`` is None.
     """
     J = list(np.asarray(spec.node_inertias, dtype=float))
     k = list(map(float, spec.stiffness))
@@ -114,6 +135,23 @@ def torsional_matrices(spec: EngineSpec, with_load: bool = False) -> tuple[np.nd
       pattern as ``K``) + ``diag(spec.absolute_damping)`` (bearings to the block).
 
     Two-neighbour form of Eq. (2.23)–(2.25); see the module docstring.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine: node inertias [kg m²], relative springs [N m/rad] and dampers
+        [N m s/rad], absolute dampers [N m s/rad], and the load side ``spec.load``.
+    with_load : bool
+        Include the load side's two nodes (coupling and dynamometer).
+
+    Returns
+    -------
+    J : ndarray, shape (n, n)
+        Diagonal inertia matrix [kg m²].
+    C : ndarray, shape (n, n)
+        Damping matrix [N m s/rad].
+    K : ndarray, shape (n, n)
+        Stiffness matrix [N m/rad].
     """
     el = chain_elements(spec, with_load)
     n = el["J"].size
@@ -125,17 +163,50 @@ def torsional_matrices(spec: EngineSpec, with_load: bool = False) -> tuple[np.nd
 
 
 def total_inertia(spec: EngineSpec) -> float:
-    """Total constant inertia Σ J_i of the torsional model [kg m²] (the rigid-body equivalent)."""
+    """Total constant inertia Σ J_i of the torsional model [kg m²] (the rigid-body equivalent).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine: node inertias [kg m²] (engine nodes only, no load side).
+
+    Returns
+    -------
+    float
+        J_total [kg m²].
+    """
     return float(np.sum(spec.node_inertias))
 
 
 def input_names(spec: EngineSpec) -> list[str]:
-    """Input torque names: ``T_damper, T_front, T_throw1..T_throwN, T_flywheel``."""
+    """Input torque names [N m]: ``T_damper, T_front, T_throw1..T_throwN, T_flywheel``.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (its node names).
+
+    Returns
+    -------
+    list of str
+        One name per engine node, front to back (the inputs are torques [N m]).
+    """
     return ["T_" + name for name in spec.node_names]
 
 
 def output_names(spec: EngineSpec) -> list[str]:
-    """Output names (node speeds [rad/s]): ``w_damper, w_front, w_throw1.., w_flywheel``."""
+    """Output names (node speeds [rad/s]): ``w_damper, w_front, w_throw1.., w_flywheel``.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (its node names).
+
+    Returns
+    -------
+    list of str
+        One name per engine node, front to back (the outputs are speeds [rad/s]).
+    """
     return ["w_" + name for name in spec.node_names]
 
 
@@ -144,6 +215,16 @@ def state_names(spec: EngineSpec) -> list[str]:
 
     ``w_<node>`` is the node speed θ̇_i [rad/s], ``tw_<node>_<previous>`` the twist
     θ_i − θ_{i−1} [rad] of the element in front of the node.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (its node names).
+
+    Returns
+    -------
+    list of str
+        The 2 n_nodes − 1 state names (17 for the inline six) of the engine-only model.
     """
     names = spec.node_names
     out = ["w_" + names[0]]
@@ -170,6 +251,31 @@ def assemble_inputs(spec: EngineSpec, throws=None, damper=0.0, front=0.0, flywhe
     input); ``damper``, ``front`` (belt-side auxiliaries, T_2) and ``flywheel`` (load and
     transmission-side auxiliaries, T_9) are scalars or (N,) arrays. All are torques *on* the
     nodes (positive accelerates): resisting magnitudes must be passed negated.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (number of cylinders).
+    throws : ndarray, shape (n_cyl, N), optional
+        Per-throw torques T_i [N m]; default none (zero).
+    damper : float or ndarray, shape (N,)
+        Torque on the damper wheel [N m].
+    front : float or ndarray, shape (N,)
+        Torque on the front end [N m] (the belt-side auxiliaries, negated).
+    flywheel : float or ndarray, shape (N,)
+        Torque on the flywheel [N m] (load and transmission-side auxiliaries, negated).
+    n_samples : int, optional
+        Number of samples N when no input is an array.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl + 3, N)
+        Node torques [N m], front to back.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        ``throws`` has not n_cyl rows, or the inputs disagree on (or do not give) N.
     """
     parts = [np.asarray(damper, float), np.asarray(front, float), np.asarray(flywheel, float)]
     if throws is not None:
@@ -198,11 +304,24 @@ def assemble_inputs(spec: EngineSpec, throws=None, damper=0.0, front=0.0, flywhe
 class Simulation:
     """Result of :meth:`TorsionalModel.simulate`.
 
-    ``t`` (N,) [s]; ``theta`` (n_nodes, N) node angles [rad]; ``omega`` (n_nodes, N) node
-    speeds [rad/s]; ``alpha`` (n_nodes, N) node accelerations [rad/s²] (exact, from the
-    equations of motion); ``twist`` (n_nodes−1, N) element twists θ_{k+1} − θ_k [rad];
-    ``states`` (N, n_states) in the order of Eq. (2.27); ``node_names``.
     Unpacks as ``theta, omega = model.simulate(...)``.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Time [s].
+    theta : ndarray, shape (n_nodes, N)
+        Node angles [rad].
+    omega : ndarray, shape (n_nodes, N)
+        Node speeds [rad/s].
+    alpha : ndarray, shape (n_nodes, N)
+        Node accelerations [rad/s²] (exact, from the equations of motion).
+    twist : ndarray, shape (n_nodes − 1, N)
+        Element twists θ_{k+1} − θ_k [rad].
+    states : ndarray, shape (N, n_states)
+        The state vector (speeds [rad/s], twists [rad]) in the order of Eq. (2.27).
+    node_names : tuple of str
+        The node names, front to back.
     """
 
     t: np.ndarray
@@ -217,17 +336,35 @@ class Simulation:
         return iter((self.theta, self.omega))
 
     def node(self, name: str) -> int:
-        """Row index of a node by name (e.g. ``"flywheel"``)."""
+        """Row index of a node by name (e.g. ``"flywheel"``).
+
+        Parameters
+        ----------
+        name : str
+            A node name of ``node_names``.
+
+        Returns
+        -------
+        int
+            The node's row [-] in ``theta``, ``omega`` and ``alpha``.
+        """
         return list(self.node_names).index(name)
 
 
 @dataclass(frozen=True)
 class Modes:
-    """Undamped modes of K φ = ω² J φ.
+    """Undamped modes of K φ = ω² J φ (:meth:`TorsionalModel.modes`).
 
-    ``frequencies_hz`` (n,) ascending, the first exactly 0 (rigid-body mode);
-    ``shapes`` (n, n) mass-normalised columns (φᵀ J φ = 1); ``shapes_peak`` (n, n) the same
-    columns scaled to max abs(φ) = 1 with the largest entry positive; ``node_names``.
+    Attributes
+    ----------
+    frequencies_hz : ndarray, shape (n,)
+        Natural frequencies [Hz], ascending, the first exactly 0 (rigid-body mode).
+    shapes : ndarray, shape (n, n)
+        Mode shapes as mass-normalised columns (φᵀ J φ = 1) [1/√(kg m²)].
+    shapes_peak : ndarray, shape (n, n)
+        The same columns scaled to max abs(φ) = 1 [-], the largest entry positive.
+    node_names : tuple of str
+        The node names, front to back (the rows of the shapes).
     """
 
     frequencies_hz: np.ndarray
@@ -243,10 +380,20 @@ class Modes:
 
 @dataclass(frozen=True)
 class DampedMode:
-    """One eigenvalue (pair) λ of the state matrix A.
+    """One eigenvalue (pair) λ of the state matrix A (:meth:`TorsionalModel.damped_modes`).
 
-    ``natural_hz`` = abs(λ)/2π, ``damped_hz`` = abs(Im λ)/2π, ``damping_ratio`` = −Re λ/abs(λ)
-    (1 for a real eigenvalue, NaN for λ = 0), ``oscillatory`` = Im λ ≠ 0, ``eigenvalue``.
+    Attributes
+    ----------
+    natural_hz : float
+        Natural frequency abs(λ)/2π [Hz].
+    damped_hz : float
+        Damped frequency abs(Im λ)/2π [Hz] (0 for a real eigenvalue).
+    damping_ratio : float
+        −Re λ/abs(λ) [-] (1 for a real eigenvalue, NaN for λ = 0).
+    oscillatory : bool
+        Im λ ≠ 0.
+    eigenvalue : complex
+        λ [1/s] (the one with Im λ ≥ 0 of a pair).
     """
 
     natural_hz: float
@@ -266,6 +413,38 @@ class TorsionalModel:
     ``w_damper … w_flywheel`` [rad/s]. (The thesis writes the output as y = θ̇1, Eq. 2.29,
     but the CAD sensor sits on the flywheel, the last node; all speeds are given and the
     flywheel speed is the one the sensor sees.)
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine: node inertias [kg m²], relative springs [N m/rad] and dampers
+        [N m s/rad], absolute dampers [N m s/rad], and the load side ``spec.load``.
+    with_load : bool
+        Append the load side (coupling and dynamometer, ``spec.load``) behind the flywheel;
+        its speed controller's integrator adds one state.
+
+    Attributes
+    ----------
+    spec : EngineSpec
+        The engine.
+    with_load : bool
+        Whether the load side is modelled.
+    n_nodes : int
+        Number of nodes [-] (n_cyl + 3, or n_cyl + 5 with the load side).
+    n_states : int
+        Number of states [-] (2 n_nodes − 1, plus the controller's integrator).
+    node_names : tuple of str
+        The node names, front to back.
+    J, C, K : ndarray, shape (n_nodes, n_nodes)
+        Inertia [kg m²], damping [N m s/rad] and stiffness [N m/rad] matrices of
+        Eq. (2.26) (:func:`torsional_matrices`).
+    J_total : float
+        Total inertia of the engine nodes [kg m²] (:func:`total_inertia`).
+    A : ndarray, shape (n_states, n_states)
+        State matrix of Eq. (2.29) in the Eq. (2.27) order (SI: the states are speeds
+        [rad/s] and twists [rad]).
+    B : ndarray, shape (n_states, n_nodes)
+        Input matrix [rad/s² per N m = 1/(kg m²)] of Eq. (2.29).
     """
 
     def __init__(self, spec: EngineSpec, with_load: bool = False):
@@ -283,7 +462,7 @@ class TorsionalModel:
 
     @property
     def flywheel_index(self) -> int:
-        """Node index of the flywheel (where the crank-angle sensor sits)."""
+        """Node index [-] of the flywheel (where the crank-angle sensor sits)."""
         return self.spec.n_cyl + 2
 
     def _pad_inputs(self, u: np.ndarray) -> np.ndarray:
@@ -295,7 +474,7 @@ class TorsionalModel:
     # ------------------------------------------------------------------ structure
     @property
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(J, C, K)`` of Eq. (2.26), see :func:`torsional_matrices`."""
+        """``(J [kg m²], C [N m s/rad], K [N m/rad])`` of Eq. (2.26), see :func:`torsional_matrices`."""
         return self.J, self.C, self.K
 
     def _state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
@@ -334,22 +513,36 @@ class TorsionalModel:
 
     @property
     def speed_rows(self) -> np.ndarray:
-        """Indices of the node speeds in the state vector (the output matrix rows)."""
+        """Indices [-] of the node speeds [rad/s] in the state vector (the output matrix rows)."""
         return np.array([_speed_index(j) for j in range(self.n_nodes)])
 
     @property
     def twist_rows(self) -> np.ndarray:
-        """Indices of the twists θ_j − θ_{j−1}, j = 1..n−1, in the state vector."""
+        """Indices [-] of the twists θ_j − θ_{j−1} [rad], j = 1..n−1, in the state vector."""
         return np.array([_twist_index(j) for j in range(1, self.n_nodes)])
 
     def output_matrix(self) -> np.ndarray:
-        """C_out (n_nodes, n_states) selecting all node speeds (Eq. 2.29 extended)."""
+        """Output matrix selecting all node speeds (Eq. 2.29 extended to every node).
+
+        Returns
+        -------
+        ndarray, shape (n_nodes, n_states)
+            C_out [-] of zeros and ones: y = C_out x are the node speeds [rad/s].
+        """
         c = np.zeros((self.n_nodes, self.n_states))
         c[np.arange(self.n_nodes), self.speed_rows] = 1.0
         return c
 
     def acceleration_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """(C_a, D_a) with node accelerations θ̈ = C_a x + D_a u [rad/s²]."""
+        """Matrices of the node accelerations θ̈ = C_a x + D_a u [rad/s²].
+
+        Returns
+        -------
+        C_a : ndarray, shape (n_nodes, n_states)
+            State to acceleration [rad/s² per state unit].
+        D_a : ndarray, shape (n_nodes, n_nodes)
+            Torque to acceleration [rad/s² per N m] (diagonal 1/J_i).
+        """
         rows = self.speed_rows
         return self.A[rows, :], self.B[rows, :]
 
@@ -359,6 +552,11 @@ class TorsionalModel:
         17 named states (Eq. 2.27), named inputs ``T_damper … T_flywheel`` [N m] and outputs
         ``w_damper … w_flywheel`` [rad/s] (all node speeds; the CAD sensor reads
         ``w_flywheel``).
+
+        Returns
+        -------
+        control.StateSpace
+            A, B, C_out (:meth:`output_matrix`) and D = 0, named ``torsional_crankshaft``.
         """
 
         names = self.node_names
@@ -379,6 +577,11 @@ class TorsionalModel:
 
         The chain has exactly one rigid-body mode (ω = 0, φ ∝ ones); eigenvalues below
         1e-9 of the largest are set to exactly 0.
+
+        Returns
+        -------
+        Modes
+            Frequencies [Hz] ascending and the mass-normalised and peak-scaled shapes.
         """
         w2, phi = scipy.linalg.eigh(self.K, self.J)
         w2 = np.where(np.abs(w2) < 1e-9 * np.max(np.abs(w2)), 0.0, w2)
@@ -389,8 +592,14 @@ class TorsionalModel:
         return Modes(freq, phi, peak, self.node_names)
 
     def damped_modes(self) -> list[DampedMode]:
-        """Eigenvalues of A as damped modes, ascending natural frequency (one entry per
-        complex-conjugate pair, one per real eigenvalue)."""
+        """Eigenvalues of A as damped modes, ascending natural frequency.
+
+        Returns
+        -------
+        list of DampedMode
+            One entry per complex-conjugate pair, one per real eigenvalue; frequencies
+            [Hz], damping ratio [-].
+        """
         lam = np.linalg.eigvals(self.A)
         scale = np.max(np.abs(lam))
         out = []
@@ -415,6 +624,21 @@ class TorsionalModel:
         Returns (n_nodes_out=n_nodes, n_inputs, len(f)) complex: [rad/s / N m] for
         ``output="speed"``, [rad/s² / N m] for ``output="acceleration"``.
         ``input_rows`` selects inputs (default all nodes).
+
+        Parameters
+        ----------
+        f_hz : float or array_like
+            Frequencies f [Hz].
+        input_rows : array_like of int, optional
+            The input nodes (0-based) whose responses are returned; default all.
+        output : {"speed", "acceleration"}
+            Node speed [rad/s] or acceleration [rad/s²] as the output.
+
+        Returns
+        -------
+        ndarray, complex, shape (n_nodes, n_inputs, len(f))
+            G(j2πf): [rad/s per N m] for ``"speed"``, [rad/s² per N m] for
+            ``"acceleration"``.
         """
         f = np.atleast_1d(np.asarray(f_hz, dtype=float))
         cols = np.arange(self.n_nodes) if input_rows is None else np.asarray(input_rows)
@@ -444,6 +668,16 @@ class TorsionalModel:
         so H_i → 1 at low frequency and the deviation from 1 is the torsion (with absolute
         damping H_i → 0 below ~Σ C_i / (2π J_total) ≈ 0.06 Hz, exactly like the rigid body,
         see :func:`rigid_body_frequency_response`).
+
+        Parameters
+        ----------
+        f_hz : float or array_like
+            Frequencies f [Hz].
+
+        Returns
+        -------
+        ndarray, complex, shape (n_cyl, len(f))
+            H_i(j2πf) [-] of each throw.
         """
         g = self.frequency_response(f_hz, input_rows=self._throw_cols(), output="acceleration")
         return self.J_total * g[self.flywheel_index]
@@ -455,6 +689,16 @@ class TorsionalModel:
         on throw i (the inverse Laplace transform of
         :meth:`throw_to_flywheel_frequency_response`); ``t`` [s] uniform, starting at 0.
         The throws' acceleration transfer has no direct feedthrough, so h_i is finite.
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+            Uniform time grid [s] starting at 0.
+
+        Returns
+        -------
+        ndarray, shape (n_cyl, N)
+            h_i(t) [1/s] of each throw.
         """
         t = np.asarray(t, dtype=float)
         dt = self._uniform_dt(t)
@@ -475,6 +719,20 @@ class TorsionalModel:
         ``method="convolve"`` evaluates Eq. (2.30) literally (discrete convolution with the
         impulse responses, O(N²)-ish, for checks); ``"simulate"`` runs the state space with
         only throw inputs and zero initial state (same result, first-order-hold exact).
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+            Uniform time grid [s].
+        throw_torques : ndarray, shape (n_cyl, N)
+            Throw torques T_i [N m] on ``t`` (zero before ``t[0]``).
+        method : {"simulate", "convolve"}
+            State-space simulation or the literal convolution of Eq. (2.30).
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            T_cs [N m] = J_total · θ̈_flywheel caused by the throws.
         """
         tt = np.asarray(throw_torques, dtype=float)
         t = np.asarray(t, dtype=float)
@@ -504,6 +762,18 @@ class TorsionalModel:
 
         x_{k+1} = Φ x_k + Γ0 u_k + Γ1 (u_{k+1} − u_k), exact for inputs linear between
         samples (from one matrix exponential of the augmented system).
+
+        Parameters
+        ----------
+        dt : float
+            Sample step [s].
+
+        Returns
+        -------
+        Phi : ndarray, shape (n_states, n_states)
+            State transition matrix Φ = e^{A dt} [-].
+        Gamma0, Gamma1 : ndarray, shape (n_states, n_nodes)
+            Input matrices Γ0, Γ1 [state unit per N m] of the first-order hold.
         """
         key = round(dt, 15)
         if key in self._disc_cache:
@@ -553,7 +823,18 @@ class TorsionalModel:
         return X
 
     def initial_state(self, omega0: float = 0.0) -> np.ndarray:
-        """State with every node at speed ``omega0`` [rad/s] and zero twist."""
+        """State with every node at speed ``omega0`` [rad/s] and zero twist.
+
+        Parameters
+        ----------
+        omega0 : float
+            Speed of every node [rad/s].
+
+        Returns
+        -------
+        ndarray, shape (n_states,)
+            The state vector (speeds [rad/s], twists [rad]) in the Eq. (2.27) order.
+        """
         x = np.zeros(self.n_states)
         x[self.speed_rows] = omega0
         return x
@@ -574,6 +855,34 @@ class TorsionalModel:
         ``omega_ref=0`` for the plain LTI system of Eq. (2.29).
 
         Angles: θ_1 by trapezoidal integration of θ̇_1, the other nodes from the twists.
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+            Uniform time grid [s].
+        inputs : ndarray, shape (n_nodes, N)
+            Node torques [N m] (:func:`assemble_inputs`); with the load side, engine-only
+            inputs (n_cyl + 3 rows) are padded with zero torque on the load nodes.
+        x0 : ndarray, shape (n_states,), optional
+            Initial state in the Eq. (2.27) order (speeds [rad/s], twists [rad]); default
+            :meth:`initial_state` of ``omega0``.
+        omega0 : float
+            Initial speed of every node [rad/s].
+        theta0 : float
+            Initial angle of the first node [rad].
+        omega_ref : float, optional
+            Reference speed [rad/s] of the absolute dampers; default ``omega0``.
+
+        Returns
+        -------
+        Simulation
+            Angles [rad], speeds [rad/s], accelerations [rad/s²], twists [rad], states.
+
+        Raises
+        ------
+        vsensor.errors.VsensorError
+            Inputs of the wrong shape or not finite, a non-uniform ``t``, or an ``x0`` of
+            the wrong size.
         """
         t = np.asarray(t, dtype=float)
         u = self._pad_inputs(np.asarray(inputs, dtype=float))
@@ -618,6 +927,26 @@ class TorsionalModel:
         ``t_cycle`` (N,) [s] uniform samples of one period *without* the end point
         (period = N·dt); ``inputs_cycle`` (n_nodes, N) [N m]. The returned
         :class:`Simulation` has ``t`` = ``t_cycle`` (the last period, shifted back).
+
+        Parameters
+        ----------
+        t_cycle : ndarray, shape (N,)
+            Uniform time samples [s] of one period, without the end point.
+        inputs_cycle : ndarray, shape (n_nodes, N)
+            Node torques [N m] over one period.
+        n_cycles : int
+            Number of periods [-] simulated (the last one is returned).
+        omega0 : float
+            Initial speed of every node [rad/s].
+        omega_ref : float, optional
+            Reference speed [rad/s] of the absolute dampers; default ``omega0``
+            (:meth:`simulate`).
+
+        Returns
+        -------
+        Simulation
+            The last period: angles [rad], speeds [rad/s], accelerations [rad/s²], twists
+            [rad], states, on ``t_cycle`` [s].
         """
         t_cycle = np.asarray(t_cycle, dtype=float)
         u = np.asarray(inputs_cycle, dtype=float)
@@ -631,7 +960,15 @@ class TorsionalModel:
 
     # ------------------------------------------------------------------ tables
     def element_table(self) -> list[dict]:
-        """Rows describing the model's nodes and elements (for tables and :func:`vsensor.plotting.diagram`)."""
+        """Rows describing the model's nodes and elements (for tables and :func:`vsensor.plotting.diagram`).
+
+        Returns
+        -------
+        list of dict
+            One row per node, ``{"kind": "node", "index", "name", "J" [kg m²], "C_abs"
+            [N m s/rad]}``, then one per element, ``{"kind": "element", "index", "name",
+            "K" [N m/rad], "C_rel" [N m s/rad]}``; indices 1-based.
+        """
         rows = []
         names = self.node_names
         for j, name in enumerate(names):
@@ -651,6 +988,22 @@ def rigid_body_frequency_response(f_hz, spec: EngineSpec, include_absolute_dampi
     → J_total·θ̈ (dimensionless, J_total s/(J_total s + ΣC_abs)), comparable with
     :meth:`TorsionalModel.throw_to_flywheel_frequency_response`. Rigid-body equivalent of
     Eq. (2.16) with constant inertia.
+
+    Parameters
+    ----------
+    f_hz : float or array_like
+        Frequencies f [Hz].
+    spec : EngineSpec
+        The engine: node inertias [kg m²] and absolute dampers [N m s/rad].
+    include_absolute_damping : bool
+        Include Σ C_abs (the bearings to the block); else a free rigid body.
+    normalised : bool
+        Return torque → J_total·θ̈ [-] instead of torque → speed [rad/s per N m].
+
+    Returns
+    -------
+    ndarray, complex, shape (len(f),)
+        The frequency response, [-] with ``normalised=True``, else [rad/s per N m].
     """
     s = 2j * math.pi * np.atleast_1d(np.asarray(f_hz, dtype=float))
     jt = total_inertia(spec)
@@ -667,7 +1020,21 @@ def rigid_body_free_motion(theta, omega_mean: float, spec: EngineSpec) -> tuple[
     [rad/s] is about the mean speed) and θ̈ = −f(θ) θ̇² / J(θ) [rad/s²]. Along this motion
     the full mass torque Eq. (2.13) is exactly zero, which makes it a test of the
     constant-inertia-and-speed approximation Eq. (2.15). θ [rad] engine crank angle.
-    Returns ``(omega, alpha)``.
+    Parameters
+    ----------
+    theta : float or ndarray
+        Engine crank angle θ [rad].
+    omega_mean : float
+        Speed scale ω̄ [rad/s] (about the mean speed).
+    spec : EngineSpec
+        The engine (inertias [kg m²], oscillating mass [kg], geometry).
+
+    Returns
+    -------
+    omega : ndarray
+        θ̇(θ) [rad/s], the shape of ``theta``.
+    alpha : ndarray
+        θ̈(θ) [rad/s²], the shape of ``theta``.
     """
 
     th = np.asarray(theta, dtype=float)
