@@ -1020,6 +1020,7 @@ def rigid_body_free_motion(theta, omega_mean: float, spec: EngineSpec) -> tuple[
     [rad/s] is about the mean speed) and θ̈ = −f(θ) θ̇² / J(θ) [rad/s²]. Along this motion
     the full mass torque Eq. (2.13) is exactly zero, which makes it a test of the
     constant-inertia-and-speed approximation Eq. (2.15). θ [rad] engine crank angle.
+
     Parameters
     ----------
     theta : float or ndarray
