@@ -38,10 +38,28 @@ def _robust_std(x) -> float:
 
 
 def detect_misfires(res, sigmas: float = MISFIRE_SIGMAS, fraction: float = MISFIRE_FRACTION) -> dict:
-    """Misfires of a :class:`vsensor.estimators.percycle.PerCycleResult` (rule in the module
-    docstring). Returns ``{"events": [(cylinder, cycle), …], "flag": bool array per firing,
-    "deviation_pa": array per firing, "median_pa": array per firing, "sigma_pa": float,
-    "threshold_pa": array per firing}``."""
+    """Misfires of a per-cycle result (misfire rule in the module docstring).
+
+    Parameters
+    ----------
+    res : vsensor.estimators.percycle.PerCycleResult or vsensor.estimators.cyclefit.FlatPerCycle
+        Per-firing results: ``cylinder`` (F,) 1-based, ``cycle`` (F,) and the per-firing net
+        IMEP ``imep_pa`` (F,) [Pa].
+    sigmas : float
+        A misfire lies more than this many robust standard deviations [-] below the
+        cycle's engine median (default :data:`MISFIRE_SIGMAS`).
+    fraction : float
+        … and more than this fraction [-] of the median below it (default
+        :data:`MISFIRE_FRACTION`).
+
+    Returns
+    -------
+    dict
+        ``"events"`` the misfires as ``[(cylinder, cycle), …]``; per firing (F,):
+        ``"flag"`` (bool, True for a misfire), ``"deviation_pa"`` d_f [Pa], ``"median_pa"``
+        the cycle's engine median [Pa], ``"threshold_pa"`` the threshold [Pa] d_f must fall
+        below; ``"sigma_pa"`` the record's robust scatter σ [Pa].
+    """
     cyc = np.asarray(res.cycle)
     v = np.asarray(res.imep_pa, float)
     med = np.empty_like(v)
@@ -58,8 +76,24 @@ def detect_misfires(res, sigmas: float = MISFIRE_SIGMAS, fraction: float = MISFI
 
 
 def detect_imbalance(res, threshold: float = IMBALANCE_THRESHOLD) -> dict:
-    """Cylinder imbalance of a per-cycle result (rule in the module docstring). Returns
-    ``{"level_pa": {cyl: Pa}, "deviation": {cyl: -}, "cylinders": [flagged …], "threshold": t}``."""
+    """Cylinder imbalance of a per-cycle result (imbalance rule in the module docstring).
+
+    Parameters
+    ----------
+    res : vsensor.estimators.percycle.PerCycleResult or vsensor.estimators.cyclefit.FlatPerCycle
+        Per-firing results: ``cylinder`` (F,) 1-based and the per-firing net IMEP
+        ``imep_pa`` (F,) [Pa].
+    threshold : float
+        Relative deviation [-] of a cylinder's median IMEP from the engine median that
+        flags it (default :data:`IMBALANCE_THRESHOLD`).
+
+    Returns
+    -------
+    dict
+        ``"level_pa"`` {cylinder: median IMEP [Pa]}; ``"deviation"`` {cylinder: relative
+        deviation [-]}; ``"cylinders"`` the flagged cylinders (list of int);
+        ``"threshold"`` the threshold used [-].
+    """
     cyl = np.asarray(res.cylinder)
     v = np.asarray(res.imep_pa, float)
     level = {int(c): float(np.median(v[cyl == c])) for c in np.unique(cyl)}
