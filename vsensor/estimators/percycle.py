@@ -82,7 +82,23 @@ GAIN_UNCERTAINTY = 0.15
 
 def firing_order(spec: EngineSpec) -> np.ndarray:
     """Cylinders (1-based) in firing order starting with the one whose TDC is first in
-    0–720° (cylinder 1 at 0°). The TDCs must be equally spaced."""
+    0–720° (cylinder 1 at 0°). The TDCs must be equally spaced.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine: firing TDC angles [deg].
+
+    Returns
+    -------
+    ndarray of int, shape (n_cyl,)
+        The cylinders in firing order (1, 5, 3, 6, 2, 4 for the inline six).
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        The firing TDCs are not 720°/n_cyl apart.
+    """
     tdc = np.mod(np.asarray(spec.tdc_deg, float), CYCLE_DEG)
     order = np.argsort(tdc)
     spacing = CYCLE_DEG / spec.n_cyl
@@ -97,7 +113,27 @@ def leakage_fractions(spec: EngineSpec, start_deg: float = SEGMENT_START_DEG,
     """Fractions c₀ … c_{n−1} of a firing's combustion work that land in its own segment and
     in the next ``n − 1`` firings' segments, from the model's combustion shape (unit
     amplitude) and the boundary speed windows (a boundary's energy is the mean over the
-    window). They sum to ≤ 1 (the rest falls outside the ``n`` segments)."""
+    window). They sum to ≤ 1 (the rest falls outside the ``n`` segments).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (geometry, number of cylinders).
+    start_deg : float
+        Start of a firing's segment [deg own angle] (default :data:`SEGMENT_START_DEG`).
+    window_deg : float
+        Width [deg] of the speed window around each boundary (default
+        :data:`SPEED_WINDOW_DEG`).
+    model : vsensor.models.pressure.PressureModel
+        The single-zone model whose combustion shape distributes the work.
+    n : int
+        Number of fractions [-] (the own segment and the next ``n − 1``).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        c₀ … c_{n−1} [-].
+    """
     seg = CYCLE_DEG / spec.n_cyl
     phi = np.arange(-360.0, 360.0, 0.25)
     _, shape = model.parts(np.deg2rad(phi), spec, 1.0, 1.0)
@@ -119,7 +155,27 @@ def boundary_energies(edge_times, edge_angles, boundaries_rad, spec: EngineSpec,
                       window_deg: float = SPEED_WINDOW_DEG) -> np.ndarray:
     """E = ½ J(θ_b) ω̄² [J] at each boundary angle θ_b [rad], ω̄ the mean speed over
     θ_b ± window/2 from the edges (times [s], unwrapped angles [rad]; the time at an angle
-    is interpolated linearly between edges). Boundaries whose window leaves the edges are NaN."""
+    is interpolated linearly between edges). Boundaries whose window leaves the edges are NaN.
+
+    Parameters
+    ----------
+    edge_times : ndarray, shape (E,)
+        Edge times [s] of one crank-angle wheel.
+    edge_angles : ndarray, shape (E,)
+        The edges' unwrapped engine crank angles [rad]
+        (:func:`vsensor.signals.wheel.edge_angles_from_times`).
+    boundaries_rad : ndarray, shape (B,)
+        Boundary angles θ_b [rad] (unwrapped engine angle).
+    spec : EngineSpec
+        The engine (crank-angle dependent inertia J(θ), :func:`vsensor.models.torques.inertia`).
+    window_deg : float
+        Width [deg] of the speed window around each boundary.
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        Kinetic energy E [J] at each boundary (NaN outside the record).
+    """
     t = np.asarray(edge_times, float)
     a = np.asarray(edge_angles, float)
     b = np.asarray(boundaries_rad, float)
@@ -138,7 +194,39 @@ def segment_works(edge_times, edge_angles, spec: EngineSpec, start_deg: float = 
     """Every complete firing segment of a record: ``(cylinders (F,), cycles (F,), works (F,) [J],
     boundary angles (F + 1,) [rad])``, in firing order. Firing f of cylinder k in cycle j has
     its TDC at tdc_k + 720 j [deg]; its work is the kinetic-energy change over the segment
-    (the rigid separation's integral, module docstring)."""
+    (the rigid separation's integral, module docstring).
+
+    Parameters
+    ----------
+    edge_times : ndarray, shape (E,)
+        Edge times [s] of one crank-angle wheel.
+    edge_angles : ndarray, shape (E,)
+        The edges' unwrapped engine crank angles [rad]
+        (:func:`vsensor.signals.wheel.edge_angles_from_times`).
+    spec : EngineSpec
+        The engine (firing TDCs, inertia).
+    start_deg : float
+        Start of a firing's segment [deg own angle] (default :data:`SEGMENT_START_DEG`).
+    window_deg : float
+        Width [deg] of the speed window around each boundary (default
+        :data:`SPEED_WINDOW_DEG`).
+
+    Returns
+    -------
+    cylinders : ndarray of int, shape (F,)
+        The cylinder (1-based) of each firing.
+    cycles : ndarray of int, shape (F,)
+        The engine cycle j of each firing (its TDC at tdc_k + 720 j deg).
+    works : ndarray, shape (F,)
+        Segment work W_f [J].
+    boundaries : ndarray, shape (F + 1,)
+        The segment boundaries [rad] (unwrapped engine angle).
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        The record holds no complete firing segment.
+    """
     a = np.asarray(edge_angles, float)
     seg = CYCLE_DEG / spec.n_cyl
     order = firing_order(spec)
@@ -160,12 +248,26 @@ def segment_works(edge_times, edge_angles, spec: EngineSpec, start_deg: float = 
 
 @dataclass
 class PerCycleCalibration:
-    """The cycle-averaged reference a per-cycle update linearises around.
+    """The cycle-averaged reference a per-cycle update linearises around (:func:`calibrate`).
 
-    ``mean_imep_pa`` {cylinder: net IMEP [Pa]} of a cycle-averaged fit (any estimator);
-    ``sigma_mean_pa`` {cylinder: its 1-σ [Pa]}; ``mean_work`` {cylinder: mean segment work
-    [J]}; ``noise_pa`` the per-firing noise floor [Pa]; ``leakage`` (c₀, c₁, c₂);
-    ``start_deg``, ``window_deg`` the segment definition; ``source`` what gave the mean.
+    Attributes
+    ----------
+    mean_imep_pa : dict of int to float
+        {cylinder: net IMEP [Pa]} of a cycle-averaged fit (any estimator).
+    mean_work : dict of int to float
+        {cylinder: mean segment work [J]}.
+    leakage : tuple of float
+        (c₀, c₁, c₂) [-], :func:`leakage_fractions`.
+    noise_pa : float
+        The per-firing noise floor [Pa].
+    sigma_mean_pa : dict of int to float
+        {cylinder: 1-σ of ``mean_imep_pa`` [Pa]}.
+    start_deg : float
+        Start of a firing's segment [deg own angle].
+    window_deg : float
+        Width [deg] of the boundary speed windows.
+    source : str
+        What gave the mean (e.g. the estimator's name).
     """
 
     mean_imep_pa: dict
@@ -178,6 +280,15 @@ class PerCycleCalibration:
     source: str = "unspecified"
 
     def to_dict(self) -> dict:
+        """The calibration as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            ``mean_imep_pa`` and ``sigma_mean_pa`` {str(cylinder): Pa}, ``mean_work_j``
+            {str(cylinder): J}, ``leakage`` [-], ``noise_pa`` [Pa], ``start_deg`` and
+            ``window_deg`` [deg], ``source``.
+        """
         return {"mean_imep_pa": {str(k): float(v) for k, v in self.mean_imep_pa.items()},
                 "mean_work_j": {str(k): float(v) for k, v in self.mean_work.items()},
                 "sigma_mean_pa": {str(k): float(v) for k, v in self.sigma_mean_pa.items()},
@@ -186,16 +297,38 @@ class PerCycleCalibration:
 
 
 class FiringTable:
-    """Per-cylinder views of per-firing arrays ``cylinder``, ``cycle``, ``imep_pa`` and
-    ``sigma_pa`` (shared by the per-cycle results of both paths)."""
+    """Per-cylinder views of per-firing arrays ``cylinder``, ``cycle``, ``imep_pa`` [Pa] and
+    ``sigma_pa`` [Pa] (shared by the per-cycle results of both paths: :class:`PerCycleResult`
+    and :class:`vsensor.estimators.cyclefit.FlatPerCycle`)."""
 
     def table(self, cylinder: int):
-        """(cycles, imep_pa, sigma_pa) of one cylinder."""
+        """The firings of one cylinder.
+
+        Parameters
+        ----------
+        cylinder : int
+            The cylinder (1-based).
+
+        Returns
+        -------
+        cycles : ndarray of int
+            The engine cycles of its firings.
+        imep_pa : ndarray
+            Their net IMEP [Pa].
+        sigma_pa : ndarray
+            Its 1-σ [Pa].
+        """
         m = self.cylinder == cylinder
         return self.cycle[m], self.imep_pa[m], self.sigma_pa[m]
 
     def cov(self) -> dict:
-        """Coefficient of variation of IMEP per cylinder [-] (std / mean over its firings)."""
+        """Coefficient of variation of IMEP per cylinder [-] (std / mean over its firings).
+
+        Returns
+        -------
+        dict of int to float
+            {cylinder: CoV [-]} (sample standard deviation; NaN with a single firing).
+        """
         out = {}
         for c in np.unique(self.cylinder):
             v = self.imep_pa[self.cylinder == c]
@@ -207,10 +340,23 @@ class FiringTable:
 class PerCycleResult(FiringTable):
     """Per-firing results, one entry per complete firing segment, in firing order.
 
-    ``cylinder``, ``cycle`` (firing at tdc + 720·cycle deg), ``work`` segment work [J],
-    ``imep_pa`` per-cycle net IMEP [Pa], ``sigma_pa`` its 1-σ [Pa], ``end_angle_deg`` the
-    engine angle [deg] at which the firing's result is available (last boundary + window/2);
-    ``calibration`` the reference used.
+    Attributes
+    ----------
+    cylinder : ndarray of int, shape (F,)
+        The firing's cylinder (1-based).
+    cycle : ndarray of int, shape (F,)
+        The firing's engine cycle (its TDC at tdc + 720·cycle deg).
+    work : ndarray, shape (F,)
+        Segment work [J].
+    imep_pa : ndarray, shape (F,)
+        Per-cycle net IMEP [Pa].
+    sigma_pa : ndarray, shape (F,)
+        Its 1-σ [Pa].
+    end_angle_deg : ndarray, shape (F,)
+        Engine angle [deg] at which the firing's result is available (last boundary +
+        window/2).
+    calibration : PerCycleCalibration
+        The reference used.
     """
 
     cylinder: np.ndarray
@@ -229,7 +375,34 @@ def calibrate(cylinders, works, mean_imep_pa: dict, spec: EngineSpec, sigma_mean
     """A :class:`PerCycleCalibration` from a record's segment works (their mean per cylinder)
     and a cycle-averaged fit's IMEP per cylinder. The noise floor is the robust scatter
     (1.4826 · MAD) of the firing-to-firing change of the total work of n_cyl consecutive
-    segments (one cycle), which combustion barely moves, divided by √2 n_cyl and V_d."""
+    segments (one cycle), which combustion barely moves, divided by √2 n_cyl and V_d.
+
+    Parameters
+    ----------
+    cylinders : ndarray of int, shape (F,)
+        Each firing's cylinder (1-based), in firing order (:func:`segment_works`).
+    works : ndarray, shape (F,)
+        Each firing's segment work [J].
+    mean_imep_pa : dict of int to float
+        {cylinder: net IMEP [Pa]} of the cycle-averaged fit.
+    spec : EngineSpec
+        The engine (displacement per cylinder V_d [m³]).
+    sigma_mean_pa : dict of int to float, optional
+        {cylinder: 1-σ [Pa]} of ``mean_imep_pa``; default none (0).
+    start_deg : float
+        Start of a firing's segment [deg own angle] (default :data:`SEGMENT_START_DEG`).
+    window_deg : float
+        Width [deg] of the speed window around each boundary (default
+        :data:`SPEED_WINDOW_DEG`).
+    source : str
+        What gave the mean (recorded in the calibration).
+
+    Returns
+    -------
+    PerCycleCalibration
+        Mean segment works [J], the mean IMEPs [Pa], the noise floor [Pa], the leakage
+        fractions [-].
+    """
     cyl = np.asarray(cylinders)
     w = np.asarray(works, float)
     mean_work = {int(c): float(np.mean(w[cyl == c])) for c in np.unique(cyl)}
@@ -252,8 +425,34 @@ def per_cycle_from_works(cylinders, cycles, works, cal: PerCycleCalibration, spe
                          state=None, end_angle_deg=None):
     """The linearised per-firing update δA = C⁻¹ r (module docstring) on a firing sequence.
 
-    ``state`` (δA of the two previous firings, oldest first) continues a sequence (the
-    streaming path); returns ``(imep_pa, sigma_pa, new_state)``."""
+    Parameters
+    ----------
+    cylinders : ndarray of int, shape (F,)
+        Each firing's cylinder (1-based), in firing order.
+    cycles : ndarray of int, shape (F,)
+        Each firing's engine cycle (not used by the update; kept for the callers'
+        symmetry with :func:`segment_works`).
+    works : ndarray, shape (F,)
+        Each firing's segment work [J].
+    cal : PerCycleCalibration
+        The cycle-averaged reference.
+    spec : EngineSpec
+        The engine (displacement per cylinder V_d [m³]).
+    state : tuple of float, optional
+        δA [J] of the two previous firings, oldest first, to continue a sequence (the
+        streaming path); default a fresh start (0, 0).
+    end_angle_deg : ndarray, optional
+        Not used (accepted for the callers' convenience).
+
+    Returns
+    -------
+    imep_pa : ndarray, shape (F,)
+        Per-firing net IMEP [Pa].
+    sigma_pa : ndarray, shape (F,)
+        Its 1-σ [Pa].
+    new_state : tuple of float
+        δA [J] of the last two firings, to pass as ``state`` with the next firings.
+    """
     cyl = np.asarray(cylinders, int)
     w = np.asarray(works, float)
     c0, c1, c2 = cal.leakage[:3]
@@ -283,7 +482,43 @@ def per_cycle_from_edges(edge_times, edge_angles, spec: EngineSpec, mean_imep_pa
 
     Either a ready ``calibration`` (e.g. from an earlier record, or the streaming path's)
     or the cycle-averaged fit's ``mean_imep_pa`` {cylinder: Pa} (and ``sigma_mean_pa``), in
-    which case the calibration is made from this record (:func:`calibrate`)."""
+    which case the calibration is made from this record (:func:`calibrate`).
+
+    Parameters
+    ----------
+    edge_times : ndarray, shape (E,)
+        Edge times [s] of one crank-angle wheel.
+    edge_angles : ndarray, shape (E,)
+        The edges' unwrapped engine crank angles [rad]
+        (:func:`vsensor.signals.wheel.edge_angles_from_times`).
+    spec : EngineSpec
+        The engine (geometry, inertia, firing TDCs).
+    mean_imep_pa : dict of int to float, optional
+        {cylinder: net IMEP [Pa]} of a cycle-averaged fit (needed without ``calibration``).
+    calibration : PerCycleCalibration, optional
+        A ready calibration; its segment definition overrides ``start_deg`` and
+        ``window_deg``.
+    sigma_mean_pa : dict of int to float, optional
+        {cylinder: 1-σ [Pa]} of ``mean_imep_pa``.
+    start_deg : float
+        Start of a firing's segment [deg own angle] (default :data:`SEGMENT_START_DEG`).
+    window_deg : float
+        Width [deg] of the speed window around each boundary (default
+        :data:`SPEED_WINDOW_DEG`).
+    source : str
+        What gave the mean (recorded in a new calibration).
+
+    Returns
+    -------
+    PerCycleResult
+        Every complete firing's segment work [J], net IMEP [Pa] with 1-σ [Pa] and the angle
+        [deg] its result is available at.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        Neither ``calibration`` nor ``mean_imep_pa`` is given, or the record is too short.
+    """
     cyl, cyc, w, bnd = segment_works(edge_times, edge_angles, spec,
                                      calibration.start_deg if calibration else start_deg,
                                      calibration.window_deg if calibration else window_deg)
