@@ -74,10 +74,24 @@ METHODS = ("kalman", "rts", "inverse")
 class PressureEstimate:
     """An estimated pressure trace of one cylinder.
 
-    ``theta_deg`` (N,) crank angle [deg]; ``pressure`` [Pa] and ``sigma`` its 1-σ
-    uncertainty [Pa], always finite; ``valid`` (bool) False where the estimate is
-    *masked* (no information: dead centres for the inverse crank-slider) — masked samples
-    hold a fill value, flagged, not a measurement; ``method`` its name; ``info`` details.
+    Masked samples (no information: the dead centres for the inverse crank-slider) hold a
+    fill value, flagged, not a measurement.
+
+    Attributes
+    ----------
+    theta_deg : ndarray, shape (N,)
+        Crank angle [deg] of the samples.
+    pressure : ndarray, shape (N,) or (..., N)
+        Estimated pressure [Pa], always finite.
+    sigma : ndarray, shape of ``pressure``
+        Its 1-σ uncertainty [Pa], always finite.
+    valid : ndarray of bool, shape of ``pressure``
+        False where the estimate is masked.
+    method : str
+        The estimator's name (:data:`METHODS`).
+    info : dict
+        Details of the estimate (noise parameters R [N² m²] and q [bar²/rad³], mask
+        half-width [deg], the separation's cylinder and assumptions, …).
     """
 
     theta_deg: np.ndarray
@@ -95,9 +109,25 @@ class PressureEstimate:
 
 @dataclass
 class KalmanPressure:
-    """Kalman filter and RTS smoother results: ``filtered`` and ``smoothed`` estimates,
-    their state covariances ``P_filtered``, ``P_smoothed`` (N, 2, 2) in bar units, the
-    noise parameters ``r`` [N² m²] and ``q`` [bar²/rad³] (scalar or (N,))."""
+    """Kalman filter and RTS smoother results (:func:`kalman_pressure`).
+
+    Attributes
+    ----------
+    filtered : PressureEstimate
+        The causal Kalman-filter estimate [Pa] (method ``"kalman"``).
+    smoothed : PressureEstimate
+        The Rauch–Tung–Striebel smoother's estimate [Pa] (method ``"rts"``).
+    P_filtered : ndarray, shape (..., N, 2, 2)
+        The filter's state covariances in bar units ([bar²], [bar²/rad], [bar²/rad²]).
+    P_smoothed : ndarray, shape (..., N, 2, 2)
+        The smoother's state covariances, same units.
+    r : float
+        Measurement-noise variance R [N² m²].
+    q : float or ndarray, shape (N,)
+        Process-noise spectral density [bar²/rad³].
+    impl : str
+        The implementation that ran (``"numpy"`` or ``"filterpy"``).
+    """
 
     filtered: PressureEstimate
     smoothed: PressureEstimate
@@ -110,12 +140,38 @@ class KalmanPressure:
 
 def lever(theta_i, spec: EngineSpec) -> np.ndarray:
     """A_p ds/dθ [m³/rad = N m/Pa] at the cylinder's own angle ``theta_i`` [rad], Eq. (2.1)/(2.3)
-    (the crank-slider lever = dV/dθ)."""
+    (the crank-slider lever = dV/dθ).
+
+    Parameters
+    ----------
+    theta_i : float or ndarray
+        The cylinder's own crank angle [rad] (0 at its firing TDC), any shape.
+    spec : EngineSpec
+        The engine geometry (piston area [m²], crank radius and connecting rod [m]).
+
+    Returns
+    -------
+    ndarray
+        The lever [N m/Pa], the shape of ``theta_i``.
+    """
     return cylinder_volume_derivative(theta_i, spec)
 
 
 def dead_centre_mask(theta_i, mask_deg: float = MASK_DEG) -> np.ndarray:
-    """True within ±``mask_deg`` [deg] of any dead centre (TDC or BDC) of own angle ``theta_i`` [rad]."""
+    """True within ±``mask_deg`` [deg] of any dead centre (TDC or BDC) of own angle ``theta_i`` [rad].
+
+    Parameters
+    ----------
+    theta_i : float or ndarray
+        The cylinder's own crank angle [rad], any shape.
+    mask_deg : float
+        Half-width of each mask [deg] (default :data:`MASK_DEG`).
+
+    Returns
+    -------
+    ndarray of bool
+        The mask, the shape of ``theta_i``.
+    """
     phi = np.mod(np.rad2deg(np.asarray(theta_i, dtype=float)), 180.0)
     return np.minimum(phi, 180.0 - phi) < mask_deg
 
@@ -142,6 +198,33 @@ def inverse_crank_slider(t_gas, theta_i, spec: EngineSpec, mask_deg: float = MAS
     ``t_gas`` [N m] and ``theta_i`` the cylinder's own angle [rad], shape (N,);
     ``sigma_torque`` [N m] (default: the gas-exchange residual, :func:`measurement_noise`)
     gives ``sigma`` = σ_T/abs(A_p ds/dθ) (at the mask edge value inside the masks).
+
+    Parameters
+    ----------
+    t_gas : ndarray, shape (N,)
+        The cylinder's separated gas torque [N m].
+    theta_i : ndarray, shape (N,)
+        The cylinder's own crank angle [rad] (0 at its firing TDC).
+    spec : EngineSpec
+        The engine (geometry, crankcase pressure p0 [Pa]).
+    mask_deg : float
+        Half-width [deg] of the masks around TDC and BDC, in [0, 90).
+    sigma_torque : float, optional
+        1-σ of the torque [N m]; default the gas-exchange residual
+        (:func:`measurement_noise`).
+    theta_deg : ndarray, shape (N,), optional
+        Crank angle [deg] stored in the result; default ``theta_i`` in degrees.
+
+    Returns
+    -------
+    PressureEstimate
+        Pressure [Pa] with 1-σ [Pa], ``valid`` False inside the masks (method
+        ``"inverse"``).
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        Shapes differ, ``t_gas`` is not finite, or ``mask_deg`` is out of range.
     """
     t = np.asarray(t_gas, dtype=float)
     th = np.asarray(theta_i, dtype=float)
@@ -175,6 +258,31 @@ def measurement_noise(t_gas, theta_i, spec: EngineSpec, p_ref=None,
     from the bench (``p_ref`` [Pa] on the same grid, e.g. the separation's ``p_model``;
     default p0). What the separated torque shows beyond A_p s' (p_ref − p0) there is
     model error and noise: R is its mean square. ``floor`` [N² m²] keeps R > 0.
+
+    Parameters
+    ----------
+    t_gas : ndarray, shape (N,) or (..., N)
+        The separated gas torque [N m].
+    theta_i : ndarray, shape (N,)
+        The cylinder's own crank angle [rad] (0 at its firing TDC).
+    spec : EngineSpec
+        The engine (geometry, crankcase pressure p0 [Pa]).
+    p_ref : ndarray, optional
+        The known pressure [Pa] on the same grid (default p0).
+    windows_deg : sequence of (float, float)
+        Own-angle windows [deg] of the gas exchange.
+    floor : float
+        Lower bound of R [N² m²].
+
+    Returns
+    -------
+    float
+        R [N² m²].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        The windows hold no sample.
     """
     t = np.asarray(t_gas, dtype=float)
     th = np.asarray(theta_i, dtype=float)
@@ -199,6 +307,22 @@ def process_noise(p_prior=None, theta_i=None, max_rate_bar_per_deg: float | None
     ``p_prior`` [Pa] at ``theta_i`` [rad] (its maximum abs(dp/dθ)) or is given directly as
     ``max_rate_bar_per_deg``; with neither, 5 bar/deg (assumed, a full-load heavy-duty
     diesel) is used.
+
+    Parameters
+    ----------
+    p_prior : ndarray, shape (N,), optional
+        A prior pressure trace [Pa] whose maximum rise rate sets q.
+    theta_i : ndarray, shape (N,), optional
+        Its own crank angle [rad].
+    max_rate_bar_per_deg : float, optional
+        The maximum pressure-rise rate [bar/deg], given directly.
+    width_deg : float
+        Angle W [deg] over which the slope changes by that rate.
+
+    Returns
+    -------
+    float
+        q [bar²/rad³].
     """
     if max_rate_bar_per_deg is None:
         if p_prior is not None and theta_i is not None:
@@ -218,7 +342,31 @@ def process_noise_profile(theta_i, q: float, open_factor: float = 1.0, ivc_deg: 
     """Angle-dependent process noise [bar²/rad³]: ``q`` while the valves are closed (own
     angle IVC…EVO, deg; thesis §2.1.1 values, as in :class:`vsensor.models.pressure.PressureModel`)
     and ``open_factor``·q during gas exchange, where the pressure follows the manifold
-    pressure the prior already holds (``open_factor`` < 1 trusts that prior more)."""
+    pressure the prior already holds (``open_factor`` < 1 trusts that prior more).
+
+    Parameters
+    ----------
+    theta_i : ndarray, shape (N,)
+        The cylinder's own crank angle [rad].
+    q : float
+        Process-noise spectral density with the valves closed [bar²/rad³].
+    open_factor : float
+        Factor [-] (> 0) on q during gas exchange.
+    ivc_deg : float
+        Inlet valve closing [deg own angle].
+    evo_deg : float
+        Exhaust valve opening [deg own angle].
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        q(θ) [bar²/rad³].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        ``open_factor`` is not positive.
+    """
     if not (open_factor > 0):
         raise VsensorError(f"open_factor must be > 0, got {open_factor}")
     phi = own_angle_deg(np.rad2deg(np.asarray(theta_i, dtype=float)))
@@ -424,6 +572,43 @@ def kalman_pressure(t_gas, theta_i, spec: EngineSpec, r: float | None = None, q=
     :func:`process_noise`), ``p_prior`` [Pa] the prior trace the state deviates from
     (default p0), ``p0_sigma`` [Pa] and ``slope_sigma`` [Pa/rad] the initial 1-σ.
     ``impl``: ``"filterpy"`` (step-by-step KalmanFilter + rts_smoother) or ``"numpy"``.
+
+    Parameters
+    ----------
+    t_gas : ndarray, shape (N,) or (..., N)
+        The separated gas torque [N m] (a batch only with ``impl="numpy"``).
+    theta_i : ndarray, shape (N,)
+        The cylinder's own crank angle [rad] (0 at its firing TDC).
+        One sweep, or one periodic 0–720° cycle.
+    spec : EngineSpec
+        The engine (geometry, crankcase pressure p0 [Pa]).
+    r : float, optional
+        Measurement-noise variance R [N² m²]; default :func:`measurement_noise`.
+    q : float or ndarray, shape (N,), optional
+        Process-noise spectral density [bar²/rad³]; default :func:`process_noise`.
+    p_prior : ndarray, optional
+        Prior pressure trace [Pa] on the ``theta_i`` grid; default p0.
+    p0_sigma : float
+        Initial 1-σ of the pressure deviation [Pa].
+    slope_sigma : float
+        Initial 1-σ of its slope [Pa/rad].
+    impl : {"numpy", "filterpy"}
+        The implementation (same numbers).
+    theta_deg : ndarray, shape (N,), optional
+        Crank angle [deg] stored in the results; default ``theta_i`` in degrees.
+    wrap_deg : float
+        Angle [deg] of a periodic cycle wrapped around its ends.
+
+    Returns
+    -------
+    KalmanPressure
+        The filtered and smoothed pressure [Pa] with 1-σ [Pa], their covariances and R, q.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        Inputs not finite or not on one increasing sweep, R or q not positive, an unknown
+        ``impl``, or a covariance that lost positive definiteness.
     """
     c = _prepare(t_gas, theta_i, spec, r, q, p_prior, p0_sigma, slope_sigma, wrap_deg)
     if impl == "filterpy":
@@ -459,7 +644,35 @@ def estimate_from_separation(sep, method: str = "rts", use_prior: bool = True, i
     transducer-free model pressure (else from p0). R is tuned on the gas exchange
     against the model (= manifold) pressure, q from the model's pressure-rise rate;
     ``open_factor`` scales q during gas exchange (:func:`process_noise_profile`; 1 = the
-    thesis-like constant q)."""
+    thesis-like constant q).
+
+    Parameters
+    ----------
+    sep : vsensor.estimators.separation.SeparatedTorque
+        The separation of one cylinder (gas torque [N m], own angle [rad], model pressure
+        [Pa], and the engine in ``info["spec"]``).
+    method : {"rts", "kalman", "inverse"}
+        The estimator.
+    use_prior : bool
+        Kalman methods: deviate from the separation's model pressure (else from p0).
+    impl : {"numpy", "filterpy"}
+        Kalman implementation (same numbers).
+    mask_deg : float
+        ``"inverse"``: half-width [deg] of the dead-centre masks.
+    open_factor : float
+        Kalman methods: factor [-] on q during gas exchange.
+
+    Returns
+    -------
+    PressureEstimate
+        Pressure [Pa] with 1-σ [Pa]; ``info`` holds the cylinder, the separation's
+        assumption of the other cylinders and R [N² m²].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        An unknown ``method``, or a separation without its engine.
+    """
     th_i = sep.theta_i
     r = measurement_noise(sep.t_gas, th_i, _spec_of(sep), p_ref=sep.p_model)
     if method == "inverse":
