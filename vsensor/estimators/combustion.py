@@ -1,5 +1,5 @@
 """Model-based combustion estimator: every cylinder's heat release from the flywheel speed
-(beyond the thesis, issue 9).
+(beyond the thesis).
 
 Every cylinder's pressure is a physically parameterised single-zone trace of its own
 (:func:`pressure_traces`); the parameters of *all* cylinders (Wiebe start, duration, shape,
@@ -137,7 +137,21 @@ def engine_with_load(spec: EngineSpec) -> tuple[EngineSpec, bool]:
 def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
     """G_i(f) [rad/s per N m]: throw-i torque → flywheel *speed*, shape (n_cyl, len(f)), of
     the engine + load-side chain (Eq. 2.26 with ``spec.load``), one complex solve per
-    frequency (the impedance is symmetric: row ``fw`` of Z⁻¹ = Z⁻¹ e_fw)."""
+    frequency (the impedance is symmetric: row ``fw`` of Z⁻¹ = Z⁻¹ e_fw).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine, with its load side if ``spec.load`` is set (else the shaft ends at the
+        flywheel).
+    f_hz : float or array_like
+        Frequencies f [Hz].
+
+    Returns
+    -------
+    ndarray, complex, shape (n_cyl, len(f))
+        G_i(j2πf) [rad/s per N m] of every throw.
+    """
     J, C, K = torsional_matrices(spec, with_load=spec.load is not None)
     fw = spec.n_cyl + 2
     throws = np.arange(2, 2 + spec.n_cyl)
@@ -184,7 +198,22 @@ def _tridiagonal_response(J, C, K, w, node: int) -> np.ndarray:
 
 
 def nominal_loss_torque(rpm: float, oil_degC: float, spec: EngineSpec) -> float:
-    """Mean friction + auxiliary torque [N m] of the nominal models (Eq. 4.1–4.13)."""
+    """Mean friction + auxiliary torque [N m] of the nominal models (Eq. 4.1–4.13).
+
+    Parameters
+    ----------
+    rpm : float
+        Engine speed [rpm].
+    oil_degC : float
+        Oil temperature [°C].
+    spec : EngineSpec
+        The engine (friction and auxiliary data, displaced volume [m³]).
+
+    Returns
+    -------
+    float
+        T_fric + T_aux [N m] (positive, resisting).
+    """
     return float(friction_torque(rpm, oil_degC, spec) + auxiliary_torque(rpm, oil_degC, spec))
 
 
@@ -192,7 +221,20 @@ def nominal_loss_torque(rpm: float, oil_degC: float, spec: EngineSpec) -> float:
 @dataclass(frozen=True)
 class PressureSettings:
     """Fixed (not fitted) parts of the single-zone trace, assumed data-sheet values.
-    Angles [deg] of the cylinder's own crank angle."""
+    Angles [deg] of the cylinder's own crank angle.
+
+    Attributes
+    ----------
+    ivc_deg : float
+        Inlet valve closing [deg own angle] (25° after BDC, assumed; c_ivc absorbs its
+        error).
+    evo_deg : float
+        Exhaust valve opening [deg own angle] (thesis §2.1.1: about 140° after TDC).
+    blowdown_deg : float
+        Decay angle [deg] of the exponential blow-down after EVO (assumed).
+    step_deg : float
+        Step [deg] of the own-angle grid of the fit.
+    """
 
     ivc_deg: float = -155.0  # inlet valve closing (25 deg aBDC), assumed; c_ivc absorbs its error
     evo_deg: float = 140.0  # exhaust valve opening (thesis §2.1.1)
@@ -202,7 +244,29 @@ class PressureSettings:
 
 @dataclass
 class Grid:
-    """Own-angle grid [deg] over [−360, 360) with the geometry of one engine."""
+    """Own-angle grid [deg] over [−360, 360) with the geometry of one engine (:func:`make_grid`).
+
+    Attributes
+    ----------
+    phi_deg : ndarray, shape (N,)
+        Own crank angle φ [deg], −360 … 360 − step.
+    V : ndarray, shape (N,)
+        Cylinder volume [m³].
+    lnV : ndarray, shape (N,)
+        ln V (V in m³).
+    ds : ndarray, shape (N,)
+        s'(φ) [m/rad].
+    dds : ndarray, shape (N,)
+        s''(φ) [m/rad²].
+    i_ivc : int
+        Index [-] of the first sample at or after IVC.
+    i_evo : int
+        Index [-] of the first sample at or after EVO.
+    step_rad : float
+        Grid step [rad].
+    gas_shape : ndarray, shape (N,)
+        (s'/r)² [-], the shape of the valve-flow pressure drop.
+    """
 
     phi_deg: np.ndarray
     V: np.ndarray  # m^3
@@ -219,7 +283,20 @@ _GRIDS: dict = {}
 
 
 def make_grid(spec: EngineSpec, settings: PressureSettings) -> Grid:
-    """The (cached) own-angle :class:`Grid` of ``spec`` with ``settings.step_deg``."""
+    """The (cached) own-angle :class:`Grid` of ``spec`` with ``settings.step_deg``.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine geometry (bore, stroke, connecting rod [m], compression ratio [-]).
+    settings : PressureSettings
+        Grid step [deg] and the IVC and EVO angles [deg own angle].
+
+    Returns
+    -------
+    Grid
+        Own angle [deg], volume [m³], s' [m/rad], s'' [m/rad²] and the IVC/EVO indices.
+    """
     key = (spec.bore, spec.stroke, spec.conrod_length, spec.compression_ratio, settings)
     g = _GRIDS.get(key)
     if g is None:
@@ -235,7 +312,28 @@ def make_grid(spec: EngineSpec, settings: PressureSettings) -> Grid:
 
 
 def wiebe(phi_deg, soc_deg, duration_deg, shape):
-    """Single Wiebe burned fraction x_b [-] and dx_b/dφ [1/deg] (broadcasting)."""
+    """Single Wiebe burned fraction x_b [-] and dx_b/dφ [1/deg] (broadcasting).
+
+    x_b = 1 − exp(−a ((φ − φ_s)/Δφ)^(m+1)), a = :data:`WIEBE_A` (Vibe 1970).
+
+    Parameters
+    ----------
+    phi_deg : float or ndarray
+        Own crank angle φ [deg].
+    soc_deg : float or ndarray
+        Start of combustion φ_s [deg own angle].
+    duration_deg : float or ndarray
+        Combustion duration Δφ [deg].
+    shape : float or ndarray
+        Wiebe shape factor m [-].
+
+    Returns
+    -------
+    x_b : ndarray
+        Burned fraction [-], the broadcast shape of the inputs.
+    dx_b : ndarray
+        dx_b/dφ [1/deg], same shape.
+    """
     x = np.clip((phi_deg - soc_deg) / duration_deg, 0.0, None)
     xm = x ** shape
     e = np.exp(-WIEBE_A * xm * x)
@@ -246,6 +344,9 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
                     settings: PressureSettings) -> np.ndarray:
     """Cylinder pressures [Pa] on ``grid.phi_deg`` (own angle), shape (B, N).
 
+    See the module docstring for the equations (integrating-factor solution of the first
+    law, gas exchange, blow-down).
+
     Parameters
     ----------
     params : array_like, shape (B, 4)
@@ -255,8 +356,17 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
         drop at peak piston speed).
     p_int, p_exh : float
         Mean intake- and exhaust-manifold pressures [Pa].
+    spec : EngineSpec
+        The engine (geometry).
+    grid : Grid
+        The own-angle grid (:func:`make_grid` of ``spec`` and ``settings``).
+    settings : PressureSettings
+        IVC and EVO angles [deg own angle] and the blow-down decay angle [deg].
 
-    See the module docstring for the equations (integrating-factor solution of the first law).
+    Returns
+    -------
+    ndarray, shape (B, N)
+        Each parameter set's pressure [Pa] on ``grid.phi_deg``.
     """
     params = np.atleast_2d(np.asarray(params, float))
     B = params.shape[0]
@@ -293,7 +403,26 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
 
 
 def throw_torque(p, grid: Grid, spec: EngineSpec, omega_mean: float) -> np.ndarray:
-    """Throw torque on the own-angle grid [N m], Eq. (2.1) + (2.21): shape (B, N)."""
+    """Throw torque on the own-angle grid [N m], Eq. (2.1) + (2.21): shape (B, N).
+
+    T = (p − p0) A_p s'(φ) − m_osc s'(φ) s''(φ) ω̄².
+
+    Parameters
+    ----------
+    p : ndarray, shape (B, N)
+        Cylinder pressures [Pa] on ``grid.phi_deg``.
+    grid : Grid
+        The own-angle grid.
+    spec : EngineSpec
+        The engine (crankcase pressure [Pa], piston area [m²], oscillating mass [kg]).
+    omega_mean : float
+        Mean crank speed ω̄ [rad/s].
+
+    Returns
+    -------
+    ndarray, shape (B, N)
+        Throw torque [N m].
+    """
     gas = (p - spec.crankcase_pressure) * (spec.piston_area * grid.ds)[None, :]
     return gas - (spec.m_osc * omega_mean**2 * grid.ds * grid.dds)[None, :]
 
@@ -301,7 +430,27 @@ def throw_torque(p, grid: Grid, spec: EngineSpec, omega_mean: float) -> np.ndarr
 def engine_harmonics(t_own, grid: Grid, spec: EngineSpec, n_harm: int, cylinders=None) -> np.ndarray:
     """Fourier coefficients c_m, m = 0..n_harm, of each throw torque as a function of the
     *engine* angle θ (x(θ) = Σ c_m e^{j m θ 2π/720}, one-sided rfft / N), shape (B, M+1).
-    The own grid starts at −360°: cylinder i's torque at θ is its own trace at θ − θ_TDC,i."""
+    The own grid starts at −360°: cylinder i's torque at θ is its own trace at θ − θ_TDC,i.
+
+    Parameters
+    ----------
+    t_own : ndarray, shape (B, N)
+        Throw torques [N m] on the own-angle grid (:func:`throw_torque`), one row per
+        cylinder of ``cylinders``.
+    grid : Grid
+        The own-angle grid (starting at −360°).
+    spec : EngineSpec
+        The engine (firing TDC angles [deg]).
+    n_harm : int
+        Highest harmonic M [-] of the 720° cycle.
+    cylinders : array_like of int, optional
+        The cylinder (0-based index) of each row; default all, in order.
+
+    Returns
+    -------
+    ndarray, complex, shape (B, M + 1)
+        c_m [N m], m = 0 … M, against the engine angle.
+    """
     n = t_own.shape[1]
     c = np.fft.rfft(t_own, axis=1)[:, :n_harm + 1] / n
     cyl = np.arange(spec.n_cyl) if cylinders is None else np.asarray(cylinders)
@@ -325,14 +474,42 @@ def _phase(spec, n_harm):
 # ============================================================================ measurement
 @dataclass
 class Measurement:
-    """Cycle-averaged bench quantities of one working point (estimator inputs only).
+    """Cycle-averaged bench quantities of one working point (estimator inputs only, :func:`measure`).
 
-    ``speed_harm`` (M+1,) complex: c_m of the flywheel speed [rad/s] against the engine
-    angle (0 = cylinder 1's firing TDC), tooth-averaging corrected; ``p_int``, ``p_exh``
-    [Pa] mean manifold pressures; ``brake_torque`` [N m]; ``oil_degC``; ``grid_deg`` the
-    0–720° grid [deg] of ``p_meas`` ({cylinder: pegged measured pressure [Pa]}); ``speed``
-    the whole record's ``(theta [rad], omega [rad/s], pitch [deg])`` per tooth interval
-    (:func:`record_speed`: the per-cycle estimator reuses it)."""
+    Attributes
+    ----------
+    rpm : float
+        Mean engine speed [rpm].
+    omega_mean : float
+        Mean crank speed ω̄ [rad/s].
+    speed_harm : ndarray, complex, shape (M + 1,)
+        c_m of the flywheel speed [rad/s] against the engine angle (0 = cylinder 1's
+        firing TDC), tooth-averaging corrected.
+    p_int : float
+        Mean intake-manifold pressure [Pa].
+    p_exh : float
+        Mean exhaust-manifold pressure [Pa].
+    brake_torque : float
+        Mean brake torque [N m].
+    oil_degC : float
+        Mean oil temperature [°C].
+    grid_deg : ndarray, shape (N,)
+        The 0–720° engine crank-angle grid [deg] of ``p_meas``.
+    p_meas : dict of int to ndarray
+        {cylinder: pegged measured pressure [Pa] on ``grid_deg``} (empty without
+        transducers).
+    n_cycles : int
+        Number of complete cycles [-] averaged.
+    wheel : str
+        Name of the wheel the speed came from (``"optical"`` or ``"inductive"``).
+    channels : vsensor.signals.channels.CycleChannels or None
+        The cycle-averaged bench channels on ``grid_deg``.
+    quality : list of dict
+        The sensor faults repaired (:func:`vsensor.signals.wheel.repair_edges`).
+    speed : tuple or None
+        The whole record's ``(theta [rad], omega [rad/s], pitch [deg])`` per tooth
+        interval (:func:`record_speed`: the per-cycle estimator reuses it).
+    """
 
     rpm: float
     omega_mean: float
@@ -379,7 +556,25 @@ def _wheel_speed(bench, wheel):
 def record_speed(bench, wheel=None) -> tuple[np.ndarray, np.ndarray, float]:
     """The whole record's flywheel speed: ``(theta [rad], omega [rad/s], pitch [deg])`` per
     tooth interval of the chosen wheel (Eq. 4.14, faults repaired; ``wheel`` as in
-    :func:`measure`), for the per-cycle estimator (:mod:`vsensor.estimators.cyclefit`)."""
+    :func:`measure`), for the per-cycle estimator (:mod:`vsensor.estimators.cyclefit`).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle wheel; default the optical disk if recorded, else the inductive
+        wheel (:func:`vsensor.signals.cad.default_wheel`).
+
+    Returns
+    -------
+    theta : ndarray, shape (K,)
+        Engine crank angle [rad] of each tooth interval.
+    omega : ndarray, shape (K,)
+        Mean speed over the interval [rad/s].
+    pitch : float
+        The wheel's tooth pitch [deg].
+    """
     w, _, th, om, _ = _wheel_speed(bench, wheel)
     return th, om, float(w.pitch_deg)
 
@@ -394,6 +589,23 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
     boxcar of the pitch Δ, corrected by dividing by sinc(m Δ/720). ``wheel``: ``"optical"``,
     ``"inductive"`` (the nominal 60−2 wheel of the bench metadata) or a
     :class:`~vsensor.signals.wheel.Wheel` (e.g. a calibrated inductive wheel).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (bench channels only).
+    n_harm : int
+        Highest speed harmonic M [-] of the 720° cycle (order M/2).
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle wheel; None: the optical disk if recorded, else the inductive wheel.
+    step_deg : float
+        Step [deg] of the crank-angle grid the cycles are averaged on.
+
+    Returns
+    -------
+    Measurement
+        Speed harmonics [rad/s], manifold pressures [Pa], brake torque [N m], oil
+        temperature [°C] and the pegged transducer traces [Pa].
     """
     spec = bench.spec
     w, name, th, om, quality = _wheel_speed(bench, wheel)
