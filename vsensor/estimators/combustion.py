@@ -629,7 +629,69 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
 # ============================================================================ the fit
 @dataclass(frozen=True)
 class FitOptions:
-    """Options of :func:`fit_working_point` (all priors assumed; σ = 1-σ spreads)."""
+    """Options of :func:`fit_working_point` (all priors assumed; σ = 1-σ spreads).
+
+    Priors are ``(mean, σ)`` pairs.
+
+    Attributes
+    ----------
+    n_harm : int
+        Harmonics m = 1 … n_harm [-] of the 720° cycle fitted (orders 0.5 … n_harm/2).
+    f_max_hz : float or None
+        Harmonics above this frequency [Hz] get zero weight (None: all).
+    sigma_harm : float
+        Residual floor of one harmonic [N m] (equivalent torque).
+    rel_harm : float
+        Relative model error [-]: σ_m² = sigma_harm² + (rel_harm · abs(measured_m))², the
+        measured harmonic in equivalent torque [N m].
+    use_transducers : bool
+        Fit the measured cylinders' pegged pressures too (if recorded).
+    sigma_p : float
+        Residual scale of one transducer sample [Pa].
+    transducer_window_deg : tuple of float
+        Own-angle window (start, end) [deg] of the transducer samples fitted.
+    transducer_step_deg : float
+        Spacing [deg] of the transducer samples fitted.
+    sigma_soc : float
+        Spread [deg] of each cylinder's Wiebe start about the engine mean.
+    sigma_dur : float
+        Spread [deg] of each cylinder's duration about the engine mean.
+    sigma_m : float
+        Spread [-] of each cylinder's Wiebe shape about the engine mean.
+    sigma_q : float
+        Relative spread [-] of each cylinder's released energy about the engine mean.
+    prior_m : tuple of float
+        Engine-mean Wiebe shape [-].
+    prior_dur : tuple of float
+        Engine-mean combustion duration [deg].
+    prior_gamma_c : tuple of float
+        Ratio of specific heats γ_c [-] of the unburned charge.
+    prior_gamma_e : tuple of float
+        Effective expansion exponent γ_e [-] of the burned gas.
+    prior_c_ivc : tuple of float
+        Trapping factor c_ivc [-] (p_IVC = c_ivc p_int).
+    prior_dp_pump : tuple of float
+        Valve-flow pressure drop at peak piston speed [bar].
+    sigma_loss : float
+        Spread [N m] of the mean loss torque about the nominal friction and auxiliary
+        models.
+    use_balance : bool
+        Include the IMEP / brake-torque balance with the fitted loss torque.
+    sigma_balance : float
+        Residual scale of that balance [N m].
+    uncertainty : bool
+        Compute the covariance and the delta-method 1-σ of every result.
+    max_nfev : int
+        Maximum number of residual evaluations [-] of the least-squares solver.
+    ftol : float
+        Relative cost tolerance [-] of :func:`scipy.optimize.least_squares`.
+    xtol : float
+        Relative step tolerance [-] of :func:`scipy.optimize.least_squares`.
+    settings : PressureSettings
+        The fixed parts of the single-zone trace (valve timing [deg], grid step [deg]).
+    metrics_step_deg : float
+        Own-angle step [deg] of the reported traces and metrics.
+    """
 
     n_harm: int = 24  # harmonics m = 1..n_harm of the 720 deg cycle (orders 0.5..12)
     f_max_hz: float | None = None  # harmonics above this frequency get zero weight (None: all)
@@ -664,11 +726,45 @@ class FitOptions:
 class CombustionFit:
     """Result of :func:`fit_working_point`.
 
-    ``params`` (n_cyl, 4): Wiebe start [deg], duration [deg], shape [-], energy [kJ], with
-    1-σ ``params_sigma``; ``glob`` (c_ivc, γ_c, γ_e, dp_pump [bar]); ``loss_torque`` [N m]
-    (fitted mean friction + auxiliaries); ``metrics`` per cylinder
-    (:func:`vsensor.analysis.combustion_metrics`) and ``sigma`` their 1-σ; ``phi_deg`` the
-    own-angle grid [deg] of ``pressure`` and ``pressure_sigma`` (n_cyl, N) [Pa]."""
+    Attributes
+    ----------
+    params : ndarray, shape (n_cyl, 4)
+        Per cylinder: Wiebe start [deg own angle], duration [deg], shape [-], released
+        apparent energy [kJ].
+    params_sigma : ndarray, shape (n_cyl, 4)
+        Their 1-σ, same units (NaN without ``FitOptions.uncertainty``).
+    glob : ndarray, shape (4,)
+        c_ivc [-], γ_c [-], γ_e [-], dp_pump [bar].
+    loss_torque : float
+        Fitted mean friction + auxiliary torque [N m].
+    loss_torque_nominal : float
+        The nominal models' loss torque [N m] (the prior's centre).
+    metrics : list of dict
+        Per cylinder, :func:`vsensor.analysis.combustion_metrics` of the fitted trace
+        (keys :data:`METRIC_KEYS`: Pa, deg, J).
+    sigma : list of dict
+        Their 1-σ, same keys and units (empty dicts without uncertainty).
+    phi_deg : ndarray, shape (N,)
+        Own-angle grid [deg] of ``pressure`` and ``pressure_sigma``.
+    pressure : ndarray, shape (n_cyl, N)
+        Fitted pressure traces [Pa].
+    pressure_sigma : ndarray, shape (n_cyl, N)
+        Their 1-σ per sample [Pa].
+    cost : float
+        Final cost ½‖r‖² [-] of the least-squares problem.
+    nfev : int
+        Number of residual evaluations [-].
+    time_s : float
+        Wall-clock time of the fit [s].
+    residual_rms : float
+        RMS of the weighted residual [-].
+    x : ndarray, shape (4 n_cyl + 5,)
+        The solution vector (:class:`Problem`).
+    cov : ndarray, shape (4 n_cyl + 5, 4 n_cyl + 5) or None
+        Its covariance (units of ``x`` squared; None without uncertainty).
+    transducers : tuple of int
+        The cylinders whose measured pressures were fitted.
+    """
 
     params: np.ndarray
     params_sigma: np.ndarray
@@ -693,7 +789,27 @@ class Problem:
     """Residuals and Jacobian of one working point, parameter vector
     x = [(φ_s, Δφ, m, Q[kJ]) × n_cyl, (c_ivc, γ_c, γ_e, dp_pump), T_loss [N m]].
 
-    ``spec`` must describe the load side (:func:`engine_with_load`)."""
+    ``spec`` must describe the load side (:func:`engine_with_load`). Residuals are
+    dimensionless (each divided by its 1-σ); the parameter vector has
+    ``4 n_cyl + 5`` entries in the units above (deg, deg, -, kJ; -, -, -, bar; N m).
+
+    Parameters
+    ----------
+    meas : Measurement
+        The working point's measurement (:func:`measure`).
+    spec : EngineSpec
+        The engine with its load side.
+    opt : FitOptions
+        Priors, harmonics and weights.
+    loss_nominal : float, optional
+        The loss-torque prior's centre [N m]; default :func:`nominal_loss_torque` at the
+        measured speed and oil temperature.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        ``spec`` has no load side.
+    """
 
     def __init__(self, meas: Measurement, spec: EngineSpec, opt: FitOptions, loss_nominal: float | None = None):
         if spec.load is None:
@@ -728,27 +844,101 @@ class Problem:
         self.n_data = 2 * opt.n_harm + (1 if opt.use_balance else 0) + sum(v[0].size for v in self.tr.values())
 
     def set_engine(self, spec: EngineSpec) -> None:
-        """Re-compute the throw → flywheel responses for other mechanics (calibration)."""
+        """Re-compute the throw → flywheel responses for other mechanics (calibration).
+
+        Parameters
+        ----------
+        spec : EngineSpec
+            The engine with its load side (inertias [kg m²], springs [N m/rad], dampers
+            [N m s/rad]).
+        """
         self.spec = spec
         self.G = flywheel_response(spec, self.w / (2 * math.pi))
         self.GS = self.G * self.scale[None, :]
 
     # ---------------------------------------------------------------- pieces
     def unpack(self, x):
+        """Split a parameter vector into its parts.
+
+        Parameters
+        ----------
+        x : ndarray, shape (4 n_cyl + 5,)
+            The parameter vector.
+
+        Returns
+        -------
+        P : ndarray, shape (n_cyl, 4)
+            Per cylinder: Wiebe start [deg], duration [deg], shape [-], energy [kJ].
+        glob : ndarray, shape (4,)
+            c_ivc [-], γ_c [-], γ_e [-], dp_pump [bar].
+        loss : float
+            Mean loss torque [N m].
+        """
         n = self.n
         return x[:4 * n].reshape(n, 4), x[4 * n:4 * n + NG], x[4 * n + NG]
 
     def traces(self, P, gl):
+        """Pressure traces of parameter sets on the fit's own-angle grid (:func:`pressure_traces`).
+
+        Parameters
+        ----------
+        P : ndarray, shape (B, 4)
+            Wiebe start [deg], duration [deg], shape [-], energy [kJ] of each trace.
+        gl : ndarray, shape (4,) or (B, 4)
+            c_ivc [-], γ_c [-], γ_e [-], dp_pump [bar].
+
+        Returns
+        -------
+        ndarray, shape (B, N)
+            Pressure [Pa].
+        """
         return pressure_traces(P, gl, self.meas.p_int, self.meas.p_exh, self.spec, self.grid, self.opt.settings)
 
     def harmonics(self, p):
+        """Throw-torque harmonics m = 1 … n_harm of every cylinder's trace.
+
+        Parameters
+        ----------
+        p : ndarray, shape (n_cyl, N)
+            Each cylinder's pressure [Pa] on the fit's own-angle grid.
+
+        Returns
+        -------
+        ndarray, complex, shape (n_cyl, n_harm)
+            c_m [N m] against the engine angle (:func:`engine_harmonics`).
+        """
         t = throw_torque(p, self.grid, self.spec, self.meas.omega_mean)
         return engine_harmonics(t, self.grid, self.spec, self.opt.n_harm)[:, 1:]
 
     def imeps(self, p):
+        """Net IMEP of traces on the fit's own-angle grid (trapezoidal, periodic).
+
+        Parameters
+        ----------
+        p : ndarray, shape (B, N)
+            Pressures [Pa].
+
+        Returns
+        -------
+        ndarray, shape (B,)
+            Net IMEP [Pa].
+        """
         return np.sum(0.5 * (p + np.roll(p, -1, axis=1)) * self.dv[None, :], axis=1) / self.spec.displacement_per_cylinder
 
     def prior_residual(self, x):
+        """The prior residuals [-]: each cylinder's parameters about the engine mean, the
+        engine means and globals about their priors, the loss torque about the nominal.
+
+        Parameters
+        ----------
+        x : ndarray, shape (4 n_cyl + 5,)
+            The parameter vector.
+
+        Returns
+        -------
+        ndarray, shape (4 n_cyl + 7,)
+            Residuals [-], each divided by its prior's σ.
+        """
         opt = self.opt
         P, gl, loss = self.unpack(x)
         mean = P.mean(axis=0)
@@ -761,6 +951,26 @@ class Problem:
              (gl[3] - opt.prior_dp_pump[0]) / opt.prior_dp_pump[1], (loss - self.loss_nominal) / opt.sigma_loss]])
 
     def data_residual(self, loss, p, c, im):
+        """The data residuals [-]: speed harmonics, torque balance, transducer samples.
+
+        Parameters
+        ----------
+        loss : float
+            Mean loss torque [N m].
+        p : ndarray, shape (n_cyl, N)
+            The cylinders' pressures [Pa] on the fit's grid.
+        c : ndarray, complex, shape (n_cyl, n_harm)
+            Their throw-torque harmonics [N m] (:meth:`harmonics`).
+        im : ndarray, shape (n_cyl,)
+            Their net IMEP [Pa] (:meth:`imeps`).
+
+        Returns
+        -------
+        ndarray, shape (n_data,)
+            Real and imaginary parts of the harmonic residuals (equivalent torque over
+            σ_m), then the balance residual (with ``use_balance``), then the transducer
+            samples, all divided by their 1-σ [-].
+        """
         opt = self.opt
         d = np.sum(self.GS * c, axis=0) - self.meas_h * self.scale
         r = [d.real, d.imag]
@@ -772,6 +982,18 @@ class Problem:
         return np.concatenate(r)
 
     def residual(self, x):
+        """The whole residual vector [-] (data, then priors) of a parameter vector.
+
+        Parameters
+        ----------
+        x : ndarray, shape (4 n_cyl + 5,)
+            The parameter vector.
+
+        Returns
+        -------
+        ndarray, shape (n_data + 4 n_cyl + 7,)
+            Residuals [-].
+        """
         P, gl, loss = self.unpack(x)
         p = self.traces(P, gl)
         return np.concatenate([self.data_residual(loss, p, self.harmonics(p), self.imeps(p)), self.prior_residual(x)])
@@ -780,7 +1002,18 @@ class Problem:
         """Forward differences, batched where the model is linear: each per-cylinder
         parameter moves only its own trace and the harmonic residual is linear in each
         throw's torque harmonics, so the 4 n_cyl cylinder columns cost 4 trace evaluations
-        (all cylinders at once) and the 4 global columns 4 more; priors analytically cheap."""
+        (all cylinders at once) and the 4 global columns 4 more; priors analytically cheap.
+
+        Parameters
+        ----------
+        x : ndarray, shape (4 n_cyl + 5,)
+            The parameter vector.
+
+        Returns
+        -------
+        ndarray, shape (n_data + 4 n_cyl + 7, 4 n_cyl + 5)
+            ∂r/∂x [1 per unit of each parameter].
+        """
         opt, n, M = self.opt, self.n, self.opt.n_harm
         P, gl, loss = self.unpack(x)
         p0 = self.traces(P, gl)
@@ -857,7 +1090,13 @@ class Problem:
 
     def x0(self):
         """Start: every cylinder alike, the energy that meets the torque balance (the trace
-        is affine in Q, so two evaluations give it)."""
+        is affine in Q, so two evaluations give it).
+
+        Returns
+        -------
+        ndarray, shape (4 n_cyl + 5,)
+            The start vector (deg, deg, -, kJ per cylinder; globals; loss torque [N m]).
+        """
         n = self.n
         t_ind = self.meas.brake_torque + self.loss_nominal
         imep_target = 4 * math.pi * t_ind / self.spec.displacement
@@ -869,13 +1108,34 @@ class Problem:
         return np.concatenate([P.ravel(), gl, [self.loss_nominal]])
 
     def bounds(self):
+        """Box bounds of the parameter vector.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (4 n_cyl + 5,)
+            Lower and upper bounds in the parameters' units (deg, deg, -, kJ; -, -, -,
+            bar; N m).
+        """
         n = self.n
         lo = np.concatenate([np.tile([-30.0, 15.0, 0.05, 0.0], n), [0.7, 1.25, 1.15, -1.0, -500.0]])
         hi = np.concatenate([np.tile([25.0, 140.0, 4.0, 60.0], n), [1.4, 1.45, 1.45, 2.0, 1500.0]])
         return lo, hi
 
     def solve(self, x0=None, max_nfev=None):
-        """``scipy.optimize.least_squares`` (trust region reflective, bounds) from ``x0``."""
+        """``scipy.optimize.least_squares`` (trust region reflective, bounds) from ``x0``.
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (4 n_cyl + 5,), optional
+            Start vector; default :meth:`x0` (clipped inside the bounds).
+        max_nfev : int, optional
+            Maximum number of residual evaluations [-]; default ``FitOptions.max_nfev``.
+
+        Returns
+        -------
+        scipy.optimize.OptimizeResult
+            The solver's result (``x``, ``fun`` [-], ``jac``, ``cost``, ``nfev``).
+        """
         lo, hi = self.bounds()
         x_init = np.clip(self.x0() if x0 is None else x0, lo + 1e-9, hi - 1e-9)
         return least_squares(self.residual, x_init, jac=self.jacobian, bounds=(lo, hi), x_scale="jac",
@@ -890,13 +1150,17 @@ def fit_working_point(meas: Measurement, spec: EngineSpec, opt: FitOptions = Fit
     Parameters
     ----------
     meas : Measurement
-        From :func:`measure`.
+        From :func:`measure`: speed harmonics [rad/s], manifold pressures [Pa], brake
+        torque [N m].
     spec : EngineSpec
         The engine with its load side (nominal or calibrated, :func:`engine_with_load`).
     opt : FitOptions
         Priors, harmonics, whether the measured cylinders enter as residuals.
     x0 : ndarray, optional
         Start vector (default :meth:`Problem.x0`).
+    problem : Problem, optional
+        A prepared problem of this measurement and engine to reuse; default one is made
+        here (with ``loss_nominal``).
     loss_nominal : float, optional
         The loss-torque prior's centre [N m] (default the nominal friction and auxiliary
         models at this speed).
@@ -967,7 +1231,27 @@ def metrics_batch(p, grid: Grid, spec: EngineSpec, gamma: float = HEAT_RELEASE_G
 
     ``p`` (B, N) [Pa] on ``grid.phi_deg`` (uniform, −360…360°). Same definitions and
     discretisation as the shared analysis (checked in the tests), vectorised over the
-    traces for the delta method. Returns {key: (B,) array}."""
+    traces for the delta method.
+
+    Parameters
+    ----------
+    p : ndarray, shape (B, N)
+        Pressure traces [Pa] on ``grid.phi_deg``.
+    grid : Grid
+        The uniform own-angle grid (−360 … 360°).
+    spec : EngineSpec
+        The engine (displacement per cylinder [m³]).
+    gamma : float
+        Ratio of specific heats [-] of the apparent heat release.
+
+    Returns
+    -------
+    dict of str to ndarray
+        {key: (B,)} for every key of :data:`METRIC_KEYS`: ``imep_net_pa``,
+        ``imep_gross_pa``, ``p_max_pa`` [Pa]; ``theta_max_deg``, ``ca10_deg``,
+        ``ca50_deg``, ``ca90_deg`` [deg own angle], ``burn_duration_deg`` [deg];
+        ``q_apparent_j`` [J]. The burn angles are NaN where no heat is released.
+    """
     p = np.atleast_2d(p)
     B = p.shape[0]
     phi = grid.phi_deg
@@ -1018,7 +1302,24 @@ def metrics_batch(p, grid: Grid, spec: EngineSpec, gamma: float = HEAT_RELEASE_G
 
 def traces_on_engine_grid(fit: CombustionFit, spec: EngineSpec, grid_deg) -> tuple[np.ndarray, np.ndarray]:
     """The fitted pressures and their 1-σ [Pa] on the engine's 0–720° ``grid_deg`` [deg]:
-    two arrays (n_cyl, N), cylinder i's own trace shifted by its TDC angle."""
+    two arrays (n_cyl, N), cylinder i's own trace shifted by its TDC angle.
+
+    Parameters
+    ----------
+    fit : CombustionFit
+        The fit (own-angle traces [Pa] with 1-σ).
+    spec : EngineSpec
+        The engine (firing TDC angles [deg]).
+    grid_deg : ndarray, shape (N,)
+        Engine crank angle [deg], 0–720°.
+
+    Returns
+    -------
+    pressure : ndarray, shape (n_cyl, N)
+        Fitted pressure [Pa] of every cylinder on ``grid_deg``.
+    sigma : ndarray, shape (n_cyl, N)
+        Its 1-σ [Pa].
+    """
     g = np.asarray(grid_deg, float)
     out_p, out_s = [], []
     for i in range(spec.n_cyl):
