@@ -1,5 +1,5 @@
-"""Per-cycle combustion of every cylinder from the crank-angle sensor (beyond the thesis,
-issue 12): IMEP, CA50, peak pressure and its location for each firing, with 1-σ.
+"""Per-cycle combustion of every cylinder from the crank-angle sensor (beyond the thesis):
+IMEP, CA50, peak pressure and its location for each firing, with 1-σ.
 
 The cycle-averaged combustion fit (:func:`vsensor.estimators.combustion.fit_working_point`)
 gives every cylinder's mean heat release. Each firing differs from that mean by a small
@@ -88,21 +88,39 @@ _PARAMS = (0, 3)  # Wiebe start [deg] and energy [kJ] of the combustion fit's pa
 class CycleOptions:
     """Options of :func:`per_cycle_combustion` (the priors are assumed spreads, 1-σ).
 
-    ``sigma_soc_deg`` [deg] and ``sigma_energy_rel`` [-] the prior cycle-to-cycle spread of
-    the start of combustion and of the released energy; ``order_min``, ``order_max`` the
-    engine orders used; ``taper_cycles`` the Tukey taper at each record end [cycles];
-    ``step_deg`` the speed grid [deg] (1°: orders up to 180 without aliasing, as accurate as
-    0.5° on the test cell and half the cost); ``n_bands`` frequency bands of the noise estimate;
-    ``min_window`` firings where the window is below this are not reported (NaN);
-    ``exact_metrics`` analyse every firing's trace instead of linearising the metrics about
-    the mean (same figures within 0.05° and 0.1 %, five times the cost); ``metrics`` the
-    metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`; the net IMEP is
-    always among them; :data:`PER_CYCLE_KEYS` for the fastest streaming); ``offset_deg``
-    [deg] where the analysed cycles start relative to the engine cycle (cycle j spans
-    720 j + offset … 720 (j + 1) + offset: 90° before cylinder 1's firing TDC by default,
-    so that every firing's combustion lies inside its own cycle and a cycle's results are
-    out, in the streaming path, a quarter of a cycle before the next cycle has ended; every
-    firing TDC must lie in [offset, offset + 720))."""
+    Attributes
+    ----------
+    sigma_soc_deg : float
+        Prior cycle-to-cycle spread [deg] of the start of combustion.
+    sigma_energy_rel : float
+        Prior cycle-to-cycle spread [-] of the released energy, relative to the mean.
+    order_min : float
+        Lowest engine order [-] used (below order ½ the speed follows the dynamometer's
+        control and the record's drift).
+    order_max : float
+        Highest engine order [-] used.
+    taper_cycles : float
+        Length [cycles] of the Tukey taper at each record end.
+    step_deg : float
+        Step [deg] of the speed grid (1°: orders up to 180 without aliasing, as accurate as
+        0.5° on the test cell and half the cost).
+    n_bands : int
+        Number of frequency bands [-] of the noise estimate.
+    min_window : float
+        Firings where the window [-] is below this are not reported (NaN).
+    exact_metrics : bool
+        Analyse every firing's trace instead of linearising the metrics about the mean
+        (same figures within 0.05° and 0.1 %, five times the cost).
+    metrics : tuple of str
+        The metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`; the net
+        IMEP is always among them; :data:`PER_CYCLE_KEYS` for the fastest streaming).
+    offset_deg : float
+        Where the analysed cycles start [deg] relative to the engine cycle: cycle j spans
+        720 j + offset … 720 (j + 1) + offset. The default, 90° before cylinder 1's firing
+        TDC, puts every firing's combustion inside its own cycle, and a cycle's results are
+        out, in the streaming path, a quarter of a cycle before the next cycle has ended.
+        Every firing TDC must lie in [offset, offset + 720).
+    """
 
     sigma_soc_deg: float = 2.0
     sigma_energy_rel: float = 0.15
@@ -119,8 +137,24 @@ class CycleOptions:
 
 @dataclass
 class FlatPerCycle(FiringTable):
-    """Per-firing results as flat arrays: ``cylinder``, ``cycle``, ``imep_pa`` and
-    ``sigma_pa`` [Pa], every metric in ``metrics`` and its 1-σ in ``sigma`` (same order)."""
+    """Per-firing results as flat arrays (:meth:`CycleCombustion.flat`), cylinder-major.
+
+    Attributes
+    ----------
+    cylinder : ndarray of int, shape (F,)
+        The firing's cylinder (1-based).
+    cycle : ndarray of int, shape (F,)
+        The firing's engine cycle.
+    imep_pa : ndarray, shape (F,)
+        Net IMEP [Pa].
+    sigma_pa : ndarray, shape (F,)
+        Its 1-σ [Pa].
+    metrics : dict of str to ndarray
+        {key: (F,)} every reported metric (Pa, deg, J as in
+        :func:`vsensor.analysis.combustion_metrics`), same order.
+    sigma : dict of str to ndarray
+        {key: (F,)} their 1-σ, same units.
+    """
 
     cylinder: np.ndarray
     cycle: np.ndarray
@@ -135,12 +169,28 @@ class FlatPerCycle(FiringTable):
 class CycleCombustion:
     """Per-cycle result of :func:`per_cycle_combustion`.
 
-    ``cycles`` (N,) the engine cycles (cylinder k's firing j at tdc_k + 720 j deg);
-    ``delta`` (n_cyl, N, 2) the estimated (δφ_s [deg], δQ [kJ]) and ``delta_sigma`` their
-    1-σ; ``metrics`` {key: (n_cyl, N)} of :data:`PER_CYCLE_KEYS` and more, ``sigma`` their
-    1-σ; ``window`` (n_cyl, N) the taper at each firing (reported where ≥ ``min_window``,
-    else NaN); ``noise`` the residual scale per band; ``mean`` the cycle-averaged fit's
-    metrics per cylinder."""
+    Attributes
+    ----------
+    cycles : ndarray of int, shape (N,)
+        The engine cycles (cylinder k's firing j at tdc_k + 720 j deg).
+    delta : ndarray, shape (n_cyl, N, 2)
+        The estimated (δφ_s [deg], δQ [kJ]) of every firing (NaN where not reported).
+    delta_sigma : ndarray, shape (n_cyl, N, 2)
+        Their 1-σ [deg, kJ].
+    metrics : dict of str to ndarray
+        {key: (n_cyl, N)} of :data:`PER_CYCLE_KEYS` and more (Pa, deg, J as in
+        :func:`vsensor.analysis.combustion_metrics`).
+    sigma : dict of str to ndarray
+        {key: (n_cyl, N)} their 1-σ, same units.
+    window : ndarray, shape (n_cyl, N)
+        The taper [-] at each firing (reported where ≥ ``min_window``, else NaN).
+    noise : ndarray, shape (n_bands,)
+        The residual scale per frequency band [N m] (equivalent torque).
+    mean : list of dict
+        The cycle-averaged fit's metrics per cylinder (``metrics`` of :class:`~vsensor.estimators.combustion.CombustionFit`).
+    options : CycleOptions
+        The options used.
+    """
 
     cycles: np.ndarray
     delta: np.ndarray
@@ -154,7 +204,14 @@ class CycleCombustion:
 
     def flat(self) -> "FlatPerCycle":
         """The reported firings as flat arrays (cylinder-major), the interface of
-        :mod:`vsensor.estimators.misfire`."""
+        :mod:`vsensor.estimators.misfire`.
+
+        Returns
+        -------
+        FlatPerCycle
+            Every firing with a finite net IMEP: its cylinder, cycle, IMEP [Pa] with 1-σ
+            [Pa] and every metric with its 1-σ.
+        """
         k, j = np.nonzero(np.isfinite(self.metrics["imep_net_pa"]))
         return FlatPerCycle(cylinder=k + 1, cycle=np.asarray(self.cycles)[j],
                             imep_pa=self.metrics["imep_net_pa"][k, j], sigma_pa=self.sigma["imep_net_pa"][k, j],
@@ -164,7 +221,22 @@ class CycleCombustion:
 
 def tukey(n_cycles: int, n_per: int, taper_cycles: float) -> np.ndarray:
     """The record window w (n_cycles · n_per,) [-]: 1 inside, a half-cosine over
-    ``taper_cycles`` cycles at each end (step 1 of the module docstring)."""
+    ``taper_cycles`` cycles at each end (step 1 of the module docstring).
+
+    Parameters
+    ----------
+    n_cycles : int
+        Number of cycles [-] of the record.
+    n_per : int
+        Samples per cycle [-].
+    taper_cycles : float
+        Length of each taper [cycles].
+
+    Returns
+    -------
+    ndarray, shape (n_cycles · n_per,)
+        w [-].
+    """
     ns = n_cycles * n_per
     u = (np.arange(ns) + 0.5) / n_per  # position in cycles
     tap = max(float(taper_cycles), 1e-9)
@@ -197,7 +269,30 @@ def record_spectrum(per, wheel_pitch_deg: float, taper_cycles: float = 1.0, mean
     least-squares straight line over the record first (a short block's drift); ``window``
     a precomputed :func:`tukey` window. Returns ``(D (R,) complex [rad/s], window)`` with
     D(r) = (1/N n) Σ d w e^{−i2π r n'/N n}, corrected by the tooth boxcar sinc(ν_r Δ/720),
-    ν_r = r/N."""
+    ν_r = r/N.
+
+    Parameters
+    ----------
+    per : ndarray, shape (N, n)
+        Speed [rad/s] of N consecutive complete cycles, n samples per cycle.
+    wheel_pitch_deg : float
+        The wheel's tooth pitch Δ [deg].
+    taper_cycles : float
+        Length of the Tukey taper at each end [cycles].
+    mean_cycle : ndarray, shape (n,), optional
+        The reference cycle [rad/s]; default the record's own mean cycle.
+    detrend : bool
+        Remove the deviation's least-squares straight line first.
+    window : ndarray, shape (N · n,), optional
+        A precomputed :func:`tukey` window [-].
+
+    Returns
+    -------
+    D : ndarray, complex, shape (N n/2 + 1,)
+        The corrected spectrum [rad/s] at record harmonics r = 0, 1, ….
+    window : ndarray, shape (N · n,)
+        The window used [-].
+    """
     per = np.asarray(per, float)
     n_c, n = per.shape
     dev = _deviation(per, mean_cycle, detrend)
@@ -233,7 +328,30 @@ class CycleModel:
     ``fit``, ``spec`` (with the load side the fit used), ``meas`` (the fit's
     :class:`~vsensor.estimators.combustion.Measurement`), ``pitch_deg`` the wheel's tooth
     pitch [deg]; ``noise`` (n_bands,) a residual scale to use instead of estimating it from
-    each record (the streaming path's)."""
+    each record (the streaming path's).
+
+    Parameters
+    ----------
+    fit : CombustionFit
+        The cycle-averaged fit the model linearises about.
+    spec : EngineSpec
+        The engine with the load side the fit used.
+    meas : vsensor.estimators.combustion.Measurement
+        The fit's measurement (mean speed [rad/s], manifold pressures [Pa]).
+    n_cycles : int
+        Number of cycles N [-] of every record (at least 4).
+    pitch_deg : float
+        The wheel's tooth pitch [deg].
+    options : CycleOptions
+        Priors, orders, taper and grid.
+    noise : ndarray, shape (n_bands,), optional
+        A fixed residual scale per band [N m]; default estimated from each record.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        Fewer than 4 cycles, a firing TDC outside the analysed cycle, or an unknown metric.
+    """
 
     def __init__(self, fit: CombustionFit, spec: EngineSpec, meas, n_cycles: int, pitch_deg: float,
                  options: CycleOptions = CycleOptions(), noise=None):
@@ -284,8 +402,24 @@ class CycleModel:
             raise VsensorError(f"unknown per-cycle metrics {sorted(unknown)}: choose from {', '.join(METRIC_KEYS)}")
 
     def solve(self, D):
-        """Per-bin solution of one record spectrum ``D`` (:func:`record_spectrum`): returns
-        ``(delta (n, N, 2), delta_sigma (n, N, 2), noise (n_bands,))``."""
+        """Per-bin solution of one record spectrum ``D`` (:func:`record_spectrum`).
+
+        Parameters
+        ----------
+        D : ndarray, complex
+            The record spectrum [rad/s] at record harmonics r = 0, 1, … (at least up to
+            the model's highest harmonic).
+
+        Returns
+        -------
+        delta : ndarray, shape (n_cyl, N, 2)
+            (δφ_s [deg], δQ [kJ]) of every firing (NaN where the window is below
+            ``min_window``).
+        delta_sigma : ndarray, shape (n_cyl, N, 2)
+            Their 1-σ [deg, kJ].
+        noise : ndarray, shape (n_bands,)
+            The residual scale per band [N m] (the given one, or the estimate).
+        """
         opt, N, n = self.opt, self.N, self.spec.n_cyl
         y = np.asarray(D)[self.r] * self.eq
         if self.noise is not None:
@@ -317,7 +451,32 @@ class CycleModel:
     def estimate(self, cycles, per, mean_cycle=None, detrend: bool = False, columns=None) -> CycleCombustion:
         """:class:`CycleCombustion` of the N consecutive ``cycles`` whose speed is ``per``
         (N, n) [rad/s] (``mean_cycle``, ``detrend``: :func:`record_spectrum`); ``columns``
-        restricts the result to those cycles of the record (indices 0…N−1)."""
+        restricts the result to those cycles of the record (indices 0…N−1).
+
+        Parameters
+        ----------
+        cycles : ndarray of int, shape (N,)
+            The engine cycles of the record.
+        per : ndarray, shape (N, n)
+            Speed [rad/s] of N consecutive complete cycles on the model's grid of n samples
+            per cycle (:func:`record_cycles`).
+        mean_cycle : ndarray, shape (n,), optional
+            The reference cycle [rad/s]; default the record's own mean.
+        detrend : bool
+            Remove the deviation's straight line first.
+        columns : array_like of int, optional
+            The record's cycles (0-based indices) to report; default all.
+
+        Returns
+        -------
+        CycleCombustion
+            Every firing's (δφ_s, δQ) and metrics with 1-σ.
+
+        Raises
+        ------
+        vsensor.errors.VsensorError
+            ``per`` does not have the prepared shape (N, n).
+        """
         per = np.asarray(per, float)
         if per.shape != (self.N, self.n_per):
             raise VsensorError(f"per-cycle model prepared for {self.N} cycles x {self.n_per} samples, "
@@ -342,7 +501,34 @@ def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 1.0, offset
     speed on the ``step_deg`` grid, cycle j spanning 720 j + ``offset_deg`` … 720 (j + 1) +
     ``offset_deg`` (first and last cycles dropped, :func:`vsensor.conventions.per_cycle`).
     ``bench_or_speed`` a bench recording or ``(theta_rad, omega, pitch_deg)`` of
-    :func:`~vsensor.estimators.combustion.record_speed`."""
+    :func:`~vsensor.estimators.combustion.record_speed`.
+
+    Parameters
+    ----------
+    bench_or_speed : vsensor.io.bench.BenchData or tuple
+        The recording, or ``(theta_rad, omega, pitch_deg)``: tooth-interval angles [rad],
+        speeds [rad/s] and the tooth pitch [deg].
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The wheel to read from a recording.
+    step_deg : float
+        Step [deg] of the crank-angle grid.
+    offset_deg : float
+        Start [deg] of the analysed cycles relative to the engine cycle.
+
+    Returns
+    -------
+    cycles : ndarray of int, shape (N,)
+        The complete cycles' numbers.
+    per : ndarray, shape (N, n)
+        Their speed [rad/s] on the ``step_deg`` grid.
+    pitch : float
+        The wheel's tooth pitch [deg].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        The complete cycles are not consecutive.
+    """
     if isinstance(bench_or_speed, tuple):
         th, om, pitch = bench_or_speed
     else:
@@ -371,12 +557,15 @@ def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, m
     meas : vsensor.estimators.combustion.Measurement
         The fit's measurement (mean speed, manifold pressures, wheel).
     options : CycleOptions
-    wheel : str or Wheel, optional
+        Priors, orders, taper, grid and reported metrics.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
         Default the measurement's wheel.
 
     Returns
     -------
     CycleCombustion
+        Every firing's (δφ_s [deg], δQ [kJ]) and IMEP [Pa], CA50 [deg], peak pressure [Pa]
+        and its location [deg], each with 1-σ.
     """
     cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg,
                                        options.offset_deg)
@@ -543,6 +732,15 @@ class BlockEstimator:
     window's taper. A cycle's results are therefore out when the *next* cycle is complete.
     The first full block also returns its earlier cycles whose window reaches
     ``options.min_window``. Memory: ``N`` cycles of speed, whatever the record's length.
+
+    Parameters
+    ----------
+    model : CycleModel
+        The per-cycle model, prepared for blocks of ``model.N`` cycles.
+    mean_cycle : ndarray, shape (n,), optional
+        The reference cycle [rad/s]; default each block's own mean.
+    detrend : bool
+        Remove each block's straight line before the solve.
     """
 
     def __init__(self, model: CycleModel, mean_cycle=None, detrend: bool = True):
@@ -556,7 +754,26 @@ class BlockEstimator:
     def push(self, cycle: int, row) -> list[dict]:
         """Add cycle ``cycle``'s speed ``row`` (n,) [rad/s]; return the completed results,
         one dict per cycle: ``cycle`` and per metric an (n_cyl,) array, ``sigma_<key>`` its
-        1-σ."""
+        1-σ.
+
+        Parameters
+        ----------
+        cycle : int
+            The cycle's number (consecutive with the previous push).
+        row : ndarray, shape (n,)
+            Its speed [rad/s] on the model's grid.
+
+        Returns
+        -------
+        list of dict
+            The cycles completed by this push (possibly none): ``"cycle"``, per metric key
+            an (n_cyl,) array (Pa, deg, J) and ``"sigma_<key>"`` its 1-σ.
+
+        Raises
+        ------
+        vsensor.errors.VsensorError
+            ``row`` has the wrong length, or the cycle does not follow the previous one.
+        """
         row = np.asarray(row, float)
         if row.shape != (self.model.n_per,):
             raise VsensorError(f"a cycle's speed needs {self.model.n_per} samples, got {row.shape}")
@@ -590,7 +807,27 @@ class BlockEstimator:
 def per_cycle_blocks(cycles, per, model: CycleModel, mean_cycle=None, detrend: bool = True) -> dict:
     """Offline run of :class:`BlockEstimator` over a record's cycles (``cycles`` (M,),
     ``per`` (M, n) [rad/s], :func:`record_cycles`): ``{"cycles": (K,), key: (n_cyl, K), …}``
-    of every cycle the blocks report, in order."""
+    of every cycle the blocks report, in order.
+
+    Parameters
+    ----------
+    cycles : ndarray of int, shape (M,)
+        The record's consecutive cycles.
+    per : ndarray, shape (M, n)
+        Their speed [rad/s] on the model's grid.
+    model : CycleModel
+        The per-cycle model of the block length.
+    mean_cycle : ndarray, shape (n,), optional
+        The reference cycle [rad/s]; default each block's own mean.
+    detrend : bool
+        Remove each block's straight line.
+
+    Returns
+    -------
+    dict
+        ``"cycles"`` (K,) and per metric key an (n_cyl, K) array (Pa, deg, J) with
+        ``"sigma_<key>"`` its 1-σ (:func:`stack_results`).
+    """
     be = BlockEstimator(model, mean_cycle, detrend)
     got = []
     for c, row in zip(cycles, per):
@@ -599,7 +836,19 @@ def per_cycle_blocks(cycles, per, model: CycleModel, mean_cycle=None, detrend: b
 
 
 def stack_results(results: list[dict]) -> dict:
-    """Stack :meth:`BlockEstimator.push` results: ``{"cycles": (K,), key: (n_cyl, K)}``."""
+    """Stack :meth:`BlockEstimator.push` results: ``{"cycles": (K,), key: (n_cyl, K)}``.
+
+    Parameters
+    ----------
+    results : list of dict
+        The pushes' results, in order.
+
+    Returns
+    -------
+    dict
+        ``"cycles"`` (K,) and every other key's (n_cyl,) arrays stacked to (n_cyl, K), in
+        their units (Pa, deg, J).
+    """
     if not results:
         return {"cycles": np.empty(0, int)}
     out = {"cycles": np.array([r["cycle"] for r in results])}
