@@ -314,7 +314,7 @@ def make_grid(spec: EngineSpec, settings: PressureSettings) -> Grid:
 def wiebe(phi_deg, soc_deg, duration_deg, shape):
     """Single Wiebe burned fraction x_b [-] and dx_b/dφ [1/deg] (broadcasting).
 
-    x_b = 1 − exp(−a ((φ − φ_s)/Δφ)^(m+1)), a = :data:`WIEBE_A` (Vibe 1970).
+    x_b = 1 − exp(−a ((φ − φ_s)/Δφ)^(m+1)), a = ``WIEBE_A`` = 6.908 (Vibe 1970).
 
     Parameters
     ----------
@@ -741,7 +741,7 @@ class CombustionFit:
         The nominal models' loss torque [N m] (the prior's centre).
     metrics : list of dict
         Per cylinder, :func:`vsensor.analysis.combustion_metrics` of the fitted trace
-        (keys :data:`METRIC_KEYS`: Pa, deg, J).
+        (keys ``METRIC_KEYS``: Pa, deg, J).
     sigma : list of dict
         Their 1-σ, same keys and units (empty dicts without uncertainty).
     phi_deg : ndarray, shape (N,)
@@ -1247,7 +1247,7 @@ def metrics_batch(p, grid: Grid, spec: EngineSpec, gamma: float = HEAT_RELEASE_G
     Returns
     -------
     dict of str to ndarray
-        {key: (B,)} for every key of :data:`METRIC_KEYS`: ``imep_net_pa``,
+        {key: (B,)} for every key of ``METRIC_KEYS``: ``imep_net_pa``,
         ``imep_gross_pa``, ``p_max_pa`` [Pa]; ``theta_max_deg``, ``ca10_deg``,
         ``ca50_deg``, ``ca90_deg`` [deg own angle], ``burn_duration_deg`` [deg];
         ``q_apparent_j`` [J]. The burn angles are NaN where no heat is released.

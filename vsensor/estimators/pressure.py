@@ -165,7 +165,7 @@ def dead_centre_mask(theta_i, mask_deg: float = MASK_DEG) -> np.ndarray:
     theta_i : float or ndarray
         The cylinder's own crank angle [rad], any shape.
     mask_deg : float
-        Half-width of each mask [deg] (default :data:`MASK_DEG`).
+        Half-width of each mask [deg] (default ``MASK_DEG``, 10°).
 
     Returns
     -------
