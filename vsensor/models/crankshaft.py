@@ -435,9 +435,12 @@ class TorsionalModel:
         Number of states [-] (2 n_nodes − 1, plus the controller's integrator).
     node_names : tuple of str
         The node names, front to back.
-    J, C, K : ndarray, shape (n_nodes, n_nodes)
-        Inertia [kg m²], damping [N m s/rad] and stiffness [N m/rad] matrices of
-        Eq. (2.26) (:func:`torsional_matrices`).
+    J : ndarray, shape (n_nodes, n_nodes)
+        Inertia matrix [kg m²] of Eq. (2.26) (:func:`torsional_matrices`).
+    C : ndarray, shape (n_nodes, n_nodes)
+        Damping matrix [N m s/rad] of Eq. (2.26).
+    K : ndarray, shape (n_nodes, n_nodes)
+        Stiffness matrix [N m/rad] of Eq. (2.26).
     J_total : float
         Total inertia of the engine nodes [kg m²] (:func:`total_inertia`).
     A : ndarray, shape (n_states, n_states)
