@@ -187,7 +187,8 @@ class CycleCombustion:
     noise : ndarray, shape (n_bands,)
         The residual scale per frequency band [N m] (equivalent torque).
     mean : list of dict
-        The cycle-averaged fit's metrics per cylinder (``metrics`` of :class:`~vsensor.estimators.combustion.CombustionFit`).
+        The cycle-averaged fit's metrics per cylinder (``metrics`` of
+        :class:`~vsensor.estimators.combustion.CombustionFit`).
     options : CycleOptions
         The options used.
     """
