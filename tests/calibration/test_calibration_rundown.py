@@ -37,7 +37,7 @@ from vsensor.calibration.rundown import (
     rundown_segment,
 )
 from vsensor.errors import VsensorError
-from vsensor.io.pickup import decode_wheel, detect_edges, phase_from_speed, tdc_from_motored_peak
+from vsensor.signals.pickup import decode_wheel, detect_edges, phase_from_speed, tdc_from_motored_peak
 from vsensor.models.kinematics import cylinder_volume, cylinder_volume_derivative
 from vsensor.signals.wheel import Wheel
 from vsensor.testcell.pickup import PickupModel, pickup_voltage, tooth_angles_deg

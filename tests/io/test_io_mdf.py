@@ -14,7 +14,7 @@ import pytest
 
 from vsensor.errors import DataError, VsensorError
 from vsensor.io import mdf as mdfio
-from vsensor.io.pickup import decode_wheel, detect_edges, phase_from_cam
+from vsensor.signals.pickup import decode_wheel, detect_edges, phase_from_cam
 from vsensor.signals.wheel import Wheel
 from vsensor.testcell.pickup import PickupModel, pickup_voltage, tooth_times
 

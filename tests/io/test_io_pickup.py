@@ -1,5 +1,5 @@
 """The raw pickup path end to end: a simulated pickup voltage (``testcell.pickup``) is
-decoded (``io.pickup``) and the edges, gap, revolutions, 720° phase, TDC and crank-grid
+decoded (``signals.pickup``) and the edges, gap, revolutions, 720° phase, TDC and crank-grid
 pressure are compared with what the simulation knows.
 
 Motion: θ(t) = θ0 + ω0 t − 2 s sin(ω0 t / 2), so ω = ω0 (1 − s cos(θ/2)) roughly: a
@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from vsensor.errors import DataError
-from vsensor.io.pickup import (
+from vsensor.signals.pickup import (
     DEFAULT_LOSS_ANGLE_DEG,
     decode_wheel,
     detect_edges,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vsensor.errors import DataError
-from vsensor.io.pickup import decode_wheel, detect_edges
+from vsensor.signals.pickup import decode_wheel, detect_edges
 from vsensor.io.tabular import read_columns, read_edge_times
 from vsensor.signals.wheel import Wheel
 from vsensor.testcell.pickup import PickupModel, pickup_voltage, tooth_times

@@ -37,7 +37,7 @@ import numpy as np
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import _as_npz_path, load_bench, save_bench, summary
 from vsensor.io.engine import geometry_from_dict, load_engine_file, save_engine_file
-from vsensor.io.pickup import DEFAULT_LOSS_ANGLE_DEG, decode_wheel, detect_edges
+from vsensor.signals.pickup import DEFAULT_LOSS_ANGLE_DEG, decode_wheel, detect_edges
 from vsensor.io.raw import build_bench, import_edges, import_raw, parse_wheel
 
 __all__ = ["read_recording", "cmd_import", "cmd_identify", "register"]
@@ -291,7 +291,7 @@ def cmd_identify(args) -> int:
         dec = decode_wheel(edges, wheel, file=rec["file"], channel=rec["pickup_channel"])
         inside = (pt >= dec.edge_times[0]) & (pt <= dec.edge_times[-1])
         th = np.degrees(np.interp(pt[inside], dec.edge_times, dec.angle))
-        from vsensor.io.pickup import tdc_from_motored_peak
+        from vsensor.signals.pickup import tdc_from_motored_peak
 
         guess = tdc_from_motored_peak(th, p[inside], loss_angle_deg=DEFAULT_LOSS_ANGLE_DEG, file=rec["file"])
         fit = fit_motored(th, p[inside], geom, tdc_guess_deg=guess, period_deg=720.0, file=rec["file"])

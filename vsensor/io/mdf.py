@@ -56,7 +56,7 @@ class ChannelMap:
         ``pickup``/``cam`` are sampled voltages [V]; ``edge_times``/``cam_pulse_times``
         channels whose *values* are time stamps [s]; manifold pressures sampled [Pa or V].
     pickup_kind : str
-        ``"pulse"`` or ``"bipolar"`` (see :func:`vsensor.io.pickup.detect_edges`).
+        ``"pulse"`` or ``"bipolar"`` (see :func:`vsensor.signals.pickup.detect_edges`).
     pressure : dict[int, ChannelRef]
         Cylinder number → pressure transducer channel.
     source : str

@@ -1,6 +1,6 @@
 """From decoded raw channels to the native bench format (issue 10, item 4).
 
-:func:`import_raw` runs the raw path of :mod:`vsensor.io.pickup` in order — edges, gap,
+:func:`import_raw` runs the raw path of :mod:`vsensor.signals.pickup` in order — edges, gap,
 TDC, firing revolution, pressure scaling, pegging, crank grid — and records how each step
 was decided; :func:`build_bench` assembles a :class:`~vsensor.io.bench.BenchData` from the
 result and the user's engine.
@@ -23,7 +23,7 @@ import numpy as np
 
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import FORMAT_VERSION, BenchData
-from vsensor.io.pickup import (
+from vsensor.signals.pickup import (
     DEFAULT_LOSS_ANGLE_DEG,
     CrankResampled,
     PulseEdges,
@@ -98,7 +98,7 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
         The N−M wheel; its ``gap_end_deg`` is used unless ``gap_end_deg`` is given or
         ``tdc_from="motored_peak"``.
     pickup_kind : {"pulse", "bipolar"}
-        See :func:`~vsensor.io.pickup.detect_edges`.
+        See :func:`~vsensor.signals.pickup.detect_edges`.
     pressure_v : dict[int, array_like], optional
         Cylinder → pressure transducer voltage [V] (or pressure [Pa] with ``gain=None``).
     pressure_t : array_like, optional
@@ -114,7 +114,7 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
         found from the first pressure cylinder's peak (a motored record) plus
         ``loss_angle_deg``; this also fixes the firing revolution.
     loss_angle_deg : float
-        Thermodynamic loss angle [deg] (:data:`~vsensor.io.pickup.DEFAULT_LOSS_ANGLE_DEG`).
+        Thermodynamic loss angle [deg] (:data:`~vsensor.signals.pickup.DEFAULT_LOSS_ANGLE_DEG`).
     phase_from : {"auto", "cam", "pressure", "speed"}
         How the firing revolution is decided; ``"auto"``: cam if given, else pressure if
         given, else the engine's speed (one cylinder).
