@@ -17,6 +17,7 @@ import dataclasses
 from pathlib import Path
 
 from vsensor.errors import VsensorError
+from vsensor.io.engine import load_engine
 
 __all__ = [
     "select_working_points",
@@ -93,9 +94,7 @@ def load_benches(paths: dict, engine_file=None) -> dict:
     benches = {k: load_bench(p) for k, p in paths.items()}
     if engine_file is None:
         return benches
-    from vsensor.io.engine import load_engine_file
-
-    eng = load_engine_file(engine_file).spec.to_dict()
+    eng = load_engine(engine_file).spec.to_dict()
     return {k: dataclasses.replace(b, meta={**b.meta, "engine": eng}) for k, b in benches.items()}
 
 

@@ -15,6 +15,7 @@ from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import FitOptions, measure
 from vsensor.io.atomic import save_json
 from vsensor.io.bench import load_bench
+from vsensor.io.engine import load_engine
 
 __all__ = ["cmd_calibrate", "register"]
 
@@ -32,8 +33,7 @@ def cmd_calibrate(args) -> int:
         raise VsensorError(f"--params: unknown {bad}; choose from {', '.join(MECH_PARAMS)}")
     benches = [load_bench(s) for s in srcs]
     if args.engine:
-        from vsensor.cli.estimate import load_engine
-        spec = load_engine(args.engine)
+        spec = load_engine(args.engine).spec
     else:
         spec = benches[0].spec
     t0 = time.perf_counter()

@@ -36,6 +36,7 @@ from pathlib import Path
 from vsensor._book.views import pressure_table
 from vsensor.errors import VsensorError
 from vsensor.evaluation.scoring import score_estimate
+from vsensor.io import engine as engine_files
 from vsensor.io.bench import load_bench, truth_path_for
 from vsensor.io.estimate import save_estimate
 from vsensor.io.plausibility import require_processable
@@ -199,22 +200,32 @@ def cmd_estimate(args) -> int:
 
 
 def load_engine(path) -> EngineSpec:
-    """An engine file, JSON or TOML: a user's engine description (the rules of
-    :func:`vsensor.io.engine.load_engine_file`: nothing taken from the DC13 preset unless
-    asked for) or a complete ``EngineSpec.to_dict`` (e.g. written by ``vsensor calibrate``,
-    possibly under an ``"engine"`` key beside its report)."""
-    from vsensor.io.engine import _read_mapping, engine_from_dict
+    """The engine of ``--engine``, through the one loader :func:`vsensor.io.engine.load_engine`.
 
+    Parameters
+    ----------
+    path : str or Path
+        A JSON or TOML engine file: a user's description (nothing taken from the DC13
+        preset unless asked for) or a complete ``EngineSpec.to_dict`` (e.g. written by
+        ``vsensor calibrate``, possibly under an ``"engine"`` key beside its report); or a
+        bench file (``.npz``) whose engine is taken.
+
+    Returns
+    -------
+    EngineSpec
+        The engine (SI units).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    VsensorError
+        An invalid engine file (naming the file and the field).
+    """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(str(p))
-    data = _read_mapping(p)
-    if isinstance(data.get("engine"), dict):
-        data = data["engine"]
-    fields = {f.name for f in dataclasses.fields(EngineSpec)}
-    if fields <= set(data):  # a complete description, as vsensor calibrate writes it
-        return EngineSpec.from_dict(data)
-    return engine_from_dict(data, source=str(p)).spec  # a user's engine file: its rules, never DC13 silently
+    return engine_files.load_engine(p).spec
 
 
 def _pm(v, s, scale=1.0, fmt="{:.2f}"):

@@ -33,7 +33,7 @@ from pathlib import Path
 from vsensor import testcell
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import (
-    _as_npz_path,
+    as_npz_path,
     load_bench,
     load_truth,
     read_meta,
@@ -42,6 +42,7 @@ from vsensor.io.bench import (
     truth_path_for,
     working_point_name,
 )
+from vsensor.io.engine import load_engine, save_engine_file
 from vsensor.io.plausibility import MIN_CYCLES, require_processable
 from vsensor.testcell import grid as testcell_grid
 
@@ -129,8 +130,6 @@ def _grid_points():
 
 def _simulate_engine(args, engine) -> int:
     """``vsensor simulate --engine``: one point, or the engine's grid, of another engine."""
-    from vsensor.io.engine import save_engine_file
-
     if args.save_engine:
         save_engine_file(args.save_engine, engine.spec.to_dict(), overwrite=args.force)
         print(f"{args.save_engine}: engine file of {engine.spec.name!r} (the data sheet)")
@@ -158,7 +157,7 @@ def _simulate_engine(args, engine) -> int:
     if args.rpm is None or args.load is None:
         raise VsensorError("give --rpm and --load for one working point, or --grid")
     load = parse_load(args.load)
-    bench_path = _as_npz_path(args.output)
+    bench_path = as_npz_path(args.output)
     _refuse_existing([bench_path, truth_path_for(bench_path)], args.force)
     seed = args.seed if args.grid_seed is None else testcell_grid.working_point_seed(args.grid_seed, args.rpm, load)
     bench, truth = testcell.simulate_working_point(args.rpm, load, n_cycles=args.cycles, seed=seed,
@@ -220,7 +219,7 @@ def cmd_simulate(args) -> int:
     if not (math.isfinite(args.rpm) and args.rpm > 0):
         raise VsensorError(f"--rpm must be > 0, got {args.rpm}")
     load = parse_load(args.load)
-    bench_path = _as_npz_path(args.output)
+    bench_path = as_npz_path(args.output)
     if bench_path.name.endswith(".truth.npz"):
         raise VsensorError(f"{bench_path}: -o names the bench file NAME.npz; the truth file "
                            "NAME.truth.npz is written beside it")
@@ -245,13 +244,12 @@ def cmd_check(args) -> int:
     file (plus its plausibility warnings and the engine fields it defaulted), one error line
     per bad file; exit 2 if any is bad."""
     from vsensor.cli import os_error_message
-    from vsensor.io.engine import load_engine_file
 
     status = 0
     for name in args.files:
         try:
             if str(name).lower().endswith((".json", ".toml")):
-                ef = load_engine_file(name)
+                ef = load_engine(name)
                 print(f"{name}: engine file, {ef.spec.name!r}, {ef.spec.n_cyl} cylinder(s), "
                       f"{ef.spec.displacement * 1e3:.4g} dm3" + (", preset dc13" if ef.preset else ""))
                 _print_defaults(ef.defaulted)

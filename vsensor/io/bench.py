@@ -48,6 +48,7 @@ __all__ = [
     "TRUTH_CHANNELS",
     "working_point_name",
     "truth_path_for",
+    "as_npz_path",
     "save_bench",
     "save_truth",
     "save_working_point",
@@ -250,11 +251,27 @@ def working_point_name(rpm: float, load: float) -> str:
     return f"wp_{int(round(rpm)):04d}rpm_{int(round(load * 100)):03d}pct"
 
 
-def _as_npz_path(path) -> Path:
+def as_npz_path(path) -> Path:
+    """The bench file path of ``path``: ``.npz`` appended unless it ends so already.
+
+    Parameters
+    ----------
+    path : str or Path
+        A bench file name, with or without ``.npz``.
+
+    Returns
+    -------
+    Path
+        The path ending in ``.npz``.
+    """
     p = Path(path)
     if not p.name.endswith(".npz"):
         p = p.with_name(p.name + ".npz")
     return p
+
+
+#: Kept for code that imported the old private name; use :func:`as_npz_path`.
+_as_npz_path = as_npz_path
 
 
 def truth_path_for(bench_path) -> Path:

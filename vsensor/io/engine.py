@@ -1,5 +1,5 @@
 """Engine files: a user's engine described in JSON or TOML, read into an
-:class:`~vsensor.spec.EngineSpec` (issue 10, item 2).
+:class:`~vsensor.spec.EngineSpec`, and the one loader every command reads an engine with.
 
 A field the file leaves out is **never** silently taken from the DC13 preset. It is either
 
@@ -24,6 +24,13 @@ Example (TOML)::
     compression_ratio = 9.0
     total_inertia = 0.08        # kg m^2 (or flywheel_inertia)
 
+:func:`load_engine` is that loader: a JSON or TOML engine file (a user's description by
+the rules above, or a complete ``EngineSpec.to_dict``, possibly under an ``"engine"`` key
+beside a report, as ``vsensor calibrate`` writes it), a bench file's metadata (``.npz``:
+the engine it was recorded or imported with, and the fields its engine file defaulted),
+a mapping, an :class:`~vsensor.spec.EngineSpec` or an :class:`EngineFile`. The result
+always says where each field came from (:meth:`EngineFile.field_sources`).
+
 Units as :class:`~vsensor.spec.EngineSpec`: SI, degrees in ``..._deg``.
 """
 
@@ -35,8 +42,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vsensor.calibration.rundown import CylinderGeometry
 from vsensor.errors import VsensorError
 from vsensor.io.atomic import atomic_write_text
+from vsensor.io.bench import read_meta
 from vsensor.spec import (
     AuxiliaryParameters,
     EngineSpec,
@@ -52,6 +61,8 @@ __all__ = [
     "GENERIC_FRICTION",
     "EngineFile",
     "engine_from_dict",
+    "read_mapping",
+    "load_engine",
     "load_engine_file",
     "engine_file_text",
     "save_engine_file",
@@ -108,19 +119,21 @@ DEFAULT_RULES = {
 
 @dataclass(frozen=True)
 class EngineFile:
-    """An engine file read.
+    """An engine read, and where each of its fields came from.
 
-    Attributes
+    Parameters
     ----------
     spec : EngineSpec
+        The engine (SI units, degrees in ``..._deg``).
     defaulted : dict
-        Field → how it was filled in (empty when the file gives everything).
+        Field (``friction.crank`` for a sub-field) → how it was filled in; empty when the
+        source gives everything.
     source : str
-        The file (or ``"dict"``).
+        The file (or ``"dict"``, ``"EngineSpec"``).
     preset : str or None
         ``"dc13"`` if the preset was asked for.
     data : dict
-        The file's content as read (with ``identified`` results, if any).
+        The source's content as read (with ``identified`` results, if any).
     """
 
     spec: EngineSpec
@@ -129,8 +142,50 @@ class EngineFile:
     preset: str | None = None
     data: dict = field(default_factory=dict)
 
+    def field_sources(self) -> dict:
+        """Where each top-level field of :attr:`spec` came from.
 
-def _read_mapping(path: Path) -> dict:
+        Returns
+        -------
+        dict[str, str]
+            Field → ``"the engine file SOURCE"``, ``"defaulted: RULE"`` (with the
+            defaulted sub-fields listed after the file for a partly given table), or
+            ``"DC13-class preset (asked for)"``.
+        """
+        given = f"the engine file {self.source}"
+        out = {}
+        for key in self.spec.to_dict():
+            subs = {k: v for k, v in self.defaulted.items() if k.startswith(key + ".")}
+            if key in self.defaulted:
+                out[key] = "defaulted: " + str(self.defaulted[key])
+            elif subs:
+                out[key] = f"{given}; defaulted: " + "; ".join(f"{k}: {v}" for k, v in subs.items())
+            elif self.preset and key not in self.data:
+                out[key] = "DC13-class preset (asked for)"
+            else:
+                out[key] = given
+        return out
+
+
+def read_mapping(path) -> dict:
+    """The table of fields of a JSON or TOML file (``.toml`` by its name, else JSON).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    dict
+        Its content, as written (no rule applied: see :func:`load_engine`).
+
+    Raises
+    ------
+    VsensorError
+        Missing file, invalid JSON/TOML (naming the file), or not a table.
+    """
+    path = Path(path)
     if not path.is_file():
         raise VsensorError(f"{path}: engine file not found")
     text = path.read_text(encoding="utf-8")
@@ -166,7 +221,26 @@ def _mean_throw_inertia(spec_like: dict) -> float:
 
 
 def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
-    """An :class:`EngineFile` from a mapping (see the module docstring for the rules)."""
+    """An :class:`EngineFile` from a user's engine description (the module docstring's rules).
+
+    Parameters
+    ----------
+    data : dict
+        Fields of :class:`~vsensor.spec.EngineSpec` (SI units) plus ``preset``,
+        ``total_inertia`` [kg m²], ``identified`` and ``notes``.
+    source : str
+        Name used in messages and stored in the result (the file, or ``"dict"``).
+
+    Returns
+    -------
+    EngineFile
+        With every field the description left out listed in ``defaulted``.
+
+    Raises
+    ------
+    VsensorError
+        Unknown keys, a required field missing (never taken from DC13 silently), bad values.
+    """
     data = dict(data)
     known = {f.name for f in dataclasses.fields(EngineSpec)}
     unknown = sorted(set(data) - known - set(EXTRA_KEYS))
@@ -293,18 +367,110 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
     return EngineFile(spec, defaulted, source, None, out)
 
 
+#: Kept for code that imported the old private name; use :func:`read_mapping`.
+_read_mapping = read_mapping
+
+_SPEC_FIELDS = frozenset(f.name for f in dataclasses.fields(EngineSpec))
+
+
+def _from_mapping(data: dict, source: str) -> EngineFile:
+    """A complete ``EngineSpec.to_dict`` (possibly under ``"engine"``) as it is; anything
+    else by the rules of :func:`engine_from_dict`."""
+    if isinstance(data.get("engine"), dict):  # vsensor calibrate: the engine beside its report
+        data = data["engine"]
+    if set(data) == _SPEC_FIELDS:  # every field and nothing else: nothing to fill in
+        try:
+            spec = EngineSpec.from_dict(data)
+        except (SpecError, TypeError) as e:
+            raise VsensorError(f"{source}: {e}") from None
+        return EngineFile(spec, {}, source, None, dict(data))
+    return engine_from_dict(data, source=source)
+
+
+def load_engine(source) -> EngineFile:
+    """Read an engine from any source a command accepts: the one engine loader.
+
+    Parameters
+    ----------
+    source : str, Path, EngineFile, EngineSpec or dict
+        * a ``.json`` or ``.toml`` engine file: a user's description (fields left out are
+          defaulted by :data:`DEFAULT_RULES` and listed, never silently DC13 values unless
+          the file says ``preset = "dc13"``), or a complete ``EngineSpec.to_dict``,
+          possibly under an ``"engine"`` key beside a report (``vsensor calibrate``);
+        * a bench file (``.npz``): the engine in its metadata, with the fields its own
+          engine file defaulted (``meta["engine_defaults"]``);
+        * a mapping: as the content of an engine file (source ``"dict"``);
+        * an :class:`~vsensor.spec.EngineSpec`: taken as it is (nothing defaulted);
+        * an :class:`EngineFile`: returned unchanged.
+
+    Returns
+    -------
+    EngineFile
+        The engine, and where each field came from (``defaulted``, ``preset``,
+        :meth:`EngineFile.field_sources`).
+
+    Raises
+    ------
+    VsensorError
+        A missing or unreadable file, an invalid description (naming the file and the
+        field), a bench file without an engine, or a source of another type.
+    """
+    if isinstance(source, EngineFile):
+        return source
+    if isinstance(source, EngineSpec):
+        return EngineFile(source, {}, "EngineSpec", None, source.to_dict())
+    if isinstance(source, dict):
+        return _from_mapping(source, "dict")
+    if not isinstance(source, (str, Path)):
+        raise VsensorError(f"an engine is a file path, a dict, an EngineSpec or an EngineFile, "
+                           f"got {type(source).__name__}")
+    p = Path(source)
+    if p.suffix.lower() == ".npz":
+        meta = read_meta(p)
+        eng = meta.get("engine")
+        if not isinstance(eng, dict):
+            raise VsensorError(f"{p}: the bench file's metadata holds no engine")
+        try:
+            spec = EngineSpec.from_dict(eng)
+        except (SpecError, TypeError) as e:
+            raise VsensorError(f"{p}: meta.engine: {e}") from None
+        return EngineFile(spec, dict(meta.get("engine_defaults") or {}), str(p), None, dict(eng))
+    return _from_mapping(read_mapping(p), str(p))
+
+
 def load_engine_file(path) -> EngineFile:
-    """Read an engine file (``.json`` or ``.toml``) into an :class:`EngineFile`."""
-    p = Path(path)
-    return engine_from_dict(_read_mapping(p), source=str(p))
+    """Read an engine file (``.json``, ``.toml``, or a bench file's ``.npz`` metadata).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    EngineFile
+        As :func:`load_engine` (this is that loader, for a path).
+    """
+    return load_engine(Path(path))
 
 
-def geometry_from_dict(data: dict, source: str = "dict"):
-    """The cylinder geometry (bore, stroke, rod, compression ratio) of an engine file's
-    content, without needing the rest (e.g. for ``vsensor identify`` before the inertia is
-    known): a :class:`vsensor.calibration.rundown.CylinderGeometry`."""
-    from vsensor.calibration.rundown import CylinderGeometry
+def geometry_from_dict(data: dict, source: str = "dict") -> CylinderGeometry:
+    """The cylinder geometry of an engine file's content, without needing the rest (e.g.
+    for ``vsensor identify`` before the inertia is known).
 
+    Parameters
+    ----------
+    data : dict
+        The engine file's content (``bore``, ``stroke``, ``conrod_length`` [m],
+        ``compression_ratio`` [-], or ``preset = "dc13"``).
+    source : str
+        Named in messages.
+
+    Returns
+    -------
+    CylinderGeometry
+        Bore, stroke, rod length [m] and compression ratio [-].
+    """
     if str(data.get("preset", "")).lower() == "dc13":
         s = dc13()
         base = {k: getattr(s, k) for k in ("bore", "stroke", "conrod_length", "compression_ratio")}
@@ -329,7 +495,20 @@ def _toml_value(v) -> str:
 
 
 def engine_file_text(data: dict, fmt: str = "json") -> str:
-    """An engine file's text (``fmt`` ``"json"`` or ``"toml"``) for a mapping of fields."""
+    """An engine file's text for a mapping of fields.
+
+    Parameters
+    ----------
+    data : dict
+        Field → value (numbers in SI units, lists, strings, nested tables).
+    fmt : {"json", "toml"}
+        The text format.
+
+    Returns
+    -------
+    str
+        The file's text, ending in a newline.
+    """
     if fmt == "json":
         return json.dumps(data, indent=2) + "\n"
     lines, tables = [], []
@@ -355,8 +534,22 @@ def engine_file_text(data: dict, fmt: str = "json") -> str:
 
 
 def save_engine_file(path, data: dict, overwrite: bool = False) -> Path:
-    """Write an engine file (JSON, or TOML for a ``.toml`` name) atomically; never over an
-    existing file unless ``overwrite``."""
+    """Write an engine file (JSON, or TOML for a ``.toml`` name) atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    data : dict
+        Its fields (see :func:`engine_file_text`).
+    overwrite : bool
+        Replace an existing file; otherwise :class:`FileExistsError`.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     p = Path(path)
     fmt = "toml" if p.suffix.lower() == ".toml" else "json"
     atomic_write_text(p, engine_file_text(data, fmt), overwrite=overwrite)
