@@ -34,165 +34,71 @@ from pathlib import Path
 
 import numpy as np
 
+from vsensor.calibration.rundown import fit_motored, identify_rundown, rundown_curve, rundown_segment
+from vsensor.cli.testcell import parse_load
 from vsensor.errors import DataError, VsensorError
-from vsensor.io.bench import _as_npz_path, load_bench, save_bench, summary
-from vsensor.io.engine import geometry_from_dict, load_engine_file, save_engine_file
-from vsensor.signals.pickup import DEFAULT_LOSS_ANGLE_DEG, decode_wheel, detect_edges
-from vsensor.io.raw import build_bench, import_edges, import_raw, parse_wheel
+from vsensor.io.bench import as_npz_path, load_bench, save_bench, summary
+from vsensor.io.engine import engine_from_dict, geometry_from_dict, load_engine, read_mapping, save_engine_file
+from vsensor.io.raw import PhaseOptions, PressureOptions, parse_wheel
+from vsensor.io.readers import READERS, detect_format, read, read_recording
+from vsensor.io.recording import Recording
+from vsensor.signals.pickup import DEFAULT_LOSS_ANGLE_DEG, decode_wheel, detect_edges, tdc_from_motored_peak
 
-__all__ = ["read_recording", "cmd_import", "cmd_identify", "register"]
+__all__ = ["recording_from_args", "cmd_import", "cmd_identify", "register"]
 
 
 # ----------------------------------------------------------------------------- reading
-def _guess_format(path: Path, fmt: str | None, pickup_col: str) -> str:
-    if fmt:
-        return fmt
-    if path.suffix.lower() in (".mf4", ".mdf", ".dat"):
-        return "mdf"
-    from vsensor.io.tabular import read_columns
-
-    table = read_columns(path)
-    if len(table.names) == 1 or (pickup_col not in table.names
-                                 and any(n in table.names for n in ("edge_time", "edge_times"))):
-        return "edges"
-    return "raw"
+def _reader_options(args) -> tuple[str, dict]:
+    """The format of ``args.file`` and the options of its reader, from the command line."""
+    given = {"map": args.map, "time_col": args.time_col, "time_scale": args.time_scale,
+             "pickup_col": args.pickup_col, "pickup_kind": args.pickup_kind, "edge_col": args.edge_col,
+             "pressure_cols": args.pressure, "cam_col": args.cam_col}
+    given = {k: v for k, v in given.items() if v is not None}
+    fmt = detect_format(args.file, args.format, **given)
+    if fmt == "bench":
+        raise VsensorError(f"{args.file} is a bench file already (vsensor check it, or vsensor estimate it)")
+    return fmt, {k: v for k, v in given.items() if k in READERS[fmt].options}
 
 
-def _pressure_specs(items) -> dict:
-    """``--pressure COL[:CYL]`` → {cylinder: column} (cylinder 1 by default)."""
-    out = {}
-    for it in items or []:
-        col, _, cyl = str(it).rpartition(":") if ":" in str(it) else (str(it), "", "1")
-        try:
-            c = int(cyl)
-        except ValueError:
-            raise VsensorError(f"--pressure {it!r}: give COLUMN or COLUMN:CYLINDER") from None
-        out[c] = col
-    return out
+def recording_from_args(args) -> Recording:
+    """The recording named by ``args`` (see :func:`register`), read by
+    :func:`vsensor.io.readers.read_recording`.
 
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``file``, ``format``, ``wheel`` and the reader options of :func:`register`.
 
-def read_recording(args) -> dict:
-    """The channels of the recording named by ``args`` (see :func:`register`):
-    ``{"format", "t", "pickup", "pressure_t", "pressure", "cam_t", "cam", "edges",
-    "pickup_kind", "file", "pickup_channel"}`` (absent channels ``None``)."""
-    path = Path(args.file)
-    fmt = _guess_format(path, args.format, args.pickup_col)
-    rec = {"format": fmt, "file": str(path), "t": None, "pickup": None, "pressure_t": None,
-           "pressure": {}, "cam_t": None, "cam": None, "edges": None,
-           "pickup_kind": args.pickup_kind, "pickup_channel": args.pickup_col}
-    if fmt == "mdf":
-        from vsensor.io.mdf import read_mdf
-
-        if not args.map:
-            raise VsensorError("--format mdf needs --map CHANNELS.toml (which MDF channel is what)")
-        m = read_mdf(path, args.map)
-        rec["pickup_kind"] = m.channel_map.pickup_kind
-        if m.get("pickup") is not None:
-            ch = m.get("pickup")
-            rec.update(t=ch.time, pickup=ch.samples, pickup_channel=ch.name)
-        if m.get("edge_times") is not None and rec["pickup"] is None:
-            ch = m.get("edge_times")
-            rec.update(edges=ch.samples, pickup_channel=ch.name, format="mdf-edges")
-        for c, ch in m.pressure.items():
-            rec["pressure"][c] = ch.samples
-            rec["pressure_t"] = ch.time
-        if m.get("cam") is not None:
-            rec.update(cam_t=m.get("cam").time, cam=m.get("cam").samples)
-        if m.get("cam_pulse_times") is not None:
-            rec["cam_pulses"] = m.get("cam_pulse_times").samples
-        return rec
-    from vsensor.io.tabular import read_columns, read_edge_times
-
-    if fmt == "edges":
-        rec["edges"] = read_edge_times(path, column=args.edge_col, scale=args.time_scale)
-        rec["pickup_channel"] = args.edge_col or "edge_time"
-        return rec
-    if fmt != "raw":
-        raise VsensorError(f"--format must be raw, edges or mdf, got {fmt!r}")
-    table = read_columns(path)
-    rec["t"] = table.column(args.time_col) * args.time_scale
-    rec["pickup"] = table.column(args.pickup_col)
-    for c, col in _pressure_specs(args.pressure).items():
-        rec["pressure"][c] = table.column(col)
-    if args.cam_col:
-        rec["cam"] = table.column(args.cam_col)
-    return rec
-
-
-def _engine(args):
-    ef = load_engine_file(args.engine)
-    return ef
-
-
-def _gap_end(args, ef) -> float | None:
-    if args.gap_end_deg is not None:
-        return float(args.gap_end_deg)
-    ident = (ef.data.get("identified") or {}).get("wheel") or {}
-    if ident.get("gap_end_deg") is not None:
-        return float(ident["gap_end_deg"])
-    return None
-
-
-def _raw_import(rec, args, ef):
-    spec = ef.spec
-    gap = _gap_end(args, ef)
-    wheel = parse_wheel(args.wheel, gap or 0.0)
-    tdc_of = {c: float(spec.tdc_deg[c - 1]) for c in range(1, spec.n_cyl + 1)}
-    for c in rec["pressure"]:
-        if not 1 <= c <= spec.n_cyl:
-            raise VsensorError(f"pressure cylinder {c} is not in 1..{spec.n_cyl} (engine file {ef.source})")
-    if rec["edges"] is not None:
-        if rec["pressure"]:
-            raise VsensorError("pressure with edge times only is not supported: import the sampled pickup")
-        if gap is None:
-            raise VsensorError("edge times need the wheel's gap position: --gap-end-deg DEG (crank angle of the "
-                               "first edge after the gap, cylinder 1 firing TDC = 0), or identified.wheel in "
-                               "the engine file (vsensor identify --motored)")
-        cam_times = rec.get("cam_pulses")
-        if rec["cam"] is not None:
-            cam_times = detect_edges(rec["cam_t"] if rec["cam_t"] is not None else rec["t"], rec["cam"],
-                                     kind="pulse", file=rec["file"], channel="cam").times
-        phase = args.phase_from if args.phase_from in ("auto", "cam", "speed") else "speed"
-        return import_edges(rec["edges"], wheel, tdc_deg=spec.tdc_deg, phase_from=phase, cam_times=cam_times,
-                            cam_pulse_deg=args.cam_pulse_deg, file=rec["file"], channel=rec["pickup_channel"])
-    if rec["pickup"] is None:
-        raise DataError(rec["file"], None, "no crank channel (pickup voltage or edge times)")
-    tdc_from = "motored_peak" if args.tdc_from == "motored-peak" else "offset"
-    if tdc_from == "offset" and gap is None:
-        raise VsensorError("give the wheel's gap position (--gap-end-deg DEG), or --tdc-from motored-peak "
-                           "with a motored pressure record, or run vsensor identify --motored first")
-    return import_raw(
-        rec["t"], rec["pickup"], wheel, pickup_kind=rec["pickup_kind"],
-        pressure_v=rec["pressure"] or None, pressure_t=rec["pressure_t"],
-        gain=args.gain, offset=args.offset, tdc_deg_of=tdc_of, gap_end_deg=gap, tdc_from=tdc_from,
-        loss_angle_deg=args.loss_angle_deg, phase_from=args.phase_from,
-        cam_t=rec["cam_t"], cam_v=rec["cam"], cam_pulse_deg=args.cam_pulse_deg,
-        p_ref=args.p_ref, file=rec["file"], pickup_channel=rec["pickup_channel"])
+    Returns
+    -------
+    Recording
+    """
+    fmt, opts = _reader_options(args)
+    return read_recording(args.file, fmt, wheel=args.wheel, **opts)
 
 
 # ----------------------------------------------------------------------------- import
 def cmd_import(args) -> int:
     """Handler of ``vsensor import``."""
-    out = _as_npz_path(args.output)
+    out = as_npz_path(args.output)
     src = Path(args.file)
     if out.exists() and not args.force:
         raise FileExistsError(f"{out} already exists; refusing to overwrite (pass --force)")
     if src.exists() and out.resolve() == src.resolve():
         raise VsensorError(f"refusing to write the bench file over the recording {src}")
-    ef = _engine(args)
-    rec = read_recording(args)
-    raw = _raw_import(rec, args, ef)
-    from vsensor.cli.testcell import parse_load
-
-    bench = build_bench(raw, ef.spec, load=parse_load(args.load), rpm=args.rpm, source=src.name,
-                        engine_file=str(args.engine), engine_defaults=ef.defaulted)
-    if args.ambient is not None:
-        bench.meta["ambient_pressure_pa"] = float(args.ambient)
+    ef = load_engine(Path(args.engine))
+    fmt, opts = _reader_options(args)
+    bench = read(src, fmt, engine=str(args.engine), wheel=args.wheel, load=parse_load(args.load), rpm=args.rpm,
+                 ambient=args.ambient,
+                 phase=PhaseOptions(tdc_from=args.tdc_from, gap_end_deg=args.gap_end_deg,
+                                    loss_angle_deg=args.loss_angle_deg, phase_from=args.phase_from,
+                                    cam_pulse_deg=args.cam_pulse_deg),
+                 pressure=PressureOptions(gain=args.gain, offset=args.offset, p_ref=args.p_ref), **opts)
     p = save_bench(bench, out, overwrite=args.force)
     if not args.quiet:
         print(f"wrote {p}")
         print(summary(load_bench(p)))
-        how = raw.how
+        how = bench.meta["import"]["how"]
         print(f"  TDC: {how.get('tdc')}; firing revolution: {how.get('phase')}")
         for a in how.get("assumed", []):
             print(f"  assumed: {a}")
@@ -211,14 +117,6 @@ def _to_mep_bar_per_rpm(coef, spec_like_displacement: float) -> list:
 
 def cmd_identify(args) -> int:
     """Handler of ``vsensor identify``."""
-    from vsensor.calibration.rundown import (
-        fit_motored,
-        identify_rundown,
-        rundown_curve,
-        rundown_segment,
-    )
-    from vsensor.io.engine import _read_mapping, engine_from_dict
-
     src_engine = Path(args.engine)
     out = Path(args.output)
     if out.resolve() == src_engine.resolve() or out.resolve() == Path(args.file).resolve():
@@ -228,15 +126,18 @@ def cmd_identify(args) -> int:
     if not (args.rundown or args.motored):
         raise VsensorError("say what to identify: --rundown (inertia, friction) and/or --motored "
                            "(polytropic exponent, TDC offset)")
-    data = _read_mapping(src_engine)
+    data = read_mapping(src_engine)
     geom = geometry_from_dict(data, str(src_engine))
-    rec = read_recording(args)
+    rec = recording_from_args(args)
     wheel = parse_wheel(args.wheel, 0.0)
-    if rec["edges"] is not None:
-        edges = np.asarray(rec["edges"], float)
+    crank = rec.crank
+    if crank is None:
+        raise DataError(rec.source, None, "no crank channel (pickup voltage or edge times)")
+    if rec.pickup is None:
+        edges = np.asarray(crank.values, float)
     else:
-        edges = detect_edges(rec["t"], rec["pickup"], kind=rec["pickup_kind"], file=rec["file"],
-                             channel=rec["pickup_channel"]).times
+        edges = detect_edges(crank.time, crank.values, kind=rec.pickup_kind, file=rec.source,
+                             channel=crank.name).times
     new = dict(data)
     ident = dict(new.get("identified") or {})
     report = {}
@@ -244,10 +145,10 @@ def cmd_identify(args) -> int:
         n_cyl = int(data.get("n_cyl", 6 if data.get("preset") else 1))
         v_d = n_cyl * math.pi * geom.bore**2 / 4 * geom.stroke
         seg = rundown_segment(edges, wheel.edges_per_rev, min_speed=args.min_rpm * math.pi / 30,
-                              file=rec["file"], channel=rec["pickup_channel"])
-        dec = decode_wheel(edges[seg], wheel, file=rec["file"], channel=rec["pickup_channel"])
+                              file=rec.source, channel=crank.name)
+        dec = decode_wheel(edges[seg], wheel, file=rec.source, channel=crank.name)
         curve = rundown_curve(dec.edge_times, dec.angle, min_speed=args.min_rpm * math.pi / 30,
-                              file=rec["file"], channel=rec["pickup_channel"])
+                              file=rec.source, channel=crank.name)
         kw = {}
         if args.inertia is not None:
             kw["inertia"] = args.inertia
@@ -272,7 +173,7 @@ def cmd_identify(args) -> int:
         fr = dict(new.get("friction") or {})
         fr.update(crank=mep[:3], piston=[0.0, 0.0, 0.0], valve=[0.0, 0.0, 0.0], oil=[0.0, 0.0, 0.0])
         new["friction"] = fr
-        ident["rundown"] = {"source": str(rec["file"]), "inertia_kg_m2": float(fit.inertia),
+        ident["rundown"] = {"source": str(rec.source), "inertia_kg_m2": float(fit.inertia),
                             "scale_from": fit.reference,
                             "friction_torque_coefficients_si": [float(c) for c in fit.coefficients],
                             "speed_range_rpm": [float(w * 30 / math.pi) for w in fit.omega_range],
@@ -281,24 +182,22 @@ def cmd_identify(args) -> int:
                                     "written as friction.crank MEP [bar] vs RPM"}
         report["rundown"] = ident["rundown"]
     if args.motored:
-        if not rec["pressure"]:
+        if not rec.pressure:
             raise VsensorError("--motored needs a pressure channel (--pressure COL, or a map's pressure)")
-        c = sorted(rec["pressure"])[0]
-        pt = rec["pressure_t"] if rec["pressure_t"] is not None else rec["t"]
-        p = np.asarray(rec["pressure"][c], float)
+        c, ch = next(iter(rec.pressure.items()))
+        pt = ch.time
+        p = np.asarray(ch.values, float)
         if args.gain is not None:
             p = args.gain * p + args.offset
-        dec = decode_wheel(edges, wheel, file=rec["file"], channel=rec["pickup_channel"])
+        dec = decode_wheel(edges, wheel, file=rec.source, channel=crank.name)
         inside = (pt >= dec.edge_times[0]) & (pt <= dec.edge_times[-1])
         th = np.degrees(np.interp(pt[inside], dec.edge_times, dec.angle))
-        from vsensor.signals.pickup import tdc_from_motored_peak
-
-        guess = tdc_from_motored_peak(th, p[inside], loss_angle_deg=DEFAULT_LOSS_ANGLE_DEG, file=rec["file"])
-        fit = fit_motored(th, p[inside], geom, tdc_guess_deg=guess, period_deg=720.0, file=rec["file"])
+        guess = tdc_from_motored_peak(th, p[inside], loss_angle_deg=DEFAULT_LOSS_ANGLE_DEG, file=rec.source)
+        fit = fit_motored(th, p[inside], geom, tdc_guess_deg=guess, period_deg=720.0, file=rec.source)
         engine = engine_from_dict(data, str(src_engine)) if "n_cyl" in data or data.get("preset") else None
         tdc_c = float(engine.spec.tdc_deg[c - 1]) if engine is not None else 0.0
         gap_end = float(np.mod(tdc_c - fit.tdc_deg, 360.0))
-        ident["motored"] = {"source": str(rec["file"]), "cylinder": c, "polytropic_exponent": fit.exponent,
+        ident["motored"] = {"source": str(rec.source), "cylinder": c, "polytropic_exponent": fit.exponent,
                             "loss_angle_deg": fit.loss_angle_deg, "n_compression": fit.n_compression,
                             "n_expansion": fit.n_expansion, "rms_residual_pa": fit.rms_residual,
                             "tdc_in_wheel_frame_deg": fit.tdc_deg}

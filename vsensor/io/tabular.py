@@ -1,4 +1,4 @@
-"""Readers for text columns: CSV, TSV, semicolon- or whitespace-separated (issue 10, item 4).
+"""Readers for text columns: CSV, TSV, semicolon- or whitespace-separated.
 
 Layout understood by :func:`read_columns`::
 
@@ -28,7 +28,7 @@ import numpy as np
 
 from vsensor.errors import DataError
 
-__all__ = ["Table", "read_columns", "read_edge_times"]
+__all__ = ["Table", "read_columns", "read_header", "read_edge_times"]
 
 _UNIT_IN_NAME = re.compile(r"^\s*(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
 
@@ -82,6 +82,54 @@ def _guess_delimiter(line: str) -> str | None:
     for d in (",", "\t", ";"):
         if d in line:
             return d
+    return None
+
+
+def read_header(path, comment: str = "#", max_bytes: int = 65536) -> tuple | None:
+    """The column names of a text file from its first line only (cheap: for sniffing).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    comment : str
+        Lines starting with it (after leading blanks) are skipped.
+    max_bytes : int
+        At most this many bytes [B] are read.
+
+    Returns
+    -------
+    tuple of str, or None
+        The names as :func:`read_columns` gives them (units stripped; ``col0``, ``col1``, …
+        without a header); None when the start of the file is not UTF-8 text or holds no
+        line.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(max_bytes)
+    except OSError:
+        return None
+    if b"\0" in head:
+        return None
+    try:
+        text = head.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        if e.start < len(head) - 4:  # not merely a character cut at the end of the block
+            return None
+        text = head[: e.start].decode("utf-8-sig")
+    lines = text.splitlines()
+    if len(head) == max_bytes and lines:
+        lines = lines[:-1]  # the last line may be cut
+    for ln in lines:
+        if ln.strip() and not ln.lstrip().startswith(comment):
+            toks = _split(ln, _guess_delimiter(ln))
+            if all(_is_number(x) for x in toks):
+                return tuple(f"col{j}" for j in range(len(toks)))
+            names = []
+            for tok in toks:
+                m = _UNIT_IN_NAME.match(tok)
+                names.append(m.group(1) if m and m.group(1) else tok)
+            return tuple(names)
     return None
 
 
