@@ -15,7 +15,7 @@ Each format is one reader object with
 * ``bench`` — the native bench file (``.npz``, :func:`vsensor.io.bench.load_bench`);
 * ``raw`` — text columns (CSV, TSV or whitespace, :func:`vsensor.io.tabular.read_columns`)
   of time [s], the sampled crank pickup voltage [V] and optionally pressure transducer
-  voltages and a cam sensor;
+  voltages and a cam sensor (a fallback: asked only when no other reader recognises a file);
 * ``edges`` — a CSV of tooth edge times [s] (:func:`vsensor.io.tabular.read_edge_times`):
   a text file with one column, or an ``edge_time`` column and no pickup column;
 * ``mdf`` — an ASAM MDF4 file (``.mf4``, ``.mdf``, or starting with ``MDF``) through the
@@ -146,6 +146,8 @@ class RawReader:
     """Text columns of a data logger: time, the crank pickup voltage, pressures, a cam."""
 
     name = "raw"
+    #: Claims any text file of columns: asked only when no other reader recognises a file.
+    fallback = True
     options = ("time_col", "time_scale", "pickup_col", "pickup_kind", "pressure_cols", "cam_col")
 
     def sniff(self, path, pickup_col: str = "pickup", **options) -> bool:
@@ -336,7 +338,8 @@ def register_reader(reader) -> None:
     ----------
     reader : object
         With ``name`` (str), ``options`` (tuple of str), ``sniff(path, **options) -> bool``
-        and ``read(path, **options) -> Recording``.
+        and ``read(path, **options) -> Recording``; optionally ``fallback = True`` for a
+        reader that claims files generally (asked only when no other reader recognises one).
 
     Returns
     -------
@@ -354,7 +357,8 @@ for _reader in (BenchReader(), RawReader(), EdgesReader(), MdfReader()):
 
 def detect_format(path, format: str | None = None, **options) -> str:
     """The format of a recording: ``format`` if given (checked), else the one reader that
-    recognises the file.
+    recognises the file (fallback readers, such as ``raw`` for any text columns, only when
+    no other one does).
 
     Parameters
     ----------
@@ -384,7 +388,9 @@ def detect_format(path, format: str | None = None, **options) -> str:
         return format
     if not p.is_file():
         raise DataError(p, None, "no such file")
-    hits = [name for name, r in READERS.items() if r.sniff(p, **options)]
+    hits = [name for name, r in READERS.items() if not getattr(r, "fallback", False) and r.sniff(p, **options)]
+    if not hits:
+        hits = [name for name, r in READERS.items() if getattr(r, "fallback", False) and r.sniff(p, **options)]
     if not hits:
         raise DataError(p, None, f"no reader recognises this file (formats: {', '.join(READERS)}); "
                                  "give the format (format=, --format)")
