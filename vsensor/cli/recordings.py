@@ -1,4 +1,4 @@
-"""``vsensor import`` and ``vsensor identify``: a user's own recordings (issue 10).
+"""``vsensor import`` and ``vsensor identify``: a user's own recordings.
 
 ``vsensor import FILE --engine ENGINE -o OUT.npz [--format raw|edges|mdf] ...`` turns a
 recording into the native bench format (:func:`vsensor.io.bench.save_bench`; never over an
@@ -15,8 +15,11 @@ existing file without ``--force``) with the user's engine file (JSON or TOML,
 * ``mdf`` — an ASAM MDF4 file through ``asammdf`` with a channel map (``--map``,
   :mod:`vsensor.io.mdf`).
 
-The format is guessed: ``.mf4``/``.mdf`` → mdf; a text file with one column (or an
-``edge_time`` column and no pickup column) → edges; else raw.
+The format is sniffed by the table of readers (:mod:`vsensor.io.readers`): ``.mf4``/``.mdf``
+→ mdf; a text file with one column (or an ``edge_time`` column and no pickup column) →
+edges; other text columns → raw. The commands only parse their arguments: the import is
+:func:`vsensor.io.read` (the library's entry point), the reading
+:func:`vsensor.io.read_recording`, the engine :func:`vsensor.io.engine.load_engine`.
 
 ``vsensor identify FILE --engine ENGINE -o NEW_ENGINE (--rundown | --motored) ...`` reads
 the same kinds of files and writes a *new* engine file (never over the input): from an

@@ -1,4 +1,11 @@
-"""vsensor.io.atomic."""
+"""The one atomic writer of vsensor's files: bench, truth and estimate archives (``.npz``
+with a JSON metadata string), engine files and JSON reports.
+
+Every file is written to a temporary file in the target directory and moved into place
+(``os.replace``, or a hard link where an existing file must never be replaced), so a
+reader never sees a half-written file and an existing file is refused unless the caller
+asks to overwrite it (the CLI's ``--force``). Metadata must be JSON without NaN.
+"""
 
 from __future__ import annotations
 
@@ -143,7 +150,22 @@ def _commit(pairs, overwrite: bool) -> None:
 # ----------------------------------------------------------------------------- text files
 def atomic_write_text(path, text: str, overwrite: bool = False) -> Path:
     """Write a text file (UTF-8) atomically: a temporary file beside it, then moved into
-    place; an existing file is never replaced unless ``overwrite`` (engine files)."""
+    place; an existing file is never replaced unless ``overwrite`` (engine files).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    text : str
+        Its content.
+    overwrite : bool
+        Replace an existing file; otherwise :class:`FileExistsError`.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     path = Path(path)
     _check_writable([path], overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -164,6 +186,21 @@ def atomic_write_text(path, text: str, overwrite: bool = False) -> Path:
 def save_json(path, obj, overwrite: bool = False) -> Path:
     """Write ``obj`` as an indented JSON file atomically (:func:`atomic_write_text`); an
     existing ``path`` is refused unless ``overwrite`` (the CLI's ``--force``). NaN is refused
-    (:class:`~vsensor.errors.DataError`). Returns the path."""
+    (:class:`~vsensor.errors.DataError`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    obj : dict or list
+        JSON-ready content (numpy scalars and arrays are converted).
+    overwrite : bool
+        Replace an existing file; otherwise :class:`FileExistsError`.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     text = _meta_to_json(obj, path)
     return atomic_write_text(path, json.dumps(json.loads(text), indent=2, sort_keys=False) + "\n", overwrite)

@@ -204,7 +204,7 @@ BENCH_CHANNELS: dict[str, tuple[str, str, str]] = {
 
 #: Channels that may be empty arrays (shape (0,)): a bench without that sensor. At least
 #: one crank wheel (optical disk or inductive wheel) must be recorded; a production engine
-#: has the inductive 60-2 wheel alone (issue 10). What a consumer assumes in place of a
+#: has the inductive 60-2 wheel alone. What a consumer assumes in place of a
 #: missing channel: :data:`vsensor.signals.channels.SUBSTITUTES`.
 OPTIONAL_EMPTY = ("optical_edge_times", "inductive_edge_times", "cam_pulse_times",
                   "intake_pressure", "exhaust_pressure", "brake_torque", "oil_temp_degC",
@@ -643,6 +643,16 @@ def read_meta(path) -> dict:
 
     Raises :class:`~vsensor.errors.DataError` like the loaders for a missing, empty,
     truncated or foreign file, missing metadata or an unknown format version.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.npz`` file.
+
+    Returns
+    -------
+    dict
+        The metadata.
     """
     path = Path(path)
     with _open_npz(path) as npz:
@@ -713,7 +723,17 @@ def load_bench(path) -> BenchData:
 
 def load_truth(path) -> TruthData:
     """Read and validate the truth file of a working point (test cell, metrics and
-    ``vsensor score`` only). ``path`` may be the bench path or the truth path."""
+    ``vsensor score`` only).
+
+    Parameters
+    ----------
+    path : str or Path
+        The bench path ``NAME.npz`` or the truth path ``NAME.truth.npz``.
+
+    Returns
+    -------
+    TruthData
+    """
     path = truth_path_for(Path(path))
     meta, lazy = _read_all(path)
     try:
@@ -947,7 +967,17 @@ def _validated_bench_content(bench: BenchData, path) -> tuple[dict, dict]:
 def validate_bench(bench: BenchData, path=None) -> BenchData:
     """Apply the loader's checks to an in-memory :class:`BenchData`; returns it unchanged.
 
-    ``path`` (default ``bench.path`` or ``"<memory>"``) only names the data in errors.
+    Parameters
+    ----------
+    bench : BenchData
+        The data.
+    path : str or Path, optional
+        Names the data in errors (default ``bench.path`` or ``"<memory>"``).
+
+    Returns
+    -------
+    BenchData
+        ``bench`` itself.
     """
     _validated_bench_content(bench, path or bench.path or "<memory>")
     return bench
@@ -1007,7 +1037,17 @@ def validate_truth(truth: TruthData, path=None) -> TruthData:
 
 # ----------------------------------------------------------------------------- summary
 def summary(bench: BenchData) -> str:
-    """One-line description of a bench file: setpoint, cycles, channels, duration."""
+    """One-line description of a bench file: setpoint, cycles, channels, duration.
+
+    Parameters
+    ----------
+    bench : BenchData
+        The data.
+
+    Returns
+    -------
+    str
+    """
     name = Path(bench.path).name if bench.path else "<memory>"
     t = bench.optical_edge_times if len(bench.optical_edge_times) else bench.inductive_edge_times
     duration = float(t[-1] - t[0]) if t.size > 1 else 0.0
@@ -1027,5 +1067,16 @@ def summary(bench: BenchData) -> str:
 
 
 def missing_channels(bench: BenchData) -> list:
-    """The optional channels (:data:`OPTIONAL_EMPTY`) this bench does not have (empty)."""
+    """The optional channels (:data:`OPTIONAL_EMPTY`) this bench does not have (empty).
+
+    Parameters
+    ----------
+    bench : BenchData
+        The data.
+
+    Returns
+    -------
+    list of str
+        Channel names.
+    """
     return [k for k in OPTIONAL_EMPTY if np.asarray(getattr(bench, k)).size == 0]

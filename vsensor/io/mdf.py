@@ -1,4 +1,4 @@
-"""ASAM MDF4 (``.mf4``) recordings through ``asammdf`` (issue 10, item 4).
+"""ASAM MDF4 (``.mf4``) recordings through ``asammdf``.
 
 ``asammdf`` is an optional dependency (``pip install asammdf``): importing this module
 works without it, reading raises :class:`~vsensor.errors.VsensorError` saying how to
@@ -203,7 +203,17 @@ class MdfRecording:
     channel_map: ChannelMap
 
     def get(self, role: str) -> MdfChannel | None:
-        """The channel of ``role`` or ``None`` if not mapped."""
+        """The channel of ``role`` or ``None`` if not mapped.
+
+        Parameters
+        ----------
+        role : str
+            A :data:`ROLES` name, or ``pressure[N]``.
+
+        Returns
+        -------
+        MdfChannel or None
+        """
         return self.channels.get(role)
 
     @property
@@ -222,7 +232,17 @@ def _asammdf():
 
 
 def list_channels(path) -> list[str]:
-    """Names of all channels in an MDF file (master channels included)."""
+    """Names of all channels in an MDF file (master channels included).
+
+    Parameters
+    ----------
+    path : str or Path
+        The MDF file.
+
+    Returns
+    -------
+    list of str
+    """
     asammdf = _asammdf()
     p = Path(path)
     if not p.is_file():

@@ -24,6 +24,8 @@ import math
 import numpy as np
 
 from vsensor.errors import DataError
+from vsensor.signals.wheel import Wheel, edge_angles_from_times, repair_edges
+from vsensor.spec import EngineSpec
 
 __all__ = [
     "LIMITS",
@@ -76,7 +78,20 @@ def _rng(value, name, label, file, channel, warnings, unit=""):
 # ----------------------------------------------------------------------------- engine
 def check_spec(spec, file="<spec>", channel="meta") -> list[str]:
     """Ranges of an :class:`~vsensor.spec.EngineSpec`: errors outside any engine, warnings
-    outside a heavy-duty diesel (:data:`LIMITS`). Returns the warnings."""
+    outside a heavy-duty diesel (:data:`LIMITS`).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (SI units).
+    file, channel : str
+        Named in messages.
+
+    Returns
+    -------
+    list of str
+        The warnings.
+    """
     warnings: list[str] = []
     for name in ("compression_ratio", "bore", "stroke", "conrod_length", "m_piston", "m_rod",
                  "crankshaft_inertia", "damper_inertia", "front_inertia", "flywheel_inertia"):
@@ -130,9 +145,27 @@ def _clock_warning(t: np.ndarray, clock_hz: float, channel: str, warnings: list)
 # ----------------------------------------------------------------------------- bench
 def check_bench(arrays: dict, meta: dict, file) -> list[str]:
     """All plausibility checks of a bench file's validated channels (float arrays) and
-    metadata. Raises :class:`DataError` for what cannot be right; returns the warnings."""
-    from vsensor.spec import EngineSpec
+    metadata.
 
+    Parameters
+    ----------
+    arrays : dict[str, ndarray]
+        The bench channels (times [s], pressures [Pa], torque [N m], temperatures [degC]).
+    meta : dict
+        The validated metadata (engine, setpoint, sensors).
+    file : str or Path
+        Named in messages.
+
+    Returns
+    -------
+    list of str
+        The warnings (what may be right but looks odd).
+
+    Raises
+    ------
+    DataError
+        What cannot be right, naming the file and the channel.
+    """
     warnings: list[str] = []
     spec = EngineSpec.from_dict(meta["engine"])
     warnings += check_spec(spec, file)
@@ -389,8 +422,6 @@ def _check_gap_against_cam(ind_t, cam, teeth, missing, gap_end, meta, file, warn
     the cam pulses against ``sensors.cam.pulse_deg``. The gap sits at a tooth, so a wrong
     ``gap_end_deg`` moves every angle by whole pitches: more than 1.5 pitches is an error,
     more than half a pitch a warning (a cam pulse is less exact than an optical disk)."""
-    from vsensor.signals.wheel import Wheel, edge_angles_from_times, repair_edges
-
     pulse = _number(_sensor(meta, "cam"), "pulse_deg", file, "sensors.cam.pulse_deg")
     if pulse is None or not (0.0 <= pulse < 720.0):
         return
@@ -421,7 +452,19 @@ def require_processable(bench, wheel=None) -> None:
     edges of the wheel asked for (``None``: the optical disk if recorded, else the inductive
     wheel). The inductive wheel is phased over 720° by the cam pulses when there are any,
     else by the imported first-edge angle or the engine's own compression dip
-    (:func:`vsensor.signals.cad.crank_torque`)."""
+    (:func:`vsensor.signals.cad.crank_torque`).
+
+    Parameters
+    ----------
+    bench : BenchData
+        A validated bench.
+    wheel : {"optical", "inductive"}, optional
+        The wheel the chain will use.
+
+    Returns
+    -------
+    None
+    """
     file = bench.path or "<memory>"
     if bench.n_cycles < MIN_CYCLES:
         raise DataError(file, "meta", f"'n_cycles' = {bench.n_cycles}: the signal chain needs at "

@@ -58,7 +58,18 @@ class Table:
     lines: np.ndarray
 
     def column(self, name: str) -> np.ndarray:
-        """The column ``name`` (float64); a :class:`DataError` lists the columns there are."""
+        """The column ``name`` (float64); a :class:`DataError` lists the columns there are.
+
+        Parameters
+        ----------
+        name : str
+            Column name.
+
+        Returns
+        -------
+        ndarray
+            Its values, in the column's unit (:attr:`units`).
+        """
         if name not in self.data:
             raise DataError(self.path, name, f"no such column (columns: {', '.join(self.names)})")
         return self.data[name]

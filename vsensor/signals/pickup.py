@@ -1,4 +1,4 @@
-"""Raw crank-pickup and pressure signals → vsensor channels (issue 10, item 4).
+"""Raw crank-pickup and pressure signals → vsensor channels.
 
 A data logger samples the crank pickup as a voltage (e.g. 100 kHz). This module turns it
 into what the rest of vsensor uses:
@@ -16,7 +16,7 @@ into what the rest of vsensor uses:
      ``rel_high`` and ``rel_low`` fractions of the envelope (above the baseline), and its
      edge is where the pulse crosses *half its own height* (``edge="rising"`` by default),
      linearly interpolated between samples. A pulse of 1/4 the others' height (the tooth
-     after the gap on the issue-10 recording) is found and timed like the rest: a mid-level
+     after the gap on a conditioned pickup) is found and timed like the rest: a mid-level
      fixed threshold would miss it and the tooth count would drift by one per revolution.
 
 2. :func:`decode_wheel` — the gap of an N−M wheel (through
@@ -310,7 +310,17 @@ class WheelDecode:
 
     def shifted(self, deg: float) -> "WheelDecode":
         """The same edges with every angle moved by ``deg`` [deg] (e.g. a TDC offset or the
-        360° firing phase); ``phase_deg`` accumulates it."""
+        360° firing phase); ``phase_deg`` accumulates it.
+
+        Parameters
+        ----------
+        deg : float
+            Shift [deg].
+
+        Returns
+        -------
+        WheelDecode
+        """
         return replace(self, angle=self.angle + math.radians(deg), phase_deg=self.phase_deg + deg)
 
 
@@ -445,6 +455,11 @@ def phase_from_pressure(dec: WheelDecode, sample_times, pressure, tdc_deg: float
         Required ratio of the two windows' mean pressure above the record's minimum [-].
     channel : str
         Named in error messages.
+
+    Returns
+    -------
+    float
+        Shift [deg], 0 or 360; apply with ``dec.shifted(shift)``.
     """
     ts = np.asarray(sample_times, float)
     p = np.asarray(pressure, float)
@@ -483,6 +498,11 @@ def phase_from_speed(dec: WheelDecode, tdc_deg: float = 0.0, half_width_deg: flo
         w [deg].
     min_ratio : float
         Required ratio of the two dips [-] (the clearer must be this much larger).
+
+    Returns
+    -------
+    float
+        Shift [deg], 0 or 360; apply with ``dec.shifted(shift)``.
 
     Raises
     ------
