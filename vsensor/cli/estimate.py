@@ -27,7 +27,6 @@ reason under ``null_reasons``.
 from __future__ import annotations
 
 import hashlib
-import dataclasses
 import json
 import math
 import sys
