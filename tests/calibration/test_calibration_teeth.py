@@ -124,3 +124,29 @@ def test_test_cell_wheel_learned_without_the_optical_disk_agrees_with_its_teach_
     before = np.sqrt(np.mean(ref ** 2))
     after = np.sqrt(np.mean((ref - cal.offsets_deg[:58]) ** 2))
     assert after < 0.5 * before
+
+
+def test_learned_offsets_travel_in_the_bench_metadata():
+    """What is learned is applied wherever the wheel is built from a bench's metadata, and a
+    malformed entry is refused with the channel named."""
+    from vsensor.signals.wheel import edge_angles_from_times, wheel_from_meta
+
+    cal = learn_tooth_offsets([edge_record(true_offsets(), 1300, 30, 9)], WHEEL, TDC6)
+    meta = {"path": "wp.npz", "sensors": {"inductive": {"gap_end_deg": 84.0,
+                                                        "tooth_offsets_deg": list(cal.offsets_deg)}}}
+    w = wheel_from_meta("inductive", meta)
+    np.testing.assert_allclose(w.tooth_offsets_deg, cal.offsets_deg)
+    rec = edge_record(true_offsets(), 1300, 30, 10)
+    from vsensor.signals.wheel import repair_edges
+
+    t, steps, quality = repair_edges(rec, WHEEL)
+    assert [q["flag"] for q in quality] == ["displaced_teeth"]
+    a0 = edge_angles_from_times(t, WHEEL, steps=steps)
+    a1 = edge_angles_from_times(t, w, steps=steps)
+    np.testing.assert_allclose(np.degrees(a1 - a0), cal.offsets_deg[WHEEL.slots(a0)], atol=1e-9)
+    meta["sensors"]["inductive"]["tooth_offsets_deg"] = [0.0] * 59
+    with pytest.raises(DataError, match="tooth_offsets_deg.*60 values"):
+        wheel_from_meta("inductive", meta)
+    meta["sensors"]["inductive"]["tooth_offsets_deg"] = [9.0] * 60
+    with pytest.raises(DataError, match="three quarters of a pitch"):
+        wheel_from_meta("inductive", meta)

@@ -166,12 +166,15 @@ def wheel_from_meta(name: str, meta: dict | None = None) -> Wheel:
     meta : dict, optional
         Bench metadata: ``meta["sensors"]["inductive"]["gap_end_deg"]`` [deg] places the
         inductive wheel's gap; ``teeth`` and ``missing`` there describe a wheel other than
-        60−2. Without it the inductive gap is at 0°.
+        60−2. Without it the inductive gap is at 0°. ``meta["sensors"][name]["tooth_offsets_deg"]``
+        [deg], where present, are the wheel's learned tooth offsets
+        (:func:`vsensor.calibration.teeth.learn_tooth_offsets`).
 
     Returns
     -------
     Wheel
-        :data:`OPTICAL`, or the inductive wheel with its gap position.
+        :data:`OPTICAL`, or the inductive wheel with its gap position; with the learned tooth
+        offsets where the metadata has them.
 
     Raises
     ------
@@ -181,7 +184,7 @@ def wheel_from_meta(name: str, meta: dict | None = None) -> Wheel:
         An unknown wheel name.
     """
     if name == "optical":
-        return OPTICAL
+        return _learned(OPTICAL, meta, "optical")
     if name == "inductive":
         gap = 0.0
         if meta is not None:
@@ -194,9 +197,35 @@ def wheel_from_meta(name: str, meta: dict | None = None) -> Wheel:
                                 "missing: the inductive wheel's gap position is needed") from None
             teeth, missing = ind.get("teeth"), ind.get("missing")
             if teeth is not None and missing is not None and (int(teeth), int(missing)) != (60, 2):
-                return Wheel(f"inductive {int(teeth)}-{int(missing)}", int(teeth), int(missing), gap)
-        return INDUCTIVE.with_gap_end(gap)
+                w = Wheel(f"inductive {int(teeth)}-{int(missing)}", int(teeth), int(missing), gap)
+                return _learned(w, meta, "inductive")
+        return _learned(INDUCTIVE.with_gap_end(gap), meta, "inductive")
     raise VsensorError(f"unknown wheel {name!r} (use 'optical' or 'inductive')")
+
+
+def _learned(wheel: Wheel, meta: dict | None, key: str) -> Wheel:
+    """``wheel`` with the tooth offsets [deg] learned for it, where the metadata has them
+    (``meta["sensors"][key]["tooth_offsets_deg"]``, one per tooth position, 0 = the first edge
+    after the gap; :mod:`vsensor.calibration.teeth` learns them)."""
+    try:
+        offs = meta["sensors"][key].get("tooth_offsets_deg")
+    except (KeyError, TypeError, AttributeError):
+        return wheel
+    if offs is None:
+        return wheel
+    where = meta.get("path", "bench") if isinstance(meta, dict) else "bench"
+    chan = f"meta.sensors.{key}.tooth_offsets_deg"
+    try:
+        arr = np.asarray(offs, dtype=float)
+    except (TypeError, ValueError):
+        raise DataError(where, chan, "not a list of numbers") from None
+    if arr.shape != (wheel.positions_per_rev,):
+        raise DataError(where, chan, f"needs {wheel.positions_per_rev} values (one per tooth position of "
+                                     f"the {wheel.name} wheel), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.max(np.abs(arr)) > 0.75 * wheel.pitch_deg:
+        raise DataError(where, chan, f"offsets must be finite and within ±{0.75 * wheel.pitch_deg:.3g} deg "
+                                     "(three quarters of a pitch)")
+    return wheel.with_offsets(arr)
 
 
 def edge_angles(wheel: Wheel, start_deg: float, stop_deg: float) -> np.ndarray:
