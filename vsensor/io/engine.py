@@ -67,6 +67,8 @@ __all__ = [
     "engine_file_text",
     "save_engine_file",
     "geometry_from_dict",
+    "learned_wheel",
+    "with_learned_wheel",
 ]
 
 #: Fields an engine file must give (unless ``"preset": "dc13"``).
@@ -376,6 +378,7 @@ _SPEC_FIELDS = frozenset(f.name for f in dataclasses.fields(EngineSpec))
 def _from_mapping(data: dict, source: str) -> EngineFile:
     """A complete ``EngineSpec.to_dict`` (possibly under ``"engine"``) as it is; anything
     else by the rules of :func:`engine_from_dict`."""
+    identified = data.get("identified") if isinstance(data.get("identified"), dict) else None
     if isinstance(data.get("engine"), dict):  # vsensor calibrate: the engine beside its report
         data = data["engine"]
     if set(data) == _SPEC_FIELDS:  # every field and nothing else: nothing to fill in
@@ -383,8 +386,84 @@ def _from_mapping(data: dict, source: str) -> EngineFile:
             spec = EngineSpec.from_dict(data)
         except (SpecError, TypeError) as e:
             raise VsensorError(f"{source}: {e}") from None
-        return EngineFile(spec, {}, source, None, dict(data))
+        out = dict(data)
+        if identified is not None:  # what calibrate identified beside the engine (e.g. the wheel)
+            out["identified"] = identified
+        return EngineFile(spec, {}, source, None, out)
     return engine_from_dict(data, source=source)
+
+
+def learned_wheel(engine: EngineFile) -> dict | None:
+    """The inductive wheel an engine file says was learned (``identified.wheel``), if it
+    holds tooth offsets.
+
+    Parameters
+    ----------
+    engine : EngineFile
+        A loaded engine (:func:`load_engine`).
+
+    Returns
+    -------
+    dict or None
+        ``{"teeth", "missing", "tooth_offsets_deg", ...}`` as written by ``vsensor calibrate``
+        (offsets [deg], one per tooth position, 0 = the first edge after the gap; also
+        ``sigma_deg`` and ``unidentified_orders`` where learned), or None.
+
+    Raises
+    ------
+    VsensorError
+        ``identified.wheel`` is not a table, or its offsets are not one number per tooth.
+    """
+    ident = (engine.data or {}).get("identified")
+    wheel = ident.get("wheel") if isinstance(ident, dict) else None
+    if wheel is None or not isinstance(wheel, dict) or wheel.get("tooth_offsets_deg") is None:
+        return None
+    offs = wheel["tooth_offsets_deg"]
+    teeth = wheel.get("teeth")
+    if not isinstance(offs, list) or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in offs) \
+            or not isinstance(teeth, int) or len(offs) != teeth:
+        raise VsensorError(f"{engine.source}: identified.wheel.tooth_offsets_deg must be one finite number per "
+                           f"tooth position (teeth = {teeth!r}), got {type(offs).__name__} of "
+                           f"{len(offs) if isinstance(offs, list) else '?'}")
+    return wheel
+
+
+def with_learned_wheel(bench, engine: EngineFile):
+    """The bench with an engine file's learned inductive-wheel tooth offsets in its metadata
+    (``sensors.inductive.tooth_offsets_deg``), so every step that builds the wheel from the
+    bench applies them. A bench that already carries its own offsets keeps them.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (never modified; a copy is returned when something changes).
+    engine : EngineFile
+        The engine file, e.g. ``vsensor calibrate``'s output.
+
+    Returns
+    -------
+    vsensor.io.bench.BenchData
+        ``bench`` itself when the engine file learned no wheel or the bench has its own,
+        otherwise a copy with the offsets.
+
+    Raises
+    ------
+    VsensorError
+        The engine file's wheel is not the bench's (another tooth count or gap).
+    """
+    learned = learned_wheel(engine)
+    if learned is None:
+        return bench
+    ind = ((bench.meta or {}).get("sensors") or {}).get("inductive")
+    if not isinstance(ind, dict) or ind.get("tooth_offsets_deg") is not None:
+        return bench
+    teeth, missing = int(ind.get("teeth", 60)), int(ind.get("missing", 2))
+    if (teeth, missing) != (int(learned["teeth"]), int(learned.get("missing", missing))):
+        raise VsensorError(f"{engine.source}: its learned wheel is {learned['teeth']}-{learned.get('missing')}, "
+                           f"the bench {bench.path or ''} has a {teeth}-{missing} wheel")
+    meta = json.loads(json.dumps(bench.meta))
+    meta["sensors"]["inductive"]["tooth_offsets_deg"] = [float(x) for x in learned["tooth_offsets_deg"]]
+    return dataclasses.replace(bench, meta=meta)
 
 
 def load_engine(source) -> EngineFile:
