@@ -6,6 +6,7 @@ test cell's true parameters; estimators never import the test cell at all."""
 from __future__ import annotations
 
 import ast
+from dataclasses import dataclass
 from pathlib import Path
 
 import vsensor
@@ -101,3 +102,358 @@ def test_the_checker_sees_a_violation(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text("from vsensor.io.bench import load_truth\nx = load_truth('a.truth.npz')\n")
     assert _uses_truth(bad) >= {"load_truth", "a.truth.npz"}
+
+
+# ============================================================================ layers
+# The layer order the package keeps (the README's "A short tour" and the ``vsensor``
+# docstring show it): a module may import only from its own layer and the layers ABOVE it
+# in this tuple. The top-level ``vsensor/__init__.py`` and ``vsensor/__main__.py`` are the
+# public entry points and may import anything.
+LAYERS = (
+    ("errors", "spec", "conventions"),
+    ("models",),
+    ("analysis",),
+    ("signals",),
+    ("estimators",),
+    ("calibration",),
+    ("io",),
+    ("pipeline",),
+    ("evaluation",),
+    ("testcell",),
+    ("plotting",),
+    ("_book",),
+    ("cli",),
+)
+LAYER_OF = {part: i for i, group in enumerate(LAYERS) for part in group}
+ORDER_TEXT = " → ".join(", ".join(g) for g in LAYERS)
+#: Importers outside the layer order (the package's public entry points).
+LAYER_EXEMPT = {"vsensor/__init__.py", "vsensor/__main__.py"}
+
+#: The one lazy import mechanism of the package: the command line imports its subcommand
+#: modules by name (``importlib.import_module``) in this function of this file, so that
+#: ``import vsensor.cli`` stays cheap. Nothing else may import a vsensor module inside a
+#: function or by name.
+LAZY_LOADER = ("vsensor/cli/__init__.py", "load_command_module")
+
+#: Files that still import vsensor modules inside functions today and are being cleaned up
+#: on other branches (the file layer, the pipelines, some subcommands). Empty this set when
+#: they are merged; a file listed here that no longer has a function-level import fails
+#: :func:`test_known_exemptions_are_still_needed`, so the list only shrinks.
+KNOWN_FUNCTION_LEVEL = frozenset({
+    "vsensor/cli/batch.py",
+    "vsensor/cli/calibrate.py",
+    "vsensor/cli/estimate.py",
+    "vsensor/cli/recordings.py",
+    "vsensor/cli/testcell.py",
+    "vsensor/evaluation/scoring.py",
+    "vsensor/io/engine.py",
+    "vsensor/io/estimate.py",
+    "vsensor/io/plausibility.py",
+    "vsensor/io/raw.py",
+    "vsensor/pipeline/batch.py",
+    "vsensor/pipeline/streaming.py",
+})
+#: Private names still imported across packages by files being changed on other branches:
+#: (importing file, "module.name"). Empty it with :data:`KNOWN_FUNCTION_LEVEL`.
+KNOWN_PRIVATE = frozenset({
+    ("vsensor/cli/estimate.py", "vsensor.io.engine._read_mapping"),
+    ("vsensor/cli/recordings.py", "vsensor.io.bench._as_npz_path"),
+    ("vsensor/cli/recordings.py", "vsensor.io.engine._read_mapping"),
+    ("vsensor/cli/testcell.py", "vsensor.io.bench._as_npz_path"),
+})
+
+
+@dataclass(frozen=True)
+class Import:
+    """One import of a vsensor module found in the source."""
+
+    file: str  # importing file, "vsensor/..." (posix)
+    line: int
+    importer: str  # dotted module name of the importing file
+    target: str  # dotted module imported (the deepest module that exists)
+    name: str | None  # the name taken from it (``from target import name``), or None
+    in_function: bool  # inside a def / lambda (executed on call, not on import)
+    type_checking: bool  # under ``if TYPE_CHECKING:`` (never executed)
+
+    def where(self) -> str:
+        return f"{self.file}:{self.line}"
+
+
+def _module_name(rel: Path) -> str:
+    parts = list(rel.with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _is_module(root: Path, dotted: str) -> bool:
+    p = root.joinpath(*dotted.split("."))
+    return p.with_suffix(".py").is_file() or (p / "__init__.py").is_file()
+
+
+def _parents(tree: ast.AST) -> dict:
+    out = {}
+    for node in ast.walk(tree):
+        for child in ast.iter_child_nodes(node):
+            out[child] = node
+    return out
+
+
+def _context(node, parents) -> tuple[bool, bool]:
+    """(inside a function, under ``if TYPE_CHECKING``) of an AST node."""
+    in_function = type_checking = False
+    p = parents.get(node)
+    while p is not None:
+        if isinstance(p, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            in_function = True
+        if isinstance(p, ast.If) and "TYPE_CHECKING" in ast.unparse(p.test):
+            type_checking = True
+        p = parents.get(p)
+    return in_function, type_checking
+
+
+def collect_imports(root: Path) -> list[Import]:
+    """Every import of a ``vsensor`` module in the package under ``root`` (the directory
+    holding ``vsensor/``): module- and function-level, ``import`` and ``from``, relative
+    imports resolved."""
+    found = []
+    for path in sorted((root / "vsensor").rglob("*.py")):
+        rel = path.relative_to(root)
+        importer = _module_name(rel)
+        tree = ast.parse(path.read_text(), filename=str(path))
+        parents = _parents(tree)
+        for node in ast.walk(tree):
+            pairs = []
+            if isinstance(node, ast.Import):
+                pairs = [(a.name, None) for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:  # relative: from the importer's package upwards
+                    pkg = importer.split(".") if path.name == "__init__.py" else importer.split(".")[:-1]
+                    pkg = pkg[: len(pkg) - (node.level - 1)]
+                    base = ".".join(pkg + ([node.module] if node.module else []))
+                pairs = [(base, a.name) for a in node.names]
+            if not pairs:
+                continue
+            in_function, type_checking = _context(node, parents)
+            for module, name in pairs:
+                if module != "vsensor" and not module.startswith("vsensor."):
+                    continue
+                target = module
+                if name is not None and _is_module(root, f"{module}.{name}"):
+                    target, name = f"{module}.{name}", None  # ``from pkg import submodule``
+                while target.count(".") and not _is_module(root, target):
+                    target = target.rsplit(".", 1)[0]  # ``import a.b.c`` of a name: its module
+                found.append(Import(rel.as_posix(), node.lineno, importer, target, name,
+                                    in_function, type_checking))
+    return found
+
+
+def _part_of(module: str) -> str:
+    """The layer key of a dotted module: ``vsensor.io.bench`` → ``io``; the root → ``""``."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def layer_violations(imports) -> list[str]:
+    """One actionable line per import of a layer below the importer's."""
+    out = []
+    for imp in imports:
+        if imp.file in LAYER_EXEMPT or imp.type_checking:
+            continue
+        src, dst = _part_of(imp.importer), _part_of(imp.target)
+        if dst == "":
+            out.append(f"{imp.where()} → {imp.target}: imports the package root; import the name from the "
+                       "module that defines it")
+        elif LAYER_OF[dst] > LAYER_OF[src]:
+            out.append(f"{imp.where()} → {imp.target}: layer '{src}' may not import '{dst}', which lies below "
+                       f"it; move what is needed up into '{src}' (or a layer above it), or move this code down")
+    return list(dict.fromkeys(out))  # one line per import statement
+
+
+def private_violations(imports, known=frozenset()) -> list[str]:
+    """One line per private name (``_x``) imported from another package."""
+    out = []
+    for imp in imports:
+        if not imp.name or not imp.name.startswith("_") or imp.name.startswith("__"):
+            continue
+        if _part_of(imp.importer) == _part_of(imp.target) or (imp.file, f"{imp.target}.{imp.name}") in known:
+            continue
+        out.append(f"{imp.where()} imports the private {imp.target}.{imp.name} from another package: make it "
+                   "public (a documented name without the underscore) or move it where it is used")
+    return out
+
+
+def function_level_violations(imports, known=frozenset()) -> list[str]:
+    """One line per vsensor module imported inside a function."""
+    return list(dict.fromkeys(
+        f"{imp.where()} imports {imp.target} inside a function: move it to the module top (only an optional "
+        f"or heavy third-party dependency may be imported lazily; the command line's subcommands load "
+        f"through {LAZY_LOADER[0]}:{LAZY_LOADER[1]})"
+        for imp in imports if imp.in_function and imp.file not in known))
+
+
+def dynamic_import_violations(root: Path) -> list[str]:
+    """Imports by name (``importlib.import_module``, ``__import__``) outside :data:`LAZY_LOADER`."""
+    out = []
+    for path in sorted((root / "vsensor").rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        tree = ast.parse(path.read_text(), filename=str(path))
+        parents = _parents(tree)
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+            if name not in ("import_module", "__import__"):
+                continue
+            p = parents.get(node)
+            while p is not None and not isinstance(p, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                p = parents.get(p)
+            if (rel, getattr(p, "name", None)) != LAZY_LOADER:
+                out.append(f"{rel}:{node.lineno} imports a module by name ({name}); the only lazy import is "
+                           f"{LAZY_LOADER[0]}:{LAZY_LOADER[1]} — import at the module top instead")
+    return out
+
+
+def import_cycles(imports) -> list[list[str]]:
+    """Strongly connected components (more than one module, or a self-import) of the
+    module-level import graph (the imports executed when a module is imported)."""
+    graph: dict[str, set] = {}
+    for imp in imports:
+        if imp.in_function or imp.type_checking:
+            continue
+        graph.setdefault(imp.importer, set()).add(imp.target)
+        graph.setdefault(imp.target, set())
+    index, low, stack, on_stack, sccs = {}, {}, [], set(), []
+
+    def visit(v):  # Tarjan
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in graph[v]:
+                sccs.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sccs
+
+
+def _cycle_text(comp, imports) -> str:
+    members = set(comp)
+    edges = sorted(f"{i.where()} → {i.target}" for i in imports
+                   if i.importer in members and i.target in members and not i.in_function and not i.type_checking)
+    return " ↔ ".join(comp) + "\n    " + "\n    ".join(edges)
+
+
+ROOT = PKG.parent
+IMPORTS = collect_imports(ROOT)
+
+
+def test_every_top_level_part_has_a_layer():
+    parts = {_part_of(_module_name(p.relative_to(ROOT))) for p in PKG.rglob("*.py")}
+    parts -= {"", "__main__"}
+    missing = sorted(parts - set(LAYER_OF))
+    assert not missing, f"not in the layer order {ORDER_TEXT}: {missing}; add them to LAYERS (and the README)"
+
+
+def test_no_module_imports_a_layer_below_its_own():
+    bad = layer_violations(IMPORTS)
+    assert not bad, ("imports against the layer order " + ORDER_TEXT + " (a module may import only its own "
+                     "layer and those above it):\n  " + "\n  ".join(bad))
+
+
+def test_no_import_cycle_between_modules():
+    cycles = import_cycles(IMPORTS)
+    assert not cycles, ("module-level import cycles (move the shared definitions into a module both import):\n  "
+                        + "\n  ".join(_cycle_text(c, IMPORTS) for c in cycles))
+
+
+def test_no_private_name_is_imported_across_packages():
+    bad = private_violations(IMPORTS, KNOWN_PRIVATE)
+    assert not bad, "\n  ".join(["private names imported across packages:"] + bad)
+
+
+def test_vsensor_modules_are_imported_at_the_module_top():
+    bad = function_level_violations(IMPORTS, KNOWN_FUNCTION_LEVEL) + dynamic_import_violations(ROOT)
+    assert not bad, "\n  ".join(["function-level imports of vsensor modules:"] + bad)
+
+
+def test_the_command_line_loads_only_its_own_subcommands_lazily():
+    """The lazy loader exists, is the documented mechanism, and loads only ``vsensor.cli``
+    modules (cli is the last layer, so they may import anything)."""
+    import vsensor.cli as cli
+
+    assert callable(getattr(cli, LAZY_LOADER[1], None))
+    assert LAZY_LOADER[1] in (cli.__doc__ or "")
+    assert cli.COMMAND_MODULES and all(m.startswith("vsensor.cli.") for m in cli.COMMAND_MODULES)
+
+
+def test_known_exemptions_are_still_needed():
+    """The exemption lists only shrink: a listed file that is clean has to leave the list."""
+    still = {i.file for i in IMPORTS if i.in_function}
+    assert not (KNOWN_FUNCTION_LEVEL - still), f"clean now, drop from KNOWN_FUNCTION_LEVEL: {sorted(KNOWN_FUNCTION_LEVEL - still)}"
+    private = {(i.file, f"{i.target}.{i.name}") for i in IMPORTS if i.name}
+    assert not (KNOWN_PRIVATE - private), f"gone now, drop from KNOWN_PRIVATE: {sorted(KNOWN_PRIVATE - private)}"
+
+
+def _write_package(root: Path, files: dict) -> Path:
+    for rel, text in files.items():
+        p = root / "vsensor" / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    for d in {p.parent for p in (root / "vsensor").rglob("*.py")}:
+        (d / "__init__.py").touch()
+    return root
+
+
+def test_the_layer_checker_sees_each_kind_of_violation(tmp_path):
+    """Each check fails on a deliberately bad package (and names file:line and the target)."""
+    root = _write_package(tmp_path, {
+        "spec.py": "from vsensor.models.kinematics import s\n",  # spec → models: below
+        "models/kinematics.py": "from ..spec import x\n\ndef f():\n    from vsensor.io import bench\n",
+        "io/bench.py": "_hidden = 1\n",
+        "_book/views.py": "from vsensor.io.bench import _hidden\n",
+        "testcell/a.py": "from vsensor.testcell import b\n",
+        "testcell/b.py": "from vsensor.testcell.a import thing\n",
+        "cli/__init__.py": "import importlib\nmod = importlib.import_module('vsensor.cli.x')\n",
+    })
+    imports = collect_imports(root)
+    layer = layer_violations(imports)
+    assert any(v.startswith("vsensor/spec.py:1 → vsensor.models.kinematics") and "'spec' may not import 'models'" in v
+               for v in layer), layer
+    assert not any("kinematics.py:1" in v for v in layer)  # relative import resolved: models → spec is fine
+    assert any("vsensor/models/kinematics.py:4 → vsensor.io.bench" in v for v in layer)  # function-level counts
+    cycles = import_cycles(imports)
+    assert ["vsensor.models.kinematics", "vsensor.spec"] in cycles
+    assert ["vsensor.testcell.a", "vsensor.testcell.b"] in cycles
+    assert private_violations(imports) == [
+        "vsensor/_book/views.py:1 imports the private vsensor.io.bench._hidden from another package: make it "
+        "public (a documented name without the underscore) or move it where it is used"]
+    assert private_violations(imports, {("vsensor/_book/views.py", "vsensor.io.bench._hidden")}) == []
+    func = function_level_violations(imports)
+    assert len(func) == 1 and func[0].startswith("vsensor/models/kinematics.py:4 imports vsensor.io.bench")
+    assert function_level_violations(imports, {"vsensor/models/kinematics.py"}) == []
+    dyn = dynamic_import_violations(root)
+    assert len(dyn) == 1 and dyn[0].startswith("vsensor/cli/__init__.py:2")  # not inside the lazy loader
+
+
+def test_the_lazy_loader_itself_passes(tmp_path):
+    root = _write_package(tmp_path, {"cli/__init__.py": (
+        "import importlib\n\ndef load_command_module(name):\n    return importlib.import_module(name)\n")})
+    assert dynamic_import_violations(root) == []
