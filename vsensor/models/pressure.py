@@ -1,4 +1,17 @@
-"""vsensor.models.pressure."""
+"""Simple parametric cylinder-pressure models (thesis §2.5) and the torque balance that sizes them.
+
+:class:`PressureModel` is a single-zone trace at a cylinder's own angle (polytropic
+compression and expansion, a Wiebe burned fraction, blow-down after EVO);
+:func:`model_pressures` puts it on every cylinder of an engine with the combustion
+amplitude solved for a target net IMEP (:func:`cycle_imep`, the closed-cycle work
+∮ p dV / V_d with the volume of Eq. 2.2), and :func:`torque_balance_imep` gives that target
+from the mean torque balance (Eq. 4.1 inverted). :func:`shifted_pressures` copies one
+cylinder's measured cycle to the others by their TDC offsets.
+
+Pressures in Pa, angles in deg unless the argument says rad, torques in N m. Physics
+only: nothing here reads a file or analyses a measured trace (that is
+:mod:`vsensor.analysis`, which may use these models, never the reverse).
+"""
 
 from __future__ import annotations
 
@@ -7,13 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsensor.analysis import imep
 from vsensor.conventions import CYCLE_DEG, own_angle_deg, reference_angle_deg
+from vsensor.errors import VsensorError
 from vsensor.models.kinematics import cylinder_volume
 from vsensor.spec import EngineSpec
 
 __all__ = [
     "PressureModel",
+    "cycle_imep",
     "torque_balance_imep",
     "model_pressures",
     "shifted_pressures",
@@ -83,9 +97,41 @@ def torque_balance_imep(brake_torque: float, spec: EngineSpec, *, t_fric: float,
     return 4.0 * math.pi * (brake_torque + t_fric + t_aux) / spec.displacement
 
 
-def _imep_own(p, phi_deg, spec):
+def cycle_imep(p, phi_deg, spec: EngineSpec) -> float:
+    """Net IMEP [Pa] of one full, periodic cycle of a model trace at the cylinder's own angle.
+
+    The closed-cycle work ∮ p dV over the displacement per cylinder, a periodic trapezoid
+    (the loop closes from the last sample back to the first) with the volume of
+    Eq. (2.2) through V = V_c + A_p s — the same rule, sample for sample, as
+    :func:`vsensor.analysis.imep` of a full cycle, which checks and analyses measured
+    traces.
+
+    Parameters
+    ----------
+    p : array_like, shape (N,)
+        Cylinder pressure [Pa].
+    phi_deg : array_like, shape (N,)
+        Own crank angle of the samples [deg] (0 = the cylinder's firing TDC), in any order;
+        once sorted a uniform grid covering the 720 deg cycle once.
+    spec : EngineSpec
+        The engine (bore, stroke, rod, compression ratio).
+
+    Returns
+    -------
+    float
+        Net indicated mean effective pressure [Pa].
+    """
+    phi_deg = np.asarray(phi_deg, dtype=float)
     order = np.argsort(phi_deg)
-    return imep(p[order], phi_deg[order], spec, tdc_deg=0.0)
+    p, th = np.asarray(p, dtype=float)[order], phi_deg[order]
+    step = np.median(np.diff(th))
+    if th.size < 3 or not abs(th[-1] - th[0] + step - CYCLE_DEG) < 0.5 * step:
+        raise VsensorError(f"cycle_imep needs one full {CYCLE_DEG:g} deg cycle on a uniform grid, got "
+                           f"{th.size} samples over {th[-1] - th[0] if th.size else 0.0:g} deg")
+    vol = cylinder_volume(np.deg2rad(own_angle_deg(th, 0.0)), spec)
+    dv = np.roll(vol, -1) - vol
+    work_seg = 0.5 * (p + np.roll(p, -1)) * dv
+    return np.sum(work_seg) / spec.displacement_per_cylinder
 
 
 def model_pressures(theta_deg, spec: EngineSpec, p_intake: float, p_exhaust: float,
@@ -101,8 +147,8 @@ def model_pressures(theta_deg, spec: EngineSpec, p_intake: float, p_exhaust: flo
     amp = 0.0
     if imep_target is not None:
         base, shape = model.parts(np.deg2rad(ref_phi), spec, p_intake, p_exhaust)
-        i_base = _imep_own(base, ref_phi, spec)
-        i_shape = _imep_own(shape, ref_phi, spec)
+        i_base = cycle_imep(base, ref_phi, spec)
+        i_shape = cycle_imep(shape, ref_phi, spec)
         amp = max((imep_target - i_base) / i_shape, 0.0)
     theta_i = np.deg2rad(th)[None, :] - spec.tdc_rad[:, None]
     return model.pressure(theta_i, spec, p_intake, p_exhaust, amp), amp
