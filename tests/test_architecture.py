@@ -9,6 +9,8 @@ import ast
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
+
 import vsensor
 
 PKG = Path(vsensor.__file__).parent
@@ -286,15 +288,42 @@ def private_violations(imports, known=frozenset()) -> list[str]:
 
 def function_level_violations(imports, known=frozenset()) -> list[str]:
     """One line per vsensor module imported inside a function."""
-    return list(dict.fromkeys(
-        f"{imp.where()} imports {imp.target} inside a function: move it to the module top (only an optional "
-        f"or heavy third-party dependency may be imported lazily; the command line's subcommands load "
-        f"through {LAZY_LOADER[0]}:{LAZY_LOADER[1]})"
-        for imp in imports if imp.in_function and imp.file not in known))
+    return list(dict.fromkeys(f"{imp.where()} imports {imp.target} inside a function"
+                              for imp in imports if imp.in_function and imp.file not in known))
+
+
+def _literal_strings(node, tree, func) -> list[str] | None:
+    """The module names an ``import_module`` argument can take, when the source says so: a
+    string literal, or a name bound to a literal tuple/list (at the module top, or as the
+    loop variable of a ``for`` over one); None when it cannot be told."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if not isinstance(node, ast.Name):
+        return None
+    sources = []
+    for loop in ast.walk(func) if func is not None else ():
+        if isinstance(loop, ast.For) and isinstance(loop.target, ast.Name) and loop.target.id == node.id:
+            sources.append(loop.iter)
+    for stmt in tree.body:
+        if isinstance(stmt, ast.Assign) and any(isinstance(t, ast.Name) and t.id == node.id for t in stmt.targets):
+            sources.append(stmt.value)
+    names = []
+    for src in sources:
+        if isinstance(src, ast.Name):  # for x in MODULE_LEVEL_TUPLE
+            inner = _literal_strings(src, tree, None)
+            if inner is None:
+                return None
+            names += inner
+        elif isinstance(src, (ast.Tuple, ast.List)) and all(isinstance(e, ast.Constant) for e in src.elts):
+            names += [e.value for e in src.elts]
+        else:
+            return None
+    return names or None
 
 
 def dynamic_import_violations(root: Path) -> list[str]:
-    """Imports by name (``importlib.import_module``, ``__import__``) outside :data:`LAZY_LOADER`."""
+    """Imports by name (``importlib.import_module``, ``__import__``) that may load a vsensor
+    module, outside :data:`LAZY_LOADER` (a literal list of third-party names is fine)."""
     out = []
     for path in sorted((root / "vsensor").rglob("*.py")):
         rel = path.relative_to(root).as_posix()
@@ -310,9 +339,14 @@ def dynamic_import_violations(root: Path) -> list[str]:
             p = parents.get(node)
             while p is not None and not isinstance(p, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 p = parents.get(p)
-            if (rel, getattr(p, "name", None)) != LAZY_LOADER:
-                out.append(f"{rel}:{node.lineno} imports a module by name ({name}); the only lazy import is "
-                           f"{LAZY_LOADER[0]}:{LAZY_LOADER[1]} — import at the module top instead")
+            if (rel, getattr(p, "name", None)) == LAZY_LOADER:
+                continue
+            loaded = _literal_strings(node.args[0], tree, p) if node.args else None
+            if loaded is not None and not any(m == "vsensor" or m.startswith("vsensor.") for m in loaded):
+                continue  # third-party modules by name
+            out.append(f"{rel}:{node.lineno} imports {'a module' if loaded is None else loaded} by name "
+                       f"({name}); the only lazy import of vsensor modules is {LAZY_LOADER[0]}:{LAZY_LOADER[1]} "
+                       "— import at the module top instead")
     return out
 
 
@@ -391,7 +425,11 @@ def test_no_private_name_is_imported_across_packages():
 
 def test_vsensor_modules_are_imported_at_the_module_top():
     bad = function_level_violations(IMPORTS, KNOWN_FUNCTION_LEVEL) + dynamic_import_violations(ROOT)
-    assert not bad, "\n  ".join(["function-level imports of vsensor modules:"] + bad)
+    assert not bad, "\n  ".join([
+        "vsensor modules imported inside functions or by name: move these imports to the module top (only "
+        "optional or heavy third-party dependencies are imported lazily; the command line loads its "
+        f"subcommands through {LAZY_LOADER[0]}:{LAZY_LOADER[1]}); a cycle that appears means shared "
+        "definitions belong in a module of their own:"] + bad)
 
 
 def test_the_command_line_loads_only_its_own_subcommands_lazily():
@@ -432,6 +470,8 @@ def test_the_layer_checker_sees_each_kind_of_violation(tmp_path):
         "testcell/a.py": "from vsensor.testcell import b\n",
         "testcell/b.py": "from vsensor.testcell.a import thing\n",
         "cli/__init__.py": "import importlib\nmod = importlib.import_module('vsensor.cli.x')\n",
+        "_book/runner.py": "import importlib\nLAZY = ('papermill',)\n\ndef f():\n    for n in LAZY:\n"
+                           "        importlib.import_module(n)\n",
     })
     imports = collect_imports(root)
     layer = layer_violations(imports)
@@ -451,9 +491,26 @@ def test_the_layer_checker_sees_each_kind_of_violation(tmp_path):
     assert function_level_violations(imports, {"vsensor/models/kinematics.py"}) == []
     dyn = dynamic_import_violations(root)
     assert len(dyn) == 1 and dyn[0].startswith("vsensor/cli/__init__.py:2")  # not inside the lazy loader
+    # (the runner's literal list of third-party modules passes)
 
 
 def test_the_lazy_loader_itself_passes(tmp_path):
     root = _write_package(tmp_path, {"cli/__init__.py": (
         "import importlib\n\ndef load_command_module(name):\n    return importlib.import_module(name)\n")})
     assert dynamic_import_violations(root) == []
+
+
+def test_moved_torque_metrics_still_import_from_evaluation_with_a_warning():
+    import warnings
+
+    from vsensor import analysis
+    from vsensor.evaluation import metrics
+
+    for name in ("window_errors", "oscillation_frequency"):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert getattr(metrics, name) is getattr(analysis, name)
+        assert any(issubclass(w.category, DeprecationWarning) and f"vsensor.analysis.{name}" in str(w.message)
+                   for w in caught)
+    with pytest.raises(AttributeError):
+        metrics.no_such_metric  # noqa: B018

@@ -10,6 +10,7 @@ angle axis is already the cylinder's own angle); the cycle is 720 deg long.
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import butter, find_peaks, sosfiltfilt
 
 from vsensor.conventions import PEAK_WINDOW_DEG, PEGGING_WINDOW_DEG, own_angle_deg
 from vsensor.errors import VsensorError
@@ -23,8 +24,10 @@ __all__ = [
     "combustion_metrics",
     "combustion_peak",
     "imep",
+    "oscillation_frequency",
     "peak_pressure",
     "peg",
+    "window_errors",
 ]
 
 
@@ -205,3 +208,139 @@ def combustion_metrics(p, theta_deg, spec: EngineSpec, tdc_deg: float = 0.0,
     out["burn_duration_deg"] = out["ca90_deg"] - out["ca10_deg"]
     out["q_apparent_j"] = rise
     return out
+
+
+# ----------------------------------------------------------------------------- torque errors
+# Moved here from vsensor.evaluation.metrics (which forwards them for one release): the
+# pipeline reports them, and the pipeline lies above the evaluation.
+def window_errors(grid_deg, t_cad, t_model, spec, window_deg: float = 120.0) -> dict:
+    """Mean absolute torque error per firing window (Tables 5.1–5.3, 5.5–5.7) [N m].
+
+    Cylinder i's window is [θ_TDC,i, θ_TDC,i + ``window_deg``) (mod 720°); the mean of
+    abs(T_CAD − T_model) is taken over the window's samples and all cycles.
+
+    Parameters
+    ----------
+    grid_deg : array_like, shape (G,)
+        The 0–720° crank-angle grid of the per-cycle traces [deg].
+    t_cad, t_model : array_like, shape (n_cycles, G) or (G,)
+        The torque from the crank-angle signal and the model torque it is compared with [N m].
+    spec : EngineSpec
+        The engine (its firing TDCs ``tdc_deg``).
+    window_deg : float
+        Length of each cylinder's window after its firing TDC [deg].
+
+    Returns
+    -------
+    dict
+        ``{cylinder (1-based): mean absolute error [N m]}``.
+    """
+    g = np.asarray(grid_deg, float)
+    e = np.abs(np.atleast_2d(np.asarray(t_cad, float)) - np.atleast_2d(np.asarray(t_model, float)))
+    out = {}
+    for cyl, tdc in enumerate(spec.tdc_deg, start=1):
+        w = np.mod(g - tdc, 720.0) < window_deg - 1e-9
+        out[cyl] = float(np.mean(e[:, w]))
+    return out
+
+
+def oscillation_frequency(error, ts: float, rpm: float, method: str = "extrema",
+                          band_orders=(4.5, 20.0), prominence: float = 0.3, theta=None,
+                          firing_interval_deg: float = 120.0, reference=None) -> float:
+    """Frequency [Hz] of the oscillation in a torque error (Table 5.4).
+
+    ``method="extrema"`` (the thesis's: "the period between two tops or bottoms … the mean
+    period time is used"): the error is band-passed zero-phase (2nd-order Butterworth,
+    ``band_orders`` engine orders, default 4.5–20, assumed: the lower edge lies above the
+    firing frequency's first harmonics so that the mean torque and the slow 120°-periodic
+    shape do not count as extrema; the upper edge lies *above* the CAD chain's 15th-order
+    low-pass, so the method does not attenuate a second time what the chain let through —
+    a second 15th-order filter pulls a ringing near the cut-off, e.g. ~215 Hz at 800 RPM
+    where the 15th order is 200 Hz, down towards the 6th order — and only removes the white
+    noise the model torque carries from the measured pressure); the maxima and minima whose
+    prominence exceeds ``prominence`` × the band-passed signal's standard deviation are
+    found and the frequency is 1 / (mean spacing of successive maxima and of successive
+    minima). With ``theta`` (unwrapped crank angle [rad] of the samples) only spacings
+    inside one firing interval (TDC … TDC+120°) are used: each firing restarts the ringing
+    with a new phase, and a spacing across a restart is not a period (without this the
+    estimate snaps to a multiple of the firing frequency when the ringing has not died out
+    by the next firing). With ``theta`` and ``reference`` (T_CAD [N m] on the same samples)
+    only the part of each firing interval where the torque decreases after its maximum
+    peak (from the interval's maximum of ``reference`` to the following minimum) counts,
+    where the thesis saw the ringing ("after the maximum peak there is a oscillating
+    behavior when the torque is decreasing", §5.1.1); the standard deviation for the
+    prominence is then taken over those parts.
+    ``method="fft"``: the highest peak of the amplitude spectrum inside the same band.
+
+    Parameters
+    ----------
+    error : array_like, shape (N,)
+        Torque error [N m], sampled uniformly in time (the CAD chain's grid, edge cycles
+        already removed).
+    ts : float
+        Sample step [s].
+    rpm : float
+        Engine speed [RPM].
+    method : {"extrema", "fft"}
+        The thesis's mean period between extrema, or the spectrum's peak.
+    band_orders : tuple of float
+        Band-pass edges in engine orders [-].
+    prominence : float
+        Minimum prominence of an extremum, relative to the band-passed signal's standard
+        deviation [-].
+    theta : array_like, shape (N,), optional
+        Unwrapped crank angle of the samples [rad].
+    firing_interval_deg : float
+        Length of one firing interval [deg].
+    reference : array_like, shape (N,), optional
+        T_CAD on the same samples [N m] (with ``theta``: only the decreasing part after each
+        firing's peak counts).
+
+    Returns
+    -------
+    float
+        The oscillation frequency [Hz]; NaN when no oscillation is found.
+    """
+
+    x = np.asarray(error, float)
+    fs = 1.0 / ts
+    lo, hi = band_orders[0] * rpm / 60.0, min(band_orders[1] * rpm / 60.0, 0.45 * fs)
+    if method == "fft":
+        win = np.hanning(x.size)
+        spec_ = np.abs(np.fft.rfft((x - x.mean()) * win))
+        f = np.fft.rfftfreq(x.size, ts)
+        band = (f >= lo) & (f <= hi)
+        return float(f[band][np.argmax(spec_[band])])
+    if method != "extrema":
+        raise VsensorError(f"unknown method {method!r} (use 'extrema' or 'fft')")
+    sos = butter(2, [lo, hi], btype="band", fs=fs, output="sos")
+    y = sosfiltfilt(sos, x - x.mean())
+    periods = []
+    seg = None if theta is None else np.floor(np.degrees(np.asarray(theta, float)) / firing_interval_deg)
+    part = None
+    if seg is not None and reference is not None:
+        ref = np.asarray(reference, float)
+        if ref.shape != x.shape:
+            raise VsensorError(f"reference must have the shape of error {x.shape}, got {ref.shape}")
+        part = np.zeros(x.size, bool)
+        for k in np.unique(seg):
+            ii = np.flatnonzero(seg == k)
+            i_max = int(np.argmax(ref[ii]))
+            i_min = i_max + int(np.argmin(ref[ii[i_max:]]))
+            part[ii[i_max:i_min + 1]] = True
+        if not part.any():
+            return float("nan")
+    prom = prominence * np.std(y if part is None else y[part])
+    for s in (y, -y):
+        idx, _ = find_peaks(s, prominence=prom)
+        if part is not None:
+            idx = idx[part[idx]]
+        if idx.size > 1:
+            d = np.diff(idx) * ts
+            if seg is not None:
+                d = d[seg[idx[1:]] == seg[idx[:-1]]]
+            periods.append(d)
+    periods = np.concatenate(periods) if periods else np.array([])
+    if periods.size == 0:
+        return float("nan")
+    return float(1.0 / np.mean(periods))

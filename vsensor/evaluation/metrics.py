@@ -1,13 +1,22 @@
-"""Error metrics of the book's tables (thesis ch. 5): torque errors per firing window and
-the frequency of their oscillation (Tables 5.1–5.7), and pressure-estimate errors
-(§5.4–5.5). Metrics may read the truth file; estimators never do."""
+"""Error metrics of the book's pressure tables (thesis §5.4–5.5): pressure-estimate errors
+per window, torque-separation errors and combustion-metric errors, each against a
+reference trace (the truth file's, here; estimators never see it).
+
+The torque errors per firing window and the frequency of their oscillation (Tables
+5.1–5.7) moved to :mod:`vsensor.analysis` (:func:`~vsensor.analysis.window_errors`,
+:func:`~vsensor.analysis.oscillation_frequency`), where the pipeline may use them; the old
+names here still work for one release and warn (``DeprecationWarning``).
+
+Pressures in Pa, torques in N m, crank angles in deg."""
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.signal import butter, find_peaks, sosfiltfilt
+import warnings
 
-from vsensor.analysis import combustion_peak
+import numpy as np
+
+from vsensor import analysis
+from vsensor.analysis import HEAT_RELEASE_WINDOW_DEG, combustion_metrics, combustion_peak
 from vsensor.conventions import (
     PRESSURE_WINDOWS,
     own_angle_deg,
@@ -16,97 +25,18 @@ from vsensor.conventions import (
 from vsensor.errors import VsensorError
 
 
-def window_errors(grid_deg, t_cad, t_model, spec, window_deg: float = 120.0) -> dict:
-    """Mean absolute torque error per firing window (Tables 5.1–5.3, 5.5–5.7) [N m].
-
-    ``grid_deg`` (G,) the 0–720° grid of the per-cycle traces ``t_cad`` and ``t_model``
-    (shape (n_cycles, G) or (G,)). Cylinder i's window is [θ_TDC,i, θ_TDC,i + 120°)
-    (mod 720°); the mean of abs(T_CAD − T_model) is taken over the window's samples and all
-    cycles. Returns {cylinder (1-based): error}.
-    """
-    g = np.asarray(grid_deg, float)
-    e = np.abs(np.atleast_2d(np.asarray(t_cad, float)) - np.atleast_2d(np.asarray(t_model, float)))
-    out = {}
-    for cyl, tdc in enumerate(spec.tdc_deg, start=1):
-        w = np.mod(g - tdc, 720.0) < window_deg - 1e-9
-        out[cyl] = float(np.mean(e[:, w]))
-    return out
+# The torque-error metrics of Tables 5.1–5.7 live in the analysis layer
+# (:func:`vsensor.analysis.window_errors`, :func:`vsensor.analysis.oscillation_frequency`)
+# so that the pipeline may use them; this module forwards them for one release.
+_MOVED_TO_ANALYSIS = ("window_errors", "oscillation_frequency")
 
 
-def oscillation_frequency(error, ts: float, rpm: float, method: str = "extrema",
-                          band_orders=(4.5, 20.0), prominence: float = 0.3, theta=None,
-                          firing_interval_deg: float = 120.0, reference=None) -> float:
-    """Frequency [Hz] of the oscillation in a torque error (Table 5.4).
-
-    ``error`` [N m] sampled uniformly in time with step ``ts`` [s] (the CAD chain's grid,
-    edge cycles already removed), ``rpm`` the engine speed.
-
-    ``method="extrema"`` (the thesis's: "the period between two tops or bottoms … the mean
-    period time is used"): the error is band-passed zero-phase (2nd-order Butterworth,
-    ``band_orders`` engine orders, default 4.5–20, assumed: the lower edge lies above the
-    firing frequency's first harmonics so that the mean torque and the slow 120°-periodic
-    shape do not count as extrema; the upper edge lies *above* the CAD chain's 15th-order
-    low-pass, so the method does not attenuate a second time what the chain let through —
-    a second 15th-order filter pulls a ringing near the cut-off, e.g. ~215 Hz at 800 RPM
-    where the 15th order is 200 Hz, down towards the 6th order — and only removes the white
-    noise the model torque carries from the measured pressure); the maxima and minima whose
-    prominence exceeds ``prominence`` × the band-passed signal's standard deviation are
-    found and the frequency is 1 / (mean spacing of successive maxima and of successive
-    minima). With ``theta`` (unwrapped crank angle [rad] of the samples) only spacings
-    inside one firing interval (TDC … TDC+120°) are used: each firing restarts the ringing
-    with a new phase, and a spacing across a restart is not a period (without this the
-    estimate snaps to a multiple of the firing frequency when the ringing has not died out
-    by the next firing). With ``theta`` and ``reference`` (T_CAD [N m] on the same samples)
-    only the part of each firing interval where the torque decreases after its maximum
-    peak (from the interval's maximum of ``reference`` to the following minimum) counts,
-    where the thesis saw the ringing ("after the maximum peak there is a oscillating
-    behavior when the torque is decreasing", §5.1.1); the standard deviation for the
-    prominence is then taken over those parts.
-    ``method="fft"``: the highest peak of the amplitude spectrum inside the same band.
-    """
-
-    x = np.asarray(error, float)
-    fs = 1.0 / ts
-    lo, hi = band_orders[0] * rpm / 60.0, min(band_orders[1] * rpm / 60.0, 0.45 * fs)
-    if method == "fft":
-        win = np.hanning(x.size)
-        spec_ = np.abs(np.fft.rfft((x - x.mean()) * win))
-        f = np.fft.rfftfreq(x.size, ts)
-        band = (f >= lo) & (f <= hi)
-        return float(f[band][np.argmax(spec_[band])])
-    if method != "extrema":
-        raise VsensorError(f"unknown method {method!r} (use 'extrema' or 'fft')")
-    sos = butter(2, [lo, hi], btype="band", fs=fs, output="sos")
-    y = sosfiltfilt(sos, x - x.mean())
-    periods = []
-    seg = None if theta is None else np.floor(np.degrees(np.asarray(theta, float)) / firing_interval_deg)
-    part = None
-    if seg is not None and reference is not None:
-        ref = np.asarray(reference, float)
-        if ref.shape != x.shape:
-            raise VsensorError(f"reference must have the shape of error {x.shape}, got {ref.shape}")
-        part = np.zeros(x.size, bool)
-        for k in np.unique(seg):
-            ii = np.flatnonzero(seg == k)
-            i_max = int(np.argmax(ref[ii]))
-            i_min = i_max + int(np.argmin(ref[ii[i_max:]]))
-            part[ii[i_max:i_min + 1]] = True
-        if not part.any():
-            return float("nan")
-    prom = prominence * np.std(y if part is None else y[part])
-    for s in (y, -y):
-        idx, _ = find_peaks(s, prominence=prom)
-        if part is not None:
-            idx = idx[part[idx]]
-        if idx.size > 1:
-            d = np.diff(idx) * ts
-            if seg is not None:
-                d = d[seg[idx[1:]] == seg[idx[:-1]]]
-            periods.append(d)
-    periods = np.concatenate(periods) if periods else np.array([])
-    if periods.size == 0:
-        return float("nan")
-    return float(1.0 / np.mean(periods))
+def __getattr__(name):
+    if name in _MOVED_TO_ANALYSIS:
+        warnings.warn(f"vsensor.evaluation.metrics.{name} moved to vsensor.analysis.{name}; import it from "
+                      "there (the old path goes away in the next release)", DeprecationWarning, stacklevel=2)
+        return getattr(analysis, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def pressure_errors(theta_deg, p_est, p_ref, windows=None, tdc_deg: float = 360.0, valid=None) -> dict:
@@ -174,8 +104,6 @@ def combustion_errors(theta_deg, p_est, p_ref, spec, tdc_deg: float) -> dict:
     and estimated metrics (``ref``, ``est``), and ``null_reasons``: for every error that
     could not be computed (None), why. No NaN anywhere (JSON-safe).
     """
-    from vsensor.analysis import HEAT_RELEASE_WINDOW_DEG, combustion_metrics
-
     th = np.asarray(theta_deg, float)
     pe, pr = np.asarray(p_est, float), np.asarray(p_ref, float)
     me = combustion_metrics(pe, th, spec, tdc_deg)

@@ -38,7 +38,7 @@ import numpy as np
 
 from vsensor.conventions import CYCLE_DEG, per_cycle, reference_angle_deg, rpm_to_rad_s
 from vsensor.errors import DataError, VsensorError
-from vsensor.evaluation.metrics import oscillation_frequency, window_errors
+from vsensor.analysis import oscillation_frequency, window_errors
 from vsensor.models.crankshaft import TorsionalModel, assemble_inputs
 from vsensor.models.pressure import model_pressures, torque_balance_imep
 from vsensor.models.torques import (
