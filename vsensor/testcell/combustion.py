@@ -116,6 +116,7 @@ from scipy.interpolate import PchipInterpolator
 from scipy.special import exprel
 
 from vsensor.errors import VsensorError
+from vsensor.models import torques
 from vsensor.models.kinematics import cylinder_volume, cylinder_volume_derivative, piston_position
 from vsensor.spec import EngineSpec
 
@@ -460,8 +461,6 @@ def operating_conditions(rpm, load, spec: EngineSpec, friction_torque=None, auxi
     ``air`` (:class:`AirPath`) the engine's air-path and injection maps (default: the
     DC13 class's). Results are cached.
     """
-    from vsensor.models import torques
-
     rpm = float(rpm)
     load = float(load)
     if not (math.isfinite(load) and 0.0 <= load <= 1.1):

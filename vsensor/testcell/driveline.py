@@ -1,11 +1,11 @@
 """Nonlinear torsional simulation of the test cell's driveline (thesis §2.2, §2.4, ch. 4).
 
 The true engine is NOT the estimators' nine-node chain of Fig. 2.6: it is the finer network
-of :func:`~vsensor.testcell.truth.true_shaft` (21 nodes: viscous-damper ring, damper hub,
+of :func:`~vsensor.testcell.parts.true_shaft` (21 nodes: viscous-damper ring, damper hub,
 nose, seven main journals and six crank pins joined by crank webs, rear flange with the
 crank gear, flywheel, and a rear timing-gear train — idler, camshaft, pump drive — on mesh
 stiffnesses), followed by the test cell's coupling flange and dynamometer rotor
-(:class:`~vsensor.testcell.truth.TestCellParameters`). Elements are Kelvin–Voigt
+(:class:`~vsensor.testcell.parts.TestCellParameters`). Elements are Kelvin–Voigt
 (spring ∥ damper) or, for the silicone-fluid damper, a generalised Maxwell element
 (branches of spring-in-series-with-dashpot: zero static stiffness, frequency-dependent
 stiffness and damping; one internal state, the branch torque, per branch).
@@ -60,9 +60,9 @@ import numpy as np
 from vsensor.errors import VsensorError
 from vsensor.models.kinematics import piston_velocity
 from vsensor.models.torques import auxiliary_torques
-from vsensor.spec import EngineSpec
+from vsensor.spec import EngineSpec, dc13
 from vsensor.testcell import losses as _losses
-from vsensor.testcell.truth import ShaftElement, TestCellParameters, TrueShaft, true_losses, true_shaft
+from vsensor.testcell.parts import ShaftElement, TestCellParameters, TrueShaft, true_losses, true_shaft
 
 __all__ = ["Driveline", "DrivelineResult", "node_names", "simulate_driveline"]
 
@@ -105,15 +105,13 @@ class Driveline:
 
     ``spec`` is the TRUE engine (:func:`~vsensor.testcell.truth.true_engine`: geometry,
     masses, auxiliaries), ``cell`` the test-cell parameters, ``shaft`` the true shaft
-    (default :func:`~vsensor.testcell.truth.true_shaft` of the nominal DC13-class spec the
+    (default :func:`~vsensor.testcell.parts.true_shaft` of the nominal DC13-class spec the
     true engine was made from: pass it when simulating another nominal engine), ``loss``
     the true loss constants. Call :meth:`solve`.
     """
 
     def __init__(self, spec: EngineSpec, cell: TestCellParameters, shaft: TrueShaft | None = None,
                  loss=None):
-        from vsensor.spec import dc13
-
         self.spec = spec
         self.cell = cell
         self.shaft = true_shaft(dc13()) if shaft is None else shaft

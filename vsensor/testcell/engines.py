@@ -14,7 +14,7 @@ sheet in structure as the DC13's truth does (:mod:`vsensor.testcell.truth`):
   crank gear, flywheel, timing drive with idler, camshaft and pump drive) where the data
   sheet has the ``n_cyl + 3``-node chain; a torsional damper with a spring (``stiffness[0]
   > 0``) is a rubber damper, a standard linear solid (static spring ∥ Maxwell branch), a
-  purely viscous one a Maxwell element as the DC13's (:data:`~vsensor.testcell.truth.DAMPER_MAXWELL`
+  purely viscous one a Maxwell element as the DC13's (:data:`~vsensor.testcell.parts.DAMPER_MAXWELL`
   scaled with the ring inertia); joints and webs are stiffer than the data sheet's lumped
   sections by the DC13 truth's ratios; gear-train inertias and mesh stiffnesses scale with
   the flywheel so their modes stay at the DC13's kHz frequencies;
@@ -23,7 +23,7 @@ sheet in structure as the DC13's truth does (:mod:`vsensor.testcell.truth`):
   ∝ D³ and seals ∝ D² of the journal diameter D ∝ stroke, skirt ∝ B², rings ∝ B, valve
   train ∝ n_cyl B²), not the data sheet's MEP polynomials;
 * :meth:`TestCellEngine.true_engine` — the as-built masses and auxiliaries
-  (:func:`vsensor.testcell.truth._as_built`: the DC13's deviations, e.g. piston +1.5 %);
+  (:func:`vsensor.testcell.parts.as_built`: the DC13's deviations, e.g. piston +1.5 %);
 * :meth:`TestCellEngine.cell` — the test cell around it: the true coupling, shaft, dyno
   and controller are the data-sheet load side times the DC13 test cell's true/data-sheet
   ratios (:data:`LOAD_SIDE_TRUTH_RATIOS`: the rubber coupling dynamically 1.56 × stiffer
@@ -44,20 +44,24 @@ import functools
 import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import PchipInterpolator
 
 from vsensor.errors import VsensorError
+from vsensor.io.engine import GENERIC_FRICTION, EngineFile, load_engine_file
 from vsensor.spec import AuxiliaryParameters, EngineSpec, FrictionCoefficients, LoadSide, DC13_LOAD
 from vsensor.testcell.combustion import AirPath
-from vsensor.testcell.truth import (
+from vsensor.testcell.losses import LossParameters
+from vsensor.testcell.parts import (
     DAMPER_MAXWELL,
     PIN_SHARE,
     WEB_STIFFNESS_FACTOR,
     ShaftElement,
     TestCellParameters,
     TrueShaft,
-    _as_built,
+    as_built,
 )
 
 __all__ = [
@@ -75,7 +79,7 @@ __all__ = [
 
 _CELL = TestCellParameters()
 #: True / data-sheet ratio of every load-side value in the DC13 test cell
-#: (:class:`~vsensor.testcell.truth.TestCellParameters` over :data:`~vsensor.spec.DC13_LOAD`);
+#: (:class:`~vsensor.testcell.parts.TestCellParameters` over :data:`~vsensor.spec.DC13_LOAD`);
 #: the other engines' test cells are their data-sheet load sides times these.
 LOAD_SIDE_TRUTH_RATIOS = {
     "coupling_stiffness": _CELL.coupling_stiffness / DC13_LOAD.coupling_stiffness,
@@ -108,8 +112,6 @@ DESCRIPTION_RULES = {
 
 @functools.lru_cache(maxsize=32)
 def _pchip(rpm: tuple, bmep: tuple):
-    from scipy.interpolate import PchipInterpolator
-
     return PchipInterpolator(np.asarray(rpm, float), np.asarray(bmep, float), extrapolate=False)
 
 
@@ -183,7 +185,7 @@ class TestCellEngine:
     # ------------------------------------------------------------------ truth
     def true_engine(self) -> EngineSpec:
         """As-built masses and auxiliaries (the DC13's deviation rules)."""
-        return _as_built(self.spec)
+        return as_built(self.spec)
 
     def true_shaft(self) -> TrueShaft:
         """The true torsional network, :func:`generic_true_shaft` of the data sheet."""
@@ -230,7 +232,7 @@ def generic_true_shaft(nominal: EngineSpec) -> TrueShaft:
     damping 1.4 % of critical on the adjacent node inertia; gear inertias 1.3 / 0.55 / 0.73
     / 0.45 % of the flywheel's, mesh stiffnesses for 3.5, 2.5, 2.7 kHz (the DC13's).
     """
-    true = _as_built(nominal)
+    true = as_built(nominal)
     n = true.n_cyl
     r = true.crank_radius
     k = tuple(float(x) for x in nominal.stiffness)
@@ -300,8 +302,6 @@ def scaled_losses(nominal: EngineSpec):
     the bore): bearings d³ (Petroff: ∝ D³ L / c), seals d²; the piston group with the bore
     (s = bore / 0.130): skirt s², ring tension and ring height s; cam bearings
     s³ (n_cyl + 1)/7, valve train s² n_cyl/6."""
-    from vsensor.testcell.losses import LossParameters
-
     p = LossParameters()
     s = nominal.bore / 0.130
     d = nominal.stroke / 0.160
@@ -316,8 +316,6 @@ def scaled_losses(nominal: EngineSpec):
 # ============================================================================ presets
 def _heywood_friction() -> FrictionCoefficients:
     """The generic data-sheet friction of an engine file (Heywood 1988, Eq. 13.19)."""
-    from vsensor.io.engine import GENERIC_FRICTION
-
     return GENERIC_FRICTION
 
 
@@ -391,8 +389,6 @@ PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder}
 def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
     """A test-cell description of an engine file by the rules of :data:`DESCRIPTION_RULES`;
     ``overrides`` replace any field of :class:`TestCellEngine`."""
-    from vsensor.io.engine import EngineFile, load_engine_file
-
     ef = path_or_file if isinstance(path_or_file, EngineFile) else load_engine_file(path_or_file)
     spec = ef.spec
     n = spec.n_cyl
@@ -425,8 +421,6 @@ def testcell_engine(name_or_path) -> TestCellEngine:
     key = str(name_or_path)
     if key in PRESETS:
         return PRESETS[key]()
-    from pathlib import Path
-
     if not Path(key).suffix.lower() in (".json", ".toml"):
         raise VsensorError(f"--engine {key!r}: not a preset ({', '.join(PRESETS)}) nor an engine file "
                            "(.json, .toml)")

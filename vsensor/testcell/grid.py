@@ -1,6 +1,6 @@
 """The stationary working-point grid (fig-3-2), its disk cache and the parallel runner.
 
-Thirty-six working points (six speeds × six loads, :data:`~vsensor.testcell.GRID`) of about
+Thirty-six working points (six speeds × six loads, :data:`GRID`) of about
 50 cycles each, as the thesis's bench campaign (§3.2). Generation is deterministic: the
 working point's own seed is derived from the grid seed and its setpoint
 (:func:`working_point_seed`). Results are cached on disk under :func:`cache_dir`, keyed by
@@ -15,16 +15,24 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from vsensor.io.bench import FORMAT_VERSION, save_working_point, working_point_name
+from tqdm.auto import tqdm
+
 from vsensor.errors import DataError, VsensorError
-from vsensor.spec import dc13, EngineSpec
-from vsensor.testcell.truth import TESTCELL_VERSION, TestCellParameters
+from vsensor.io.bench import FORMAT_VERSION, save_working_point, working_point_name
+from vsensor.spec import EngineSpec, dc13
+from vsensor.testcell.parts import TestCellParameters
+from vsensor.testcell.simulate import simulate_working_point
+from vsensor.testcell.truth import TESTCELL_VERSION
 
 __all__ = [
+    "GRID_RPM",
+    "GRID_LOAD",
+    "GRID",
     "cache_dir",
     "cache_key",
     "working_point_seed",
@@ -32,6 +40,17 @@ __all__ = [
     "simulate_grid",
     "bench_path",
 ]
+
+#: Speeds [RPM] of the stationary working-point grid (fig-3-2; includes the thesis's
+#: 800, 1000, 1200, 1600 and 1900 RPM; 1400 RPM assumed to complete six speeds).
+GRID_RPM = (800, 1000, 1200, 1400, 1600, 1900)
+#: Loads [-] as fractions of the full-load torque at each speed (fig-3-2; includes 50 %
+#: and 100 %; the other four assumed).
+GRID_LOAD = (0.10, 0.25, 0.50, 0.75, 0.90, 1.00)
+#: The 36 working points (rpm, load), highest speed and load first, as the thesis ran them
+#: (§3.2: speed decremented at each load, then the load one step down).
+GRID = tuple((rpm, load) for load in reversed(GRID_LOAD) for rpm in reversed(GRID_RPM))
+
 
 def cache_dir() -> Path:
     """Cache directory: ``$VSENSOR_CACHE`` if set, else ``~/.cache/vsensor`` (created)."""
@@ -70,8 +89,6 @@ def _cache_path(rpm, load, n_cycles, seed, spec) -> Path:
 def _generate(rpm: float, load: float, n_cycles: int, seed: int, spec_dict: dict | None, path: str,
               overwrite: bool) -> str:
     """Worker: simulate one working point and write it atomically to ``path``."""
-    from vsensor.testcell import simulate_working_point
-
     p = Path(path)
     if p.exists() and not overwrite:
         return str(p)
@@ -108,8 +125,6 @@ def simulate_grid(out_dir=None, n_cycles: int = 50, seed: int = 0, workers: int 
     (``concurrent.futures.ProcessPoolExecutor``), a tqdm progress bar. Returns the bench
     paths in the order of ``points``.
     """
-    from vsensor.testcell import GRID
-
     pts = [(float(r), float(l)) for r, l in (GRID if points is None else points)]
     if workers < 1:
         raise VsensorError(f"simulate_grid: workers must be >= 1, got {workers!r}")
@@ -125,8 +140,6 @@ def simulate_grid(out_dir=None, n_cycles: int = 50, seed: int = 0, workers: int 
     todo = [i for i, p in enumerate(paths) if overwrite or not p.exists()]
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=len(pts), initial=len(pts) - len(todo), desc="working points", unit="wp")
     try:
         if workers == 1 or len(todo) <= 1:
@@ -135,8 +148,6 @@ def simulate_grid(out_dir=None, n_cycles: int = 50, seed: int = 0, workers: int 
                 if bar is not None:
                     bar.update(1)
         else:
-            import multiprocessing as mp
-
             # one BLAS thread per worker process: the processes already fill the cores
             saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
             for k in saved:

@@ -30,8 +30,12 @@ Units: s, rad, rad/s, V; degrees only in ``..._deg`` names.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+
+from vsensor.io.atomic import atomic_write_text
+from vsensor.testcell.sensors import hermite_eval
 
 __all__ = ["PickupModel", "tooth_angles_deg", "tooth_times", "pickup_voltage",
            "zero_crossing_shift_deg", "write_raw_recording"]
@@ -242,10 +246,6 @@ def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6
     (what ``vsensor import`` needs: ``--wheel N-M --gap-end-deg G --gain GAIN``).
     Writes atomically; never over an existing file (:class:`FileExistsError`).
     """
-    from pathlib import Path
-
-    from vsensor.io.atomic import atomic_write_text
-
     p = Path(path)
     if p.exists():
         raise FileExistsError(f"{p} already exists; refusing to overwrite")
@@ -257,8 +257,6 @@ def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6
     th_sim = np.asarray(truth.node_angle[i_fly], float)
     t_end = float(bench.pressure_angle_deg[-1]) / 360.0 * 2 * np.pi  # last grid angle [rad]
     keep = th_sim <= t_end + np.radians(2.0)
-    from vsensor.testcell.sensors import hermite_eval
-
     t_k, th_k = t_sim[keep], th_sim[keep]
     t_dense = np.arange(t_k[0], t_k[-1], 1e-5)  # 10 us, cubic Hermite with the true speed
     th_dense = hermite_eval(t_k, th_k, np.asarray(truth.node_speed[i_fly], float)[keep], t_dense)
