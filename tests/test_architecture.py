@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-import vsensor
-
-PKG = Path(vsensor.__file__).parent
+#: The package's source, found beside the tests (not by importing it: a bad import that
+#: makes ``import vsensor`` fail must still get these tests' actionable messages).
+PKG = Path(__file__).resolve().parents[1] / "vsensor"
 
 #: The truth boundary, per package (or top-level module) of ``vsensor``: True where the
 #: truth may be touched (with the reason), False where it must never be. Every part of the
@@ -390,8 +390,8 @@ def import_cycles(imports) -> list[list[str]]:
 
 def _cycle_text(comp, imports) -> str:
     members = set(comp)
-    edges = sorted(f"{i.where()} → {i.target}" for i in imports
-                   if i.importer in members and i.target in members and not i.in_function and not i.type_checking)
+    edges = sorted({f"{i.where()} → {i.target}" for i in imports
+                    if i.importer in members and i.target in members and not i.in_function and not i.type_checking})
     return " ↔ ".join(comp) + "\n    " + "\n    ".join(edges)
 
 
@@ -436,10 +436,14 @@ def test_the_command_line_loads_only_its_own_subcommands_lazily():
     """The lazy loader exists, is the documented mechanism, and loads only ``vsensor.cli``
     modules (cli is the last layer, so they may import anything)."""
     import vsensor.cli as cli
+    from vsensor.errors import VsensorError
 
     assert callable(getattr(cli, LAZY_LOADER[1], None))
     assert LAZY_LOADER[1] in (cli.__doc__ or "")
     assert cli.COMMAND_MODULES and all(m.startswith("vsensor.cli.") for m in cli.COMMAND_MODULES)
+    assert cli.load_command_module("vsensor.cli.models").register
+    with pytest.raises(VsensorError, match="not a command module"):
+        cli.load_command_module("vsensor.testcell")
 
 
 def test_known_exemptions_are_still_needed():

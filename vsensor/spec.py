@@ -460,7 +460,7 @@ SOURCES: dict[str, str] = {
 
 # ----------------------------------------------------------------------------- tables
 #: Unit of every EngineSpec field (book tab-3-1).
-_UNITS: dict[str, str] = {
+FIELD_UNITS: dict[str, str] = {
     "name": "-", "n_cyl": "-", "bore": "m", "stroke": "m", "conrod_length": "m",
     "compression_ratio": "-", "firing_order": "-", "tdc_deg": "deg", "crankcase_pressure": "Pa",
     "m_piston": "kg", "m_rod": "kg", "rod_cg_to_big_end": "m", "crankshaft_inertia": "kg m^2",
@@ -469,7 +469,8 @@ _UNITS: dict[str, str] = {
 }
 
 
-_SUB_UNITS: dict[str, str] = {
+#: Units of the friction and auxiliary coefficients, by ``group.field`` (book tab-3-1).
+SUB_FIELD_UNITS: dict[str, str] = {
     "friction.crank": "bar, bar/RPM, bar/RPM^2", "friction.piston": "bar, bar/RPM, bar/RPM^2",
     "friction.valve": "bar, bar/RPM, bar/RPM^2", "friction.oil": "bar, bar/degC, bar/degC^2",
     "friction.oil_reference_degC": "degC",
@@ -480,7 +481,8 @@ _SUB_UNITS: dict[str, str] = {
 }
 
 
-_SUB_EQ: dict[str, str] = {
+#: The thesis equation of each friction and auxiliary coefficient, by ``group.field`` prefix.
+SUB_FIELD_EQUATIONS: dict[str, str] = {
     "friction.crank": "Eq. 4.2", "friction.piston": "Eq. 4.3", "friction.valve": "Eq. 4.4",
     "friction.oil": "Eq. 4.5", "friction.oil_reference_degC": "Eq. 4.5",
     "auxiliaries.alternator": "Eq. 4.6-4.7", "auxiliaries.coolant": "Eq. 4.8-4.9",

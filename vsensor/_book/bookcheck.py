@@ -33,6 +33,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vsensor._book.toc import repo_root, toc_files
+
 __all__ = ["CHROMIUM", "CHROMIUM_FLAGS", "WIDTH", "PageReport", "BookBrowser",
            "unavailable_reason", "serve", "main"]
 
@@ -298,8 +300,6 @@ def _judge(report: PageReport) -> None:
 
 
 def main(argv=None) -> int:
-    from vsensor._book.runner import repo_root, toc_files
-
     ap = argparse.ArgumentParser(prog="python -m vsensor._book.bookcheck", description=__doc__.split("\n")[0])
     ap.add_argument("html_dir", nargs="?", default="_build/html", help="the built book (default _build/html)")
     ap.add_argument("--screenshots", default="_build/screenshots", help="folder for one PNG per page")

@@ -1,4 +1,4 @@
-"""Rerunning the book's chapters on other data (issue 10): working points from a folder of
+"""Rerunning the book's chapters on other data: working points from a folder of
 bench files, an engine file, and cells that need the test cell's truth stepping aside.
 
 A notebook's ``parameters`` cell takes ``data_dir`` (None: the built-in synthetic DC13 grid),
@@ -17,6 +17,10 @@ import dataclasses
 from pathlib import Path
 
 from vsensor.errors import VsensorError
+from vsensor.evaluation.scoring import true_cycle_averages
+from vsensor.io.bench import load_bench, load_truth, read_meta, truth_path_for
+from vsensor.io.engine import load_engine_file
+from vsensor.testcell.grid import GRID, GRID_LOAD, GRID_RPM, bench_path
 
 __all__ = [
     "select_working_points",
@@ -46,12 +50,7 @@ def select_working_points(data_dir=None, rpms=None, loads=None, points=None, n_c
     ``[rpm, load]`` pairs selects exactly those instead. Raises
     :class:`~vsensor.errors.VsensorError` naming the folder when nothing matches.
     """
-    from vsensor.io.bench import read_meta
-    from vsensor.testcell.grid import bench_path
-
     if data_dir is None:
-        from vsensor.testcell import GRID, GRID_LOAD, GRID_RPM
-
         if points:
             pairs = [tuple(p) for p in points]
         elif rpms is None and loads is None:
@@ -88,13 +87,9 @@ def select_working_points(data_dir=None, rpms=None, loads=None, points=None, n_c
 def load_benches(paths: dict, engine_file=None) -> dict:
     """``{key: BenchData}`` of :func:`select_working_points`'s paths; ``engine_file`` (a
     path or None) replaces every bench's engine in memory (the files are not changed)."""
-    from vsensor.io.bench import load_bench
-
     benches = {k: load_bench(p) for k, p in paths.items()}
     if engine_file is None:
         return benches
-    from vsensor.io.engine import load_engine_file
-
     eng = load_engine_file(engine_file).spec.to_dict()
     return {k: dataclasses.replace(b, meta={**b.meta, "engine": eng}) for k, b in benches.items()}
 
@@ -103,9 +98,6 @@ def truths_for(paths: dict, grids) -> dict:
     """``{key: (pressures, gas torques) or None}``: the truth file's cycle averages on each
     working point's grid (``grids`` a dict of grids [deg], or one grid for all), None
     where the bench file has no ``NAME.truth.npz`` (a real recording)."""
-    from vsensor.evaluation.scoring import true_cycle_averages
-    from vsensor.io.bench import load_truth, truth_path_for
-
     out = {}
     for k, p in paths.items():
         tp = truth_path_for(p)
@@ -164,8 +156,6 @@ def thesis_grid_present(keys, spec, rpms=(800, 1600, 1900), loads=(0.5, 1.0)) ->
 def truth_files(paths: dict) -> dict:
     """``{key: truth path or None}`` (None: the bench file has no ``NAME.truth.npz``), for
     :func:`have_truth` where a cell reads the truth file itself."""
-    from vsensor.io.bench import truth_path_for
-
     return {k: (truth_path_for(p) if truth_path_for(p).exists() else None) for k, p in paths.items()}
 
 

@@ -21,29 +21,9 @@ from pathlib import Path
 
 import papermill as pm
 
+from vsensor._book.toc import repo_root, toc_files, toc_notebooks
+
 __all__ = ["repo_root", "toc_files", "toc_notebooks", "execute_notebook", "build_book", "BookRun"]
-
-
-def repo_root() -> Path:
-    """The repository root (the folder holding ``_toc.yml``)."""
-    here = Path(__file__).resolve().parents[2]
-    if not (here / "_toc.yml").exists():
-        raise FileNotFoundError(f"no _toc.yml above {Path(__file__).resolve()}: not a source checkout")
-    return here
-
-
-def toc_files(root: Path | None = None) -> list[str]:
-    """Every file named in ``_toc.yml`` (without extension), in order."""
-    root = root or repo_root()
-    text = (root / "_toc.yml").read_text()
-    files = re.findall(r"^\s*(?:-\s*)?(?:file|root):\s*(\S+)", text, flags=re.M)
-    return files
-
-
-def toc_notebooks(root: Path | None = None) -> list[Path]:
-    """The notebooks of the book, in table-of-contents order."""
-    root = root or repo_root()
-    return [root / f"{f}.ipynb" for f in toc_files(root) if (root / f"{f}.ipynb").exists()]
 
 
 def execute_notebook(path: Path, out_dir: Path, parameters: dict | None = None,

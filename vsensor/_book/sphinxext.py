@@ -16,6 +16,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from vsensor.plotting import data_path_diagram
+
 __all__ = ["setup", "BOOK_CSS"]
 
 #: The book's own style sheet, added to every page.
@@ -80,8 +82,6 @@ def draw_overview(app) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from vsensor.plotting import data_path_diagram
 
     with plt.rc_context({"svg.hashsalt": "vsensor", "font.size": 12}):
         fig, ax = plt.subplots(figsize=(11, 4.6))

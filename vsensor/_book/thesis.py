@@ -1,4 +1,12 @@
-"""vsensor._book.thesis."""
+"""The thesis's own numbers beside ours: the reference values of Tables 5.1–5.7 and their comparison.
+
+:data:`THESIS_TABLES` holds Gustafsson's (2015, ch. 5) mean absolute torque errors per
+cylinder [N m] and oscillation frequencies [Hz]; :func:`error_table` sets our
+:class:`~vsensor.pipeline.torque.TorqueComparison` results against them row by row,
+:func:`markdown_error_table` prints such rows for the book, :func:`within_factor` counts
+the cells within a factor of the thesis's, and :func:`thesis_claims` checks the thesis's
+qualitative claims (which model, which cylinder, which speed) on our results.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,15 @@
-"""vsensor._book.views."""
+"""Views of the package's objects for the book: the tables and small computations its pages show.
+
+Channel tables of a bench (:func:`channel_table`), the engine data sheet as a table with
+units, sources and thesis equations (:func:`spec_table`, :func:`spec_table_markdown`,
+:func:`spec_table_html`) and how two data sheets differ (:func:`spec_differences`,
+:func:`spec_difference_rows`), the test cell's parameters (:func:`testcell_parameter_rows`),
+the mean loss torques (:func:`loss_rows`), the pressure and separation error tables, and
+the torque seen through different crank wheels (:func:`wheel_differences`).
+
+Formatting only: every number comes from the package (SI units; bar and deg only in the
+printed tables, as their headers say).
+"""
 
 from __future__ import annotations
 
@@ -8,9 +19,13 @@ from html import escape
 
 import numpy as np
 
+from vsensor.io.bench import BENCH_CHANNELS, PRESSURE_KEY, BenchData, bench_arrays
+from vsensor.pipeline.torque import loss_torques
 from vsensor.plotting import md_table
-from vsensor.io.bench import _PRESSURE_KEY, BENCH_CHANNELS, BenchData, _bench_arrays
-from vsensor.spec import _SUB_EQ, _SUB_UNITS, _UNITS, SOURCES, EngineSpec, dc13
+from vsensor.signals.cad import crank_torque
+from vsensor.spec import FIELD_UNITS, SOURCES, SUB_FIELD_EQUATIONS, SUB_FIELD_UNITS, EngineSpec, dc13
+from vsensor.testcell import combustion
+from vsensor.testcell.parts import TestCellParameters
 
 __all__ = [
     "torque_in_windows",
@@ -47,8 +62,8 @@ def torque_in_windows(angle_deg, gas_torque, windows: dict[int, tuple[float, flo
 def channel_table(bench: BenchData) -> list[tuple[str, str, str, str, str]]:
     """One row per channel of ``bench``: (key, shape, dtype, unit, meaning)."""
     rows = []
-    for key, a in _bench_arrays(bench).items():
-        m = _PRESSURE_KEY.match(key)
+    for key, a in bench_arrays(bench).items():
+        m = PRESSURE_KEY.match(key)
         if m:
             unit, meaning = "Pa", f"measured pressure of cylinder {m.group(1)} (offset and noise)"
         else:
@@ -100,8 +115,8 @@ def separation_table(rows, title: str = "", markdown: bool = False, name: str | 
 
 
 def _sub_unit(key: str, name: str) -> str:
-    if key in _SUB_UNITS:
-        return _SUB_UNITS[key]
+    if key in SUB_FIELD_UNITS:
+        return SUB_FIELD_UNITS[key]
     if name.startswith("gr_") or name.endswith(("_eff", "_efficiency")) or "pulses" in name:
         return "-"
     if name.endswith("_deg"):
@@ -136,12 +151,12 @@ def spec_table(spec: EngineSpec | None = None, derived: bool = True) -> list[tup
             base = "assumed" if base.startswith("assumed") else base
             for sub in fields(value):
                 key = f"{f.name}.{sub.name}"
-                eq = next((v for k, v in _SUB_EQ.items() if key.startswith(k)), None)
+                eq = next((v for k, v in SUB_FIELD_EQUATIONS.items() if key.startswith(k)), None)
                 src = f"{base} ({eq})" if eq else base
                 rows.append((key, _fmt(getattr(value, sub.name)), _sub_unit(key, sub.name), src))
         else:
             default = "-" if f.name == "name" else "assumed"
-            rows.append((f.name, _fmt(value), _UNITS.get(f.name, "-"), SOURCES.get(f.name, default)))
+            rows.append((f.name, _fmt(value), FIELD_UNITS.get(f.name, "-"), SOURCES.get(f.name, default)))
     if derived:
         rows += [
             ("displacement", f"{spec.displacement * 1e3:.4g}", "dm^3", "derived (Table 3.1: 12.74 dm^3)"),
@@ -209,7 +224,7 @@ def spec_unit(key: str) -> str:
     """Unit of an :class:`EngineSpec` parameter named as in :func:`spec_differences`
     (``bore``, ``stiffness[0]``, ``friction.crank``...); "-" is dimensionless or a count."""
     base, _, index = key.partition("[")
-    unit = _sub_unit(base, base.rsplit(".", 1)[1]) if "." in base else _UNITS.get(base, "-")
+    unit = _sub_unit(base, base.rsplit(".", 1)[1]) if "." in base else FIELD_UNITS.get(base, "-")
     parts = unit.split(", ")
     if index and len(parts) > 1:  # one unit per coefficient (K1, K2 n, K3 n²)
         i = int(index.rstrip("]"))
@@ -245,9 +260,6 @@ def testcell_parameter_rows(cell=None) -> list[tuple[str, str, str]]:
     combustion-variation spreads as rows (name, value, unit); units follow the names'
     suffixes (``_deg`` deg, ``_s`` s, ``_hz`` Hz, ``_bar`` bar, ``_degC`` °C) and the
     driveline's inertias, stiffnesses and dampings (SI); "-" is dimensionless or a count."""
-    from vsensor.testcell import combustion
-    from vsensor.testcell.truth import TestCellParameters
-
     cell = cell or TestCellParameters()
     rows = [(k, _fmt(v), _testcell_unit(k)) for k, v in cell.to_dict().items()]
     rows += [(n, _fmt(getattr(combustion, n)), _testcell_unit(n)) for n in dir(combustion) if n.startswith("SIGMA_")]
@@ -258,8 +270,6 @@ def loss_rows(rpms, oil_degC: float, spec: EngineSpec) -> list[list]:
     """Mean friction and auxiliary torques [N m] at each speed of ``rpms`` [RPM] and oil
     temperature ``oil_degC`` [°C] (:func:`vsensor.pipeline.torque.loss_torques`, Eq. 4.1–4.13):
     rows of (speed, crank train, piston group, valve train, friction total, auxiliaries)."""
-    from vsensor.pipeline.torque import loss_torques
-
     rows = []
     for n in rpms:
         d = loss_torques(np.array(float(n)), oil_degC, spec)
@@ -285,7 +295,6 @@ def wheel_differences(bench: BenchData, spec: EngineSpec, wheels: dict, orders=(
     the per-cycle optical T_CAD [N m] at ``reference_order``, ``traces[label]`` the per-cycle
     T_CAD of each wheel at ``reference_order``, and rows of (wheel, cut-off order, rms
     difference to the optical T_CAD [N m]), the last row the optical T_CAD's own rms."""
-    from vsensor.signals.cad import crank_torque
 
     grid, _, opt = crank_torque(bench, spec, wheel="optical", cutoff_order=reference_order).per_cycle()
     traces, rows = {}, []

@@ -8,8 +8,8 @@ from scipy.interpolate import CubicSpline
 from vsensor.signals.wheel import (
     OPTICAL,
     Wheel,
-    _nominal_edge_angles,
     edge_angles_from_times,
+    nominal_edge_angles,
     wheel_from_meta,
 )
 
@@ -35,8 +35,8 @@ def calibrate_wheel(edge_times, wheel: Wheel, reference_times, reference_angles,
     ``tooth_offsets_deg`` set; missing positions get 0.
     """
     t = np.asarray(edge_times, dtype=float)
-    nominal = _nominal_edge_angles(t, wheel.with_offsets(None), first_edge_deg, cam_pulse_times,
-                                   cam_pulse_deg, reference_deg, "calibration", None)
+    nominal = nominal_edge_angles(t, wheel.with_offsets(None), first_edge_deg, cam_pulse_times,
+                                  cam_pulse_deg, reference_deg, "calibration", None)
     ref = CubicSpline(np.asarray(reference_times, float), np.asarray(reference_angles, float))
     inside = (t > reference_times[0]) & (t < reference_times[-1])
     dev = np.degrees(ref(t[inside]) - nominal[inside])

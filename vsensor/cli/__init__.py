@@ -4,12 +4,21 @@ Each subsystem registers its subcommands in a ``register(subparsers)`` function 
 module (listed in :data:`COMMAND_MODULES`); adding a command never touches this file
 beyond that list. Errors the user can cause (:class:`vsensor.errors.VsensorError`) are
 printed as one line without a traceback, with exit status 2.
+
+The subcommand modules are loaded lazily, by name, through :func:`load_command_module`
+when the parser is built, so ``import vsensor.cli`` (for :func:`plain_text` or
+:func:`os_error_message`) does not import the test cell, the book's helpers or the other
+modules only some subcommands need. It is the package's one lazy import of its own
+modules (``tests/test_architecture.py`` allows exactly this function); everything else
+imports at the module top.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import re
 import sys
 
@@ -22,13 +31,44 @@ COMMAND_MODULES = (
     "vsensor.cli.torque",  # torque
     "vsensor.cli.estimate",  # estimate, score
     "vsensor.cli.recordings",  # import, identify
-    "vsensor.cli.batch",  # batch (issue 12)
+    "vsensor.cli.batch",  # batch
     "vsensor.cli.calibrate",  # calibrate
 )
 
 
+def load_command_module(name: str):
+    """Import one subcommand module by name: the command line's lazy loading.
+
+    Parameters
+    ----------
+    name : str
+        A dotted module name of :data:`COMMAND_MODULES` (``vsensor.cli.<subsystem>``).
+
+    Returns
+    -------
+    module or None
+        The module, or None when that subsystem is not part of this installation (the
+        module itself is missing; an import error inside it is raised).
+    """
+    if name not in COMMAND_MODULES:
+        raise VsensorError(f"{name!r} is not a command module; the command line loads only {COMMAND_MODULES}")
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as e:  # a subsystem not built yet
+        if e.name == name:
+            return None
+        raise
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every available subcommand registered."""
+    """The argument parser with every available subcommand registered.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``vsensor`` parser; each of :data:`COMMAND_MODULES` (loaded by
+        :func:`load_command_module`) has added its subcommands.
+    """
     parser = argparse.ArgumentParser(
         prog="vsensor",
         description="Crank-angle based virtual cylinder-pressure sensor (heavy-duty diesel).",
@@ -36,13 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as e:  # a subsystem not built yet
-            if e.name == name:
-                continue
-            raise
-        module.register(sub)
+        module = load_command_module(name)
+        if module is not None:
+            module.register(sub)
     for p in (parser, *sub.choices.values()):  # help texts are read in a terminal, not rendered
         p.description = plain_text(p.description)
         for action in p._actions:
@@ -62,8 +98,6 @@ def plain_text(text):
 
 def os_error_message(e: OSError) -> str:
     """One line for an OS error: the file(s) and the problem, no errno number."""
-    import errno
-
     problem = {errno.ELOOP: "symbolic link loop (too many levels of symbolic links)",
                errno.ENAMETOOLONG: "file name too long",
                errno.ENOSPC: "no space left on the device",
@@ -87,8 +121,6 @@ def os_error_message(e: OSError) -> str:
 
 def _quiet_broken_pipe() -> int:
     """The reader of stdout went away (``vsensor spec | head``): stop quietly."""
-    import os
-
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
@@ -124,8 +156,6 @@ def main(argv=None) -> int:
         print(f"vsensor {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # a bug, not the user's fault: still one line (VSENSOR_DEBUG=1 shows it)
-        import os
-
         if os.environ.get("VSENSOR_DEBUG"):
             raise
         msg = " ".join(str(e).split("\n"))

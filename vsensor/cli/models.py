@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 
+from vsensor.io.engine import EngineFile, load_engine_file
 from vsensor.models.crankshaft import TorsionalModel
 from vsensor.spec import SOURCES, dc13
 
@@ -28,8 +29,6 @@ def spec_report(spec=None, engine_file=None) -> dict:
     """
     defaulted = None
     if engine_file is not None:
-        from vsensor.io.engine import EngineFile, load_engine_file
-
         ef = engine_file if isinstance(engine_file, EngineFile) else load_engine_file(engine_file)
         spec = ef.spec
         defaulted = dict(ef.defaulted)

@@ -6,6 +6,7 @@ TDC+120° (Tables 5.1–5.3, 5.5–5.7) and the frequency of the error's oscilla
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 
@@ -107,8 +108,6 @@ def _handler(args) -> int:
 
 
 def _positive_order(text) -> float:
-    import argparse
-
     try:
         value = float(text)
     except ValueError:

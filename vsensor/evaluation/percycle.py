@@ -1,5 +1,7 @@
-"""Per-cycle truth and errors (issue 12): the true IMEP of every firing from a truth file's
-pressures, and the per-cycle estimate's errors against it. Metrics may read the truth."""
+"""Per-cycle truth and errors: the true IMEP and combustion metrics of every firing from a
+truth file's pressures, and the per-cycle estimate's errors against them (IMEP and peak
+pressure in %, CA50 and the peak's location in deg), with the misfire and imbalance
+summaries. Metrics may read the truth; estimators never do."""
 
 from __future__ import annotations
 
@@ -8,6 +10,10 @@ import time
 import numpy as np
 from tqdm.auto import tqdm
 
+from vsensor.estimators.combustion import METRIC_KEYS, PressureSettings, make_grid, metrics_batch
+from vsensor.io.bench import load_bench, load_truth, truth_path_for
+from vsensor.pipeline.batch import per_cycle_bench
+from vsensor.pipeline.bench import estimate_bench
 
 __all__ = ["true_cycle_imep", "true_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors",
            "per_cycle_accuracy_map", "PER_CYCLE_TARGETS", "per_cycle_target_summary",
@@ -57,8 +63,6 @@ def true_cycle_metrics(truth, spec, cycles=None) -> dict:
 
     Computed in one batch by :func:`vsensor.estimators.combustion.metrics_batch` (the same
     definitions and discretisation, checked in the tests) on the truth's own grid."""
-    from vsensor.estimators.combustion import METRIC_KEYS, PressureSettings, make_grid, metrics_batch
-
     a = np.asarray(truth.pressure_angle_deg, float)
     step = float(a[1] - a[0])
     m = int(round(720.0 / step))
@@ -182,10 +186,6 @@ def per_cycle_accuracy_map(paths, transducers=False, wheel: str | None = "optica
     ``misfires`` the firings flagged (none are injected in the grid: false alarms);
     ``time_fit_s``, ``time_cycles_s`` the wall times [s] of the point's mean fit and of its
     per-cycle inversion, ``n_cycles`` the cycles inverted."""
-    from vsensor.io.bench import load_bench, load_truth, truth_path_for
-    from vsensor.pipeline.batch import per_cycle_bench
-    from vsensor.pipeline.bench import estimate_bench
-
     rows = []
     units = {"imep_net_pa": ("imep", "pct"), "ca50_deg": ("ca50", "deg"), "p_max_pa": ("p_max", "pct"),
              "theta_max_deg": ("theta_max", "deg")}

@@ -290,6 +290,27 @@ def _bench_arrays(bench: BenchData) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in arrays.items()}
 
 
+def bench_arrays(bench: BenchData) -> dict[str, np.ndarray]:
+    """Every channel of a bench as its file stores it, keyed by file key.
+
+    Parameters
+    ----------
+    bench : BenchData
+        The bench channels (SI units).
+
+    Returns
+    -------
+    dict
+        ``{key: array}`` in :data:`BENCH_CHANNELS` order, then ``pressure_cyl{N}`` [Pa] by
+        cylinder (keys matching :data:`PRESSURE_KEY`).
+    """
+    return _bench_arrays(bench)
+
+
+#: The file key of a measured cylinder pressure, ``pressure_cyl{N}`` (group 1: N, 1-based).
+PRESSURE_KEY = _PRESSURE_KEY
+
+
 def _truth_arrays(truth: TruthData) -> dict[str, np.ndarray]:
     arrays = {k: np.asarray(getattr(truth, k)) for k in TRUTH_CHANNELS}
     for name, value in (truth.extra or {}).items():

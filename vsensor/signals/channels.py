@@ -20,6 +20,7 @@ import numpy as np
 from vsensor.analysis import imep, peg
 from vsensor.conventions import PEGGING_WINDOW_DEG, cycle_average
 from vsensor.errors import DataError
+from vsensor.models.torques import auxiliary_torque, friction_torque
 from vsensor.spec import EngineSpec
 
 __all__ = [
@@ -147,11 +148,6 @@ def complete_channels(bench, spec: EngineSpec | None = None):
 
     A complete bench is returned unchanged (same object) with an empty record.
     """
-    from vsensor.models.torques import (  # models are below signals
-        auxiliary_torque,
-        friction_torque,
-    )
-
     spec = spec or bench.spec
     if isinstance(bench.meta.get("assumed_channels"), dict):
         return bench

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import median_filter
 
 from vsensor.conventions import CYCLE_RAD, TWO_PI
 from vsensor.errors import DataError, VsensorError
@@ -18,6 +20,7 @@ __all__ = [
     "edge_angles",
     "detect_gaps",
     "edge_angles_from_times",
+    "nominal_edge_angles",
     "speed_from_edges",
     "firing_revolution_from_speed",
     "speed_phase_observable",
@@ -191,15 +194,45 @@ def edge_angles_from_times(edge_times, wheel: Wheel, first_edge_deg: float | Non
         raise DataError(file, channel, "needs a 1-D array of at least 3 edge times")
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise DataError(file, channel, "edge times must be finite and strictly increasing")
-    ang = _nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg,
+    ang = nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg,
                                reference_deg, file, channel, steps)
     if wheel.tooth_offsets_deg is not None:
         ang = ang + np.radians(np.asarray(wheel.tooth_offsets_deg))[wheel.slots(ang)]
     return ang
 
 
-def _nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg, reference_deg,
-                         file, channel, steps=None):
+def nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg, reference_deg,
+                        file, channel, steps=None) -> np.ndarray:
+    """Unwrapped crank angle [rad] of every edge of a wheel taken as perfect (no tooth offsets).
+
+    The rule of :func:`edge_angles_from_times` before the learned tooth offsets are added
+    (what a wheel calibration compares the measured edges with); the edge times are not
+    checked again.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (N,)
+        Edge times [s], finite and strictly increasing.
+    wheel : Wheel
+        The wheel (pitch, gap; its ``tooth_offsets_deg`` are ignored).
+    first_edge_deg : float or None
+        Crank angle of the first edge of a wheel without a gap [deg].
+    cam_pulse_times : array_like or None
+        Camshaft pulse times [s] that resolve the 720 deg ambiguity.
+    cam_pulse_deg : float or None
+        Crank angle of the cam pulse within the 0–720 deg cycle [deg].
+    reference_deg : float
+        Nominal start angle of the record [deg]: the first edge ends within ±360 deg of it.
+    file, channel : str
+        Names for the error messages (:class:`~vsensor.errors.DataError`).
+    steps : array_like, shape (N - 1,), optional
+        Pitches spanned by each interval (from :func:`repair_edges`).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        Crank angle of every edge [rad].
+    """
     pitch = math.radians(wheel.pitch_deg)
     if wheel.missing == 0:
         if first_edge_deg is None:
@@ -247,8 +280,6 @@ MAX_BRIDGED_PITCHES = 12
 
 
 def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
-    from scipy.ndimage import median_filter
-
     # "mirror", not "nearest": a last (or first) value repeated would be its own median, and a
     # lost edge at the very end of the record would go unnoticed
     return median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
@@ -357,8 +388,6 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
             raise DataError(file, channel, f"{int(edge_bad.sum())} edges displaced: the timing "
                                            "is too noisy to repair")
         if edge_bad.any():
-            from scipy.interpolate import CubicSpline
-
             ang = np.concatenate([[0.0], np.cumsum(steps)])
             good = ~edge_bad
             t = t.copy()
@@ -471,8 +500,6 @@ def _repair_gapped(t, wheel: Wheel, file, channel, quality):
     if n_single or n_drop:
         # a lost tooth of a 6 deg wheel would leave a second, unplanned gap in the speed: its
         # edge time is interpolated instead (cubic spline of time over tooth position)
-        from scipy.interpolate import CubicSpline
-
         new = np.array([q for i in np.flatnonzero(lost) for q in range(pos[i] + 1, pos[i + 1])
                         if q % n not in absent], float)
         x = pos.astype(float)
