@@ -518,3 +518,28 @@ def test_moved_torque_metrics_still_import_from_evaluation_with_a_warning():
                    for w in caught)
     with pytest.raises(AttributeError):
         metrics.no_such_metric  # noqa: B018
+
+
+def _documented_order(text: str) -> list[str]:
+    """The parts of the package in the order a layer table names them (first name of a row)."""
+    import re
+
+    order = []
+    for line in text.splitlines():
+        m = re.match(r"^\|? ?`{1,2}vsensor\.(\w+)`{1,2}", line.strip())
+        for part in re.findall(r"`{1,2}vsensor\.(\w+)`{1,2}", line) if m else ():
+            if part not in order:
+                order.append(part)
+    return order
+
+
+def test_the_documented_layer_tables_follow_the_order():
+    """The README's tour and the package docstring list the layers as :data:`LAYERS` does."""
+    import vsensor
+
+    flat = [p for group in LAYERS for p in group]
+    readme = (ROOT / "README.md").read_text()
+    tour = readme[readme.index("## A short tour"):]
+    tour = tour[: tour.index("The few entry points")]
+    assert _documented_order(tour) == flat
+    assert _documented_order(vsensor.__doc__) == flat

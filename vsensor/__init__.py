@@ -4,22 +4,28 @@ Implements and extends M. Gustafsson, "Crank Angle Based Virtual Cylinder Pressu
 in Heavy-Duty Engine Application", MSc thesis, Linköping University, 2015
 (LiTH-ISY-EX--15/4921--SE). Equation numbers in docstrings refer to that thesis.
 
-The package is layered; the data path reads top to bottom:
+The package is layered; the data path reads top to bottom, and a module imports only
+from its own layer and those above it (the first three rows are one layer;
+``tests/test_architecture.py`` checks the order; this module and ``__main__`` are the
+exempt entry points):
 
-========================  ===========================================================
+========================  ============================================================
+``vsensor.errors``        the error types (:class:`~vsensor.errors.VsensorError`, …)
 ``vsensor.spec``          the engine description (:class:`~vsensor.spec.EngineSpec`)
 ``vsensor.conventions``   angles, cycles, named windows, unit conversions
 ``vsensor.models``        physics: kinematics, torques, crankshaft, pressure models
+``vsensor.analysis``      IMEP, peak pressure, pegging; torque errors per firing window
 ``vsensor.signals``       tooth times → speed → T_CAD; bench channels cycle-averaged
-``vsensor.calibration``   what the data identify (tooth-pitch errors, …)
 ``vsensor.estimators``    cylinder separation, pressure estimators
-``vsensor.analysis``      IMEP, peak pressure, pegging of any pressure trace
+``vsensor.calibration``   what the data identify (tooth-pitch errors, …)
 ``vsensor.io``            bench, truth and estimate files (one atomic writer)
 ``vsensor.pipeline``      whole-bench chains (what the CLI runs)
 ``vsensor.evaluation``    metrics and scoring (the only reader of truth files)
 ``vsensor.testcell``      the synthetic test cell (ground truth)
+``vsensor.plotting``      figure helpers and Markdown tables
+``vsensor._book``         the book's views, runner and checks
 ``vsensor.cli``           the ``vsensor`` command line
-========================  ===========================================================
+========================  ============================================================
 
 The few entry points most users need are importable from ``vsensor`` itself:
 :class:`~vsensor.spec.EngineSpec`, :func:`~vsensor.spec.dc13`,
