@@ -31,7 +31,6 @@ import numpy as np  # noqa: E402
 
 from vsensor.estimators.combustion import (  # noqa: E402
     FitOptions,
-    engine_with_load,
     fit_working_point,
     measure,
     record_speed,
@@ -46,6 +45,7 @@ from vsensor.estimators.cyclefit import (  # noqa: E402
 from vsensor.io.bench import load_bench  # noqa: E402
 from vsensor.pipeline.streaming import StreamingCombustion  # noqa: E402
 from vsensor.signals.wheel import OPTICAL, edge_angles_from_times  # noqa: E402
+from vsensor.spec import engine_with_load  # noqa: E402
 from vsensor.testcell.grid import bench_path  # noqa: E402
 
 

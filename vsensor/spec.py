@@ -31,6 +31,7 @@ __all__ = [
     "EngineSpec",
     "DC13_LOAD",
     "dc13",
+    "engine_with_load",
     "SOURCES",
 ]
 
@@ -402,6 +403,20 @@ class EngineSpec:
         """The engine alone (``load=None``)."""
         return dataclasses.replace(self, load=None)
 
+    def with_assumed_load(self) -> tuple["EngineSpec", bool]:
+        """The engine with the load side the model-based estimators use, and whether it
+        was assumed: :func:`engine_with_load` of this engine.
+
+        Returns
+        -------
+        spec : EngineSpec
+            This engine, with the DC13 preset's assumed load side where it is the preset
+            without one.
+        assumed : bool
+            False if this description has a load side of its own.
+        """
+        return engine_with_load(self)
+
     @classmethod
     def from_dict(cls, data: dict) -> "EngineSpec":
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`SpecError`."""
@@ -428,6 +443,36 @@ def dc13() -> EngineSpec:
     """The DC13-class inline-six preset used throughout the book (Table 3.1), with the
     assumed data-sheet load side :data:`DC13_LOAD` (not the test cell's true one)."""
     return EngineSpec(load=DC13_LOAD)
+
+
+def engine_with_load(spec: EngineSpec) -> tuple[EngineSpec, bool]:
+    """The engine with the load side the model-based estimators use (the one home of the
+    load-side default).
+
+    An engine description with a load side is used as it is (``assumed=False``). Without
+    one (``spec.load is None``, as in the test cell's bench files), the DC13 preset engine
+    gets the preset's assumed data-sheet load side :data:`DC13_LOAD`; any other engine is
+    returned unchanged, its shaft ending at the flywheel (no coupling or dynamometer
+    modelled, never a DC13 value), both with ``assumed=True``.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine description (SI units, see the module docstring).
+
+    Returns
+    -------
+    spec : EngineSpec
+        The engine with its load side (``spec.load`` None only for a non-DC13 engine
+        described without one).
+    assumed : bool
+        True where the description had no load side of its own.
+    """
+    if spec.load is not None:
+        return spec, False
+    if spec == dc13().without_load():
+        return spec.replace(load=DC13_LOAD), True
+    return spec, True
 
 
 #: Where each value of the preset comes from ("assumed" = chosen as physically plausible

@@ -10,11 +10,11 @@ from scipy.integrate import solve_ivp
 
 from vsensor.analysis import combustion_metrics, imep
 from vsensor.estimators.combustion import (
-    WIEBE_A, FitOptions, Measurement, PressureSettings, Problem, engine_with_load, fit_working_point,
+    WIEBE_A, FitOptions, Measurement, PressureSettings, Problem, fit_working_point,
     flywheel_response, make_grid, pressure_traces, throw_torque, engine_harmonics, wiebe,
 )
 from vsensor.models.kinematics import cylinder_volume
-from vsensor.spec import dc13
+from vsensor.spec import dc13, engine_with_load
 
 SPEC = dc13()
 P_INT, P_EXH = 1.8e5, 1.6e5
@@ -112,6 +112,16 @@ def test_engine_without_load_side_gets_the_assumed_data_sheet():
     spec, assumed = engine_with_load(SPEC.without_load())
     assert assumed and spec.load == SPEC.load
     assert engine_with_load(SPEC) == (SPEC, False)
+    assert SPEC.without_load().with_assumed_load() == (spec, True)
+    other = SPEC.without_load().replace(flywheel_inertia=SPEC.flywheel_inertia * 1.1)
+    assert engine_with_load(other) == (other, True)  # never a DC13 value on another engine
+
+
+def test_old_home_of_the_load_side_default_warns_and_agrees():
+    from vsensor.estimators import combustion
+
+    with pytest.warns(DeprecationWarning, match="vsensor.spec.engine_with_load"):
+        assert combustion.engine_with_load(SPEC.without_load()) == engine_with_load(SPEC.without_load())
 
 
 def test_batched_metrics_equal_the_shared_analysis():
@@ -167,7 +177,7 @@ def test_flywheel_response_chain_solve_equals_a_dense_solve():
     solve's throw → flywheel-speed responses at every frequency, resonances included."""
     import math
 
-    from vsensor.estimators.combustion import engine_with_load, flywheel_response
+    from vsensor.estimators.combustion import flywheel_response
     from vsensor.models.crankshaft import torsional_matrices
     from vsensor.spec import dc13
 

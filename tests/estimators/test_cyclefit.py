@@ -19,7 +19,6 @@ from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import (
     CombustionFit,
     PressureSettings,
-    engine_with_load,
     flywheel_response,
     make_grid,
     metrics_batch,
@@ -35,7 +34,7 @@ from vsensor.estimators.cyclefit import (
     record_spectrum,
     tukey,
 )
-from vsensor.spec import dc13
+from vsensor.spec import dc13, engine_with_load
 
 RPM = 1500.0
 N_CYC = 16

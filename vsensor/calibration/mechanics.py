@@ -29,10 +29,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from vsensor.errors import VsensorError
-from vsensor.estimators.combustion import FitOptions, Problem, engine_with_load, nominal_loss_torque
+from vsensor.estimators.combustion import FitOptions, Problem, nominal_loss_torque
 from vsensor.models.crankshaft import TorsionalModel
 from vsensor.models.torques import friction_torque
-from vsensor.spec import EngineSpec
+from vsensor.spec import EngineSpec, engine_with_load
 
 __all__ = ["MECH_PARAMS", "MechanicsCalibration", "apply_factors", "calibrate_mechanics"]
 

@@ -71,6 +71,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,7 +86,8 @@ from vsensor.models.torques import auxiliary_torque, friction_torque
 from vsensor.signals.cad import default_wheel, inductive_phase
 from vsensor.signals.channels import bench_cycle_channels, complete_channels
 from vsensor.signals.wheel import OPTICAL, Wheel, speed_from_edges_repaired, wheel_from_meta
-from vsensor.spec import DC13_LOAD, EngineSpec, dc13
+from vsensor.spec import EngineSpec
+from vsensor.spec import engine_with_load as _spec_engine_with_load
 
 __all__ = [
     "NG",
@@ -119,19 +121,12 @@ GLOBAL_NAMES = ("c_ivc", "gamma_c", "gamma_e", "dp_pump_bar")
 
 # ============================================================================ mechanics
 def engine_with_load(spec: EngineSpec) -> tuple[EngineSpec, bool]:
-    """``(spec, assumed)``: the engine with the load side the fit uses.
-
-    An engine description with a load side is used as it is (``assumed=False``). Without
-    one (``spec.load is None``, as in the test cell's bench files), the DC13 preset engine
-    gets the preset's assumed data-sheet load side :data:`vsensor.spec.DC13_LOAD`; any other
-    engine is fitted with its shaft ending at the flywheel (no coupling or dynamometer
-    modelled, never a DC13 value), both with ``assumed=True``.
-    """
-    if spec.load is not None:
-        return spec, False
-    if spec == dc13().without_load():
-        return spec.replace(load=DC13_LOAD), True
-    return spec, True
+    """Deprecated alias of :func:`vsensor.spec.engine_with_load` (the load-side default
+    lives beside the engine description now); warns ``DeprecationWarning``, removed in the
+    next release."""
+    warnings.warn("vsensor.estimators.combustion.engine_with_load is deprecated: use "
+                  "vsensor.spec.engine_with_load (or EngineSpec.with_assumed_load)", DeprecationWarning, stacklevel=2)
+    return _spec_engine_with_load(spec)
 
 
 def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
