@@ -38,6 +38,14 @@ an array (n_cyl, N) [Pa] (``"explicit"``)
     the other cylinders' pressures given explicitly on the torque grid, e.g. the test
     cell's true pressures as an oracle for the book's comparison. Assumes nothing.
 
+This module is the one home of that assumption for every entry point (``vsensor estimate``
+on a file or a folder, :func:`vsensor.pipeline.bench.estimate_bench`, the torque models of
+:mod:`vsensor.pipeline.torque`): :func:`default_others` is the one default rule,
+:func:`other_pressures` evaluates every assumption on the cycle-averaged 0–720° grid (the
+separation) and :func:`other_pressures_at` on unwrapped crank angles, cycle by cycle (the
+models T_rbm and T_dcm of thesis §4.4). :class:`SeparationOptions` holds the options of the
+thesis's estimator chain (separation + pressure estimator).
+
 Nothing here reads a truth file.
 """
 
@@ -52,10 +60,12 @@ import numpy as np
 from scipy.signal import sosfreqz
 
 from vsensor.conventions import (
+    CYCLE_DEG,
     GAS_EXCHANGE_DEG,
     HIGH_PRESSURE_DEG,
     own_angle_deg,
     rad_s_to_rpm,
+    reference_angle_deg,
 )
 from vsensor.errors import DataError, VsensorError
 from vsensor.models.crankshaft import TorsionalModel
@@ -78,11 +88,19 @@ from vsensor.signals.channels import (
     bench_cycle_channels,
     complete_channels,
     default_reference_cylinder,
+    pegged_pressure,
 )
 from vsensor.spec import EngineSpec
 
 __all__ = [
     "ASSUMPTIONS",
+    "OTHERS",
+    "SeparationOptions",
+    "default_others",
+    "others_name",
+    "transducer_free_pressures",
+    "other_pressures",
+    "other_pressures_at",
     "SeparatedTorque",
     "separate_cylinder_arrays",
     "cad_cycle_arrays",
@@ -102,6 +120,271 @@ ASSUMPTIONS = {
                "gas exchange",
     "explicit": "other cylinders' pressures given explicitly (e.g. the truth as an oracle)",
 }
+
+#: The named variants of ``others`` (an array of every cylinder's pressure is the fourth,
+#: ``"explicit"``).
+OTHERS = ("measured", "model", "motored")
+
+#: The crankshaft models of the separation: rigid body (Eq. 5.3) or the 9-DOF harmonic inversion.
+CRANKSHAFTS = ("rigid", "dynamic")
+
+
+# ----------------------------------------------------------------------------- policy
+def default_others(bench) -> str:
+    """The one default of ``others`` for every entry point.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+
+    Returns
+    -------
+    str
+        ``"measured"`` if the bench has a cylinder-pressure transducer (the thesis's
+        choice), else ``"model"`` (transducer-free).
+    """
+    return "measured" if bench.pressure else "model"
+
+
+def others_name(others) -> str:
+    """The name of a pressure assumption.
+
+    Parameters
+    ----------
+    others : str or array_like
+        A variant of :data:`OTHERS`, or an array of every cylinder's pressure [Pa].
+
+    Returns
+    -------
+    str
+        The string itself, ``"explicit"`` for an array.
+    """
+    return others if isinstance(others, str) else "explicit"
+
+
+def _unknown_others(others) -> VsensorError:
+    return VsensorError(f"unknown others={others!r}: use 'measured', 'model', 'motored' or an array (n_cyl, N) [Pa] "
+                        "of every cylinder's pressure (an oracle: a bench records only its instrumented cylinders)")
+
+
+@dataclass(frozen=True)
+class SeparationOptions:
+    """Options of the thesis's estimator chain (T_CAD → separation Eq. 5.3 → pressure
+    estimator), the ``"rts"``, ``"kalman"`` and ``"inverse"`` methods.
+
+    Parameters
+    ----------
+    others : {"measured", "model", "motored"} or ndarray or None
+        What the separation assumes of the other cylinders' pressures (module docstring);
+        an array (n_cyl, N) [Pa] on the CAD grid gives them explicitly. None:
+        :func:`default_others` of the recording.
+    crankshaft : {"rigid", "dynamic"}
+        ``"dynamic"`` (beyond the thesis) replaces the rigid-body separation by the harmonic
+        inversion of the nominal 9-DOF model (:func:`separate_cylinder_dynamic`).
+    debias : bool
+        Remove the separation's constant torque bias [N m] found on the gas exchange
+        (:func:`separate_cylinder_arrays`; beyond the thesis).
+    reference_cylinder : int or None
+        The measured cylinder (1-based) that stands in for the others with
+        ``others="measured"``; None: 6 if measured, else the lowest measured one.
+    impl : {"numpy", "filterpy"}
+        Kalman filter implementation (same numbers).
+    """
+
+    others: object = None
+    crankshaft: str = "rigid"
+    debias: bool = False
+    reference_cylinder: int | None = None
+    impl: str = "numpy"
+
+    def __post_init__(self):
+        if isinstance(self.others, str) and self.others not in OTHERS:
+            raise _unknown_others(self.others)
+        if self.crankshaft not in CRANKSHAFTS:
+            raise VsensorError(f"unknown crankshaft model {self.crankshaft!r}: 'rigid' or 'dynamic'")
+        if self.impl not in ("numpy", "filterpy"):
+            raise VsensorError(f"unknown Kalman implementation {self.impl!r}: 'numpy' or 'filterpy'")
+
+
+def transducer_free_pressures(bench, spec: EngineSpec, grid_deg, rpm: float, *, channels=None,
+                              combustion: bool = True, model: PressureModel = PressureModel()):
+    """The transducer-free model pressures of every cylinder and the working point they use
+    (the ``"model"`` and ``"motored"`` assumptions, thesis §2.5).
+
+    The polytrope starts from the measured intake manifold pressure; with ``combustion``
+    the Wiebe term's amplitude makes the net IMEP match the torque balance
+    IMEP = 4π (T_load + T_fric + T_aux)/V_D (Eq. 4.1 inverted).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording, its missing channels completed
+        (:func:`vsensor.signals.channels.complete_channels`).
+    spec : EngineSpec
+        The nominal engine.
+    grid_deg : ndarray, shape (N,)
+        The 0–720° engine crank-angle grid [deg].
+    rpm : float
+        The mean engine speed [rev/min] the friction and auxiliary models are evaluated at.
+    channels : vsensor.signals.channels.CycleChannels, optional
+        Precomputed :func:`vsensor.signals.channels.bench_cycle_channels` on ``grid_deg``.
+    combustion : bool
+        False: motored pressures (no combustion term).
+    model : vsensor.models.pressure.PressureModel
+        The single-zone model's assumed parameters.
+
+    Returns
+    -------
+    p : ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] on ``grid_deg``.
+    point : dict
+        ``rpm`` [rev/min], ``oil_degC`` [°C], ``t_fric``, ``t_aux``, ``t_load`` [N m]
+        (positive resisting means), ``p_intake``, ``p_exhaust`` [Pa] (means),
+        ``imep_target`` [Pa] and ``combustion_amplitude`` (of the model with combustion;
+        None when motored).
+    """
+    grid = np.asarray(grid_deg, float)
+    ch = channels if channels is not None else bench_cycle_channels(bench, grid)
+    oil = float(np.mean(bench.oil_temp_degC))
+    t_fric = float(friction_torque(rpm, oil, spec))
+    t_aux = float(auxiliary_torque(rpm, oil, spec))
+    t_load = float(np.mean(bench.brake_torque))
+    p_int, p_exh = float(np.mean(ch.intake)), float(np.mean(ch.exhaust))
+    target = torque_balance_imep(t_load, spec, t_fric=t_fric, t_aux=t_aux)
+    p, amp = model_pressures(grid, spec, p_int, p_exh, imep_target=target if combustion else None, model=model)
+    point = {"rpm": float(rpm), "oil_degC": oil, "t_fric": t_fric, "t_aux": t_aux, "t_load": t_load,
+             "p_intake": p_int, "p_exhaust": p_exh, "imep_target": target,
+             "combustion_amplitude": amp if combustion else None}
+    return p, point
+
+
+def _require_reference(bench, reference_cylinder, measured) -> None:
+    """``others="measured"`` needs the reference cylinder's transducer: a clear error if absent."""
+    if reference_cylinder not in measured:
+        raise DataError(bench.path or "<bench>", f"pressure[{reference_cylinder}]",
+                        f"others='measured' needs cylinder {reference_cylinder}'s transducer; the file "
+                        f"has cylinders {sorted(measured)} (choose one with --reference-cylinder, "
+                        "or others='model' without a transducer)")
+
+
+def other_pressures(bench, spec: EngineSpec, grid_deg, others, *, rpm: float, reference_cylinder: int | None = None,
+                    channels=None, model: PressureModel = PressureModel()):
+    """Every cylinder's pressure under the assumption ``others``, cycle-averaged on the
+    0–720° grid: what the separation (Eq. 5.3) subtracts as T_gas,−k.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording, its missing channels completed.
+    spec : EngineSpec
+        The nominal engine.
+    grid_deg : ndarray, shape (N,)
+        The 0–720° crank-angle grid [deg].
+    others : {"measured", "model", "motored"} or ndarray
+        The assumption (module docstring); an array (n_cyl, N) [Pa] on ``grid_deg`` is
+        returned as it is (``"explicit"``).
+    rpm : float
+        Mean engine speed [rev/min] (friction and auxiliaries of the model pressures).
+    reference_cylinder : int, optional
+        ``"measured"``: the cylinder whose pegged, cycle-averaged trace stands in for the
+        others; default 6 if measured, else the lowest measured one.
+    channels : vsensor.signals.channels.CycleChannels, optional
+        Precomputed cycle-averaged channels on ``grid_deg``.
+    model : vsensor.models.pressure.PressureModel
+        The transducer-free model's assumed parameters.
+
+    Returns
+    -------
+    p_all : ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] (the separated cylinder's row is not used).
+    kind : str
+        ``"measured"``, ``"model"``, ``"motored"`` or ``"explicit"``.
+    point : dict
+        :func:`transducer_free_pressures`'s working point, plus ``p_model`` (n_cyl, N) [Pa]
+        the model pressures with combustion (each cylinder's own prior) and
+        ``reference_cylinder`` (the one used with ``"measured"``, else None).
+    """
+    grid = np.asarray(grid_deg, float)
+    ch = channels if channels is not None else bench_cycle_channels(bench, grid)
+    if reference_cylinder is None:
+        reference_cylinder = default_reference_cylinder(bench)
+    p_mod, point = transducer_free_pressures(bench, spec, grid, rpm, channels=ch, model=model)
+    kind = others_name(others)
+    if kind == "measured":
+        _require_reference(bench, reference_cylinder, ch.pressure)
+        p_all = shifted_pressures(ch.pressure[reference_cylinder], grid, spec, reference_cylinder)
+    elif kind == "model":
+        p_all = p_mod
+    elif kind == "motored":
+        p_all, _ = transducer_free_pressures(bench, spec, grid, rpm, channels=ch, combustion=False, model=model)
+    elif kind == "explicit":
+        p_all = np.asarray(others, dtype=float)
+    else:
+        raise _unknown_others(others)
+    point.update(p_model=p_mod, reference_cylinder=reference_cylinder if kind == "measured" else None)
+    return p_all, kind, point
+
+
+def other_pressures_at(bench, theta_deg, spec: EngineSpec | None = None, others="measured",
+                       reference_cylinder: int | None = None) -> np.ndarray:
+    """Every cylinder's pressure under the assumption ``others`` at the unwrapped crank
+    angles ``theta_deg``, cycle by cycle: what the torque models T_rbm (Eq. 4.16) and T_dcm
+    (Eq. 4.17) are driven by.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    theta_deg : array_like, shape (N,)
+        Unwrapped engine crank angles [deg] (the CAD chain's grid).
+    spec : EngineSpec, optional
+        The nominal engine; default the bench file's.
+    others : {"measured", "model", "motored"} or ndarray
+        ``"measured"``: cylinder i at engine angle θ gets the pegged reference-cylinder
+        pressure at the same own angle, θ − θ_TDC,i + θ_TDC,ref taken (mod 720°) from the
+        same cycle (:func:`vsensor.conventions.reference_angle_deg`). ``"model"`` /
+        ``"motored"``: :func:`transducer_free_pressures` at the bench's set speed, the same
+        every cycle. An array (n_cyl, N_bench) [Pa] on the bench's 0.1° grid is interpolated
+        at θ (each cylinder its own pressure: an oracle, a bench records only its
+        instrumented cylinders).
+    reference_cylinder : int, optional
+        ``"measured"``: default 6 if measured, else the lowest measured cylinder.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] at ``theta_deg``.
+    """
+    spec = spec or bench.spec
+    th = np.asarray(theta_deg, dtype=float)
+    a = np.asarray(bench.pressure_angle_deg, dtype=float)
+    if reference_cylinder is None:
+        reference_cylinder = default_reference_cylinder(bench)
+    kind = others_name(others)
+    if kind in ("model", "motored"):
+        bench = complete_channels(bench, spec)
+        grid = np.arange(0.0, 720.0, 0.5)
+        p_mod, _ = transducer_free_pressures(bench, spec, grid, float(bench.rpm), combustion=kind == "model")
+        return np.stack([np.interp(np.mod(th, 720.0), grid, row, period=720.0) for row in p_mod])
+    if kind == "measured":
+        if reference_cylinder is None:
+            raise DataError(bench.path or "bench", "pressure", "no cylinder pressure recorded: the "
+                            "torque models need others='model' (transducer-free)")
+        p_ref = pegged_pressure(bench, reference_cylinder, spec)
+        k = np.clip(np.floor(th / 720.0), math.floor(a[0] / 720.0), math.floor(a[-1] / 720.0))
+        tdc_ref = spec.tdc_deg[reference_cylinder - 1]
+        out = np.empty((spec.n_cyl, th.size))
+        for i, tdc in enumerate(spec.tdc_deg):
+            ang = k * CYCLE_DEG + reference_angle_deg(th, tdc, tdc_ref)
+            out[i] = np.interp(ang, a, p_ref)
+        return out
+    if kind == "explicit":
+        p = np.asarray(others, dtype=float)
+        if p.shape != (spec.n_cyl, a.size):
+            raise VsensorError(f"pressures must have shape ({spec.n_cyl}, {a.size}), got {p.shape}")
+        return np.stack([np.interp(th, a, row) for row in p])
+    raise _unknown_others(others)
 
 
 # ----------------------------------------------------------------------------- result
@@ -249,40 +532,17 @@ def separate_cylinder(cad, bench, spec: EngineSpec, cylinder: int, others="measu
     ``info["assumptions"]`` says which assumption replaced what.
     """
     bench = complete_channels(bench, spec)
-    if reference_cylinder is None:
-        reference_cylinder = default_reference_cylinder(bench)
     grid, om, al = cad_cycle_arrays(cad)
     ch = channels if channels is not None else bench_cycle_channels(bench, grid)
     rpm = float(rad_s_to_rpm(np.mean(om)))
-    oil = float(np.mean(bench.oil_temp_degC))
-    t_fric = float(friction_torque(rpm, oil, spec))
-    t_aux = float(auxiliary_torque(rpm, oil, spec))
-    t_load = float(np.mean(bench.brake_torque))
-    p_int, p_exh = float(np.mean(ch.intake)), float(np.mean(ch.exhaust))
-    target = torque_balance_imep(t_load, spec, t_fric=t_fric, t_aux=t_aux)
-    p_mod, amp = model_pressures(grid, spec, p_int, p_exh, imep_target=target, model=model)
-    if isinstance(others, str):
-        if others == "measured":
-            if reference_cylinder not in ch.pressure:
-                raise DataError(bench.path or "<bench>", f"pressure[{reference_cylinder}]",
-                                f"others='measured' needs cylinder {reference_cylinder}'s transducer; the file "
-                                f"has cylinders {sorted(ch.pressure)} (choose one with --reference-cylinder, "
-                                "or others='model' without a transducer)")
-            p_all = shifted_pressures(ch.pressure[reference_cylinder], grid, spec, reference_cylinder)
-        elif others == "model":
-            p_all = p_mod
-        elif others == "motored":
-            p_all, _ = model_pressures(grid, spec, p_int, p_exh, imep_target=None, model=model)
-        else:
-            raise VsensorError(f"unknown others={others!r}: use 'measured', 'model', 'motored' or an array")
-        kind = others
-    else:
-        p_all, kind = np.asarray(others, dtype=float), "explicit"
-    sep = separate_cylinder_arrays(grid, om, al, spec, cylinder, p_all, t_fric=t_fric, t_aux=t_aux, t_load=t_load,
-                                   others=kind, p_model=p_mod[int(cylinder) - 1], debias=debias)
-    sep.info.update({"rpm": rpm, "oil_degC": oil, "p_intake": p_int, "p_exhaust": p_exh,
-                     "imep_target": target, "combustion_amplitude": amp,
-                     "reference_cylinder": reference_cylinder if kind == "measured" else None,
+    p_all, kind, wp = other_pressures(bench, spec, grid, others, rpm=rpm, reference_cylinder=reference_cylinder,
+                                      channels=ch, model=model)
+    sep = separate_cylinder_arrays(grid, om, al, spec, cylinder, p_all, t_fric=wp["t_fric"], t_aux=wp["t_aux"],
+                                   t_load=wp["t_load"], others=kind, p_model=wp["p_model"][int(cylinder) - 1],
+                                   debias=debias)
+    sep.info.update({"rpm": rpm, "oil_degC": wp["oil_degC"], "p_intake": wp["p_intake"], "p_exhaust": wp["p_exhaust"],
+                     "imep_target": wp["imep_target"], "combustion_amplitude": wp["combustion_amplitude"],
+                     "reference_cylinder": wp["reference_cylinder"],
                      "assumptions": dict(bench.meta.get("assumed_channels") or {})})
     return sep
 

@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsensor.conventions import CYCLE_DEG, per_cycle, reference_angle_deg, rpm_to_rad_s
-from vsensor.errors import DataError, VsensorError
+from vsensor.conventions import per_cycle, rpm_to_rad_s
+from vsensor.estimators.separation import default_others, other_pressures_at, others_name
 from vsensor.evaluation.metrics import oscillation_frequency, window_errors
 from vsensor.models.crankshaft import TorsionalModel, assemble_inputs
 from vsensor.models.pressure import model_pressures, torque_balance_imep
@@ -104,62 +104,35 @@ class ModelTorque:
                          skip_start, skip_end)
 
 
-def _others_name(others) -> str:
-    """The name of a pressure assumption: the string itself, or ``"explicit"`` for an array."""
-    return others if isinstance(others, str) else "explicit"
-
-
 def cylinder_pressures(bench, theta_deg, spec: EngineSpec | None = None,
                        others="measured", reference_cylinder: int | None = None) -> np.ndarray:
-    """Pressure of every cylinder [Pa] at the crank angles ``theta_deg`` (unwrapped), (n_cyl, N).
+    """Pressure of every cylinder at the crank angles ``theta_deg`` (unwrapped), the input
+    of T_rbm and T_dcm: :func:`vsensor.estimators.separation.other_pressures_at` (the one
+    implementation of every ``others`` assumption).
 
-    ``others="measured"``: cylinder i at engine angle θ gets the pegged reference-cylinder
-    (``reference_cylinder``, default 6 if measured, else the lowest measured one)
-    pressure at the same own angle, i.e. at θ − θ_TDC,i + θ_TDC,ref taken (mod 720°) from the
-    same cycle (:func:`vsensor.conventions.reference_angle_deg`). An array ``others``
-    (n_cyl, N_bench) [Pa] on the bench's 0.1° grid is interpolated at θ (the oracle variant,
-    see the module docstring). ``"model"``: the
-    transducer-free model pressures of every cylinder (polytropic with a Wiebe combustion
-    term whose IMEP matches the torque balance, :func:`vsensor.models.pressure.model_pressures`),
-    the same every cycle.
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    theta_deg : array_like, shape (N,)
+        Unwrapped engine crank angles [deg].
+    spec : EngineSpec, optional
+        The nominal engine; default the bench file's.
+    others : {"measured", "model", "motored"} or ndarray
+        ``"measured"``: the pegged reference-cylinder pressure at the same own angle, from
+        the same cycle; ``"model"`` / ``"motored"``: the transducer-free model pressures
+        (with / without combustion), the same every cycle; an array (n_cyl, N_bench) [Pa] on
+        the bench's 0.1° grid: each cylinder its own pressure (the oracle variant, see the
+        module docstring).
+    reference_cylinder : int, optional
+        ``"measured"``: default 6 if measured, else the lowest measured one.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] at ``theta_deg``.
     """
-    spec = spec or bench.spec
-    th = np.asarray(theta_deg, dtype=float)
-    a = np.asarray(bench.pressure_angle_deg, dtype=float)
-    if reference_cylinder is None:
-        reference_cylinder = default_reference_cylinder(bench)
-    if isinstance(others, str) and others == "model":
-        bench = complete_channels(bench, spec)
-        grid = np.arange(0.0, 720.0, 0.5)
-        ch = bench_cycle_channels(bench, grid)
-        rpm = float(bench.rpm)
-        oil = float(np.mean(bench.oil_temp_degC))
-        target = torque_balance_imep(float(np.mean(bench.brake_torque)), spec,
-                                     t_fric=float(friction_torque(rpm, oil, spec)),
-                                     t_aux=float(auxiliary_torque(rpm, oil, spec)))
-        p_mod, _ = model_pressures(grid, spec, float(np.mean(ch.intake)), float(np.mean(ch.exhaust)),
-                                   imep_target=target)
-        return np.stack([np.interp(np.mod(th, 720.0), grid, row, period=720.0) for row in p_mod])
-    if isinstance(others, str) and others == "measured":
-        if reference_cylinder is None:
-            raise DataError(bench.path or "bench", "pressure", "no cylinder pressure recorded: the "
-                            "torque models need others='model' (transducer-free)")
-        p_ref = pegged_pressure(bench, reference_cylinder, spec)
-        k = np.clip(np.floor(th / 720.0), math.floor(a[0] / 720.0), math.floor(a[-1] / 720.0))
-        tdc_ref = spec.tdc_deg[reference_cylinder - 1]
-        out = np.empty((spec.n_cyl, th.size))
-        for i, tdc in enumerate(spec.tdc_deg):
-            ang = k * CYCLE_DEG + reference_angle_deg(th, tdc, tdc_ref)
-            out[i] = np.interp(ang, a, p_ref)
-        return out
-    if not isinstance(others, str):
-        p = np.asarray(others, dtype=float)
-        if p.shape != (spec.n_cyl, a.size):
-            raise VsensorError(f"pressures must have shape ({spec.n_cyl}, {a.size}), got {p.shape}")
-        return np.stack([np.interp(th, a, row) for row in p])
-    raise VsensorError(f"unknown others={others!r}: use 'measured', 'model' or an array (n_cyl, N) [Pa] of "
-                       "every cylinder's pressure on the bench's 0.1 deg grid (an oracle: a bench records "
-                       "only its instrumented cylinders)")
+    return other_pressures_at(bench, theta_deg, spec, others, reference_cylinder)
 
 
 # ----------------------------------------------------------------------------- Eq. (4.16)
@@ -185,7 +158,7 @@ def rigid_body_model(bench, spec: EngineSpec | None = None, cad: CadTorque | Non
     torque = rigid_body_torque(cad.theta, cad.omega, t_gas, spec, t_fric=t_fric, t_load=t_load, t_aux=t_aux)  # Eq. (4.16)
     parts = {"gas": t_gas, "mass": -inertia_derivative_factor(cad.theta, spec) * cad.omega**2,
              "friction": t_fric, "aux": t_aux, "load": t_load}
-    return ModelTorque("rigid", cad.t, cad.theta, torque, cad.rpm, _others_name(others), parts)
+    return ModelTorque("rigid", cad.t, cad.theta, torque, cad.rpm, others_name(others), parts)
 
 
 # ----------------------------------------------------------------------------- Eq. (4.17)
@@ -242,7 +215,7 @@ def dynamic_model(bench, spec: EngineSpec | None = None, cad: CadTorque | None =
     alpha = central_difference(om_f, cad.ts)
     torque = inertia(cad.theta, spec) * alpha  # Eq. (4.17)
     parts = {"omega_flywheel": om_fw, "omega_filtered": om_f, "alpha": alpha}
-    return ModelTorque("dynamic", cad.t, cad.theta, torque, cad.rpm, _others_name(others), parts)
+    return ModelTorque("dynamic", cad.t, cad.theta, torque, cad.rpm, others_name(others), parts)
 
 
 # ----------------------------------------------------------------------------- §4.1-4.2
@@ -342,7 +315,7 @@ def compare_torques(bench, spec=None, wheel: str | None = None, cutoff_order: fl
     if reference_cylinder is None:
         reference_cylinder = default_reference_cylinder(bench)
     if others is None:
-        others = "measured" if reference_cylinder is not None else "model"
+        others = default_others(bench)
     cad = crank_torque(bench, spec, wheel=wheel, cutoff_order=cutoff_order)
     rbm = rigid_body_model(bench, spec, cad=cad, others=others,
                            reference_cylinder=reference_cylinder)
@@ -360,8 +333,8 @@ def compare_torques(bench, spec=None, wheel: str | None = None, cutoff_order: fl
     e_d = window_errors(grid, t_cad, t_dcm, spec) if dcm else {c: float("nan") for c in range(1, spec.n_cyl + 1)}
     assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}),
                    "wheel": cad.wheel, "phase_from": cad.phase_from or None,
-                   "others": _others_name(others),
-                   "reference_cylinder": reference_cylinder if _others_name(others) == "measured" else None}
+                   "others": others_name(others),
+                   "reference_cylinder": reference_cylinder if others_name(others) == "measured" else None}
     return TorqueComparison(cad, rbm, dcm, grid, cycles, t_cad, t_rbm, t_dcm,
                             window_errors(grid, t_cad, t_rbm, spec), e_d, f_r, f_d,
                             cad.rpm, bench.load, wheel if wheel is not None else cad.wheel, cutoff_order, spec,
