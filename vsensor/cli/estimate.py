@@ -34,13 +34,20 @@ import sys
 from pathlib import Path
 
 from vsensor._book.views import pressure_table
+from vsensor.cli.batch import run_many
 from vsensor.errors import VsensorError
+from vsensor.estimators import registry
+from vsensor.estimators.separation import CRANKSHAFTS, OTHERS
 from vsensor.evaluation.scoring import score_estimate
 from vsensor.io.bench import load_bench, truth_path_for
 from vsensor.io.estimate import save_estimate
 from vsensor.io.plausibility import require_processable
-from vsensor.pipeline.bench import ALL_METHODS, default_method, estimate_bench
+from vsensor.pipeline.batch import find_recordings, per_cycle_arrays
+from vsensor.pipeline.bench import default_method, estimate_bench
 from vsensor.spec import EngineSpec
+
+#: The method choices as the module docstring spells them (the registered names replace them).
+_BUILTIN_CHOICES = "combustion|rts|kalman|inverse"
 
 __all__ = [
     "parse_cylinders",
@@ -118,9 +125,6 @@ def check_output(out: Path, inputs, force: bool) -> None:
 
 def _estimate_many(args) -> int:
     """``vsensor estimate DIR|GLOB -o SUMMARY.csv``: every bench file, as ``vsensor batch``."""
-    from vsensor.cli.batch import run_many
-    from vsensor.pipeline.batch import find_recordings
-
     out = Path(args.output)
     if out.suffix.lower() != ".csv":
         raise VsensorError(f"-o {out}: a folder or glob of recordings writes a summary table; give -o NAME.csv")
@@ -129,11 +133,11 @@ def _estimate_many(args) -> int:
         raise VsensorError(f"{args.file}: no bench files (*.npz) found")
     check_output(out, [Path(p) for p in paths], args.force)
     return run_many(paths, out, args.workers, args.scheduler, args.quiet, method=args.method,
-                    others=args.others or "measured", wheel=args.wheel or "optical", per_cycle=True)
+                    others=args.others, wheel=args.wheel, per_cycle=True)
 
 
 def cmd_estimate(args) -> int:
-    if Path(args.file).is_dir() or any(ch in args.file for ch in "*?["):  # many recordings (issue 12)
+    if Path(args.file).is_dir() or any(ch in args.file for ch in "*?["):  # many recordings
         return _estimate_many(args)
     src = Path(args.file)
     out = Path(args.output)
@@ -153,33 +157,27 @@ def cmd_estimate(args) -> int:
                            f"{sorted(bench.pressure) or 'none'} (without a transducer use --others model)")
     result = estimate_bench(bench, cylinders=cyls, method=method, others=args.others, wheel=args.wheel,
                             progress=not args.quiet, debias=args.debias, crankshaft=args.crankshaft,
-                            reference_cylinder=ref, engine=engine, transducers=not args.no_transducers)
+                            reference_cylinder=ref, engine=engine,
+                            transducers=False if args.no_transducers else None)
     a = result.assumptions
     quality = list(result.quality)
-    meta = {"method": method, "wheel": a["wheel"],
+    meta = {"method": result.method, "wheel": a["wheel"],
             "engine_file": str(args.engine) if args.engine else None,
             "assumed_channels": a["channels"],
             "engine_defaults": bench.meta.get("engine_defaults") or {},
             "source": str(src), "source_sha256": _sha256(src),
             "setpoint": {"speed_rpm": bench.rpm, "load_frac": bench.load},
             "warnings": list(bench.warnings), "quality": quality}
-    if method == "combustion":
-        meta["transducers"] = not args.no_transducers
-    else:
-        meta.update({"others": a["others"], "debias": bool(args.debias), "crankshaft": args.crankshaft,
-                     "assumption": result.separations[cyls[0]].assumption,
-                     "reference_cylinder": a["reference_cylinder"], "phase_from": a["phase_from"]})
+    meta.update(registry.options_meta(result))  # the method's own keys (others, transducers …)
     extra = None
-    if getattr(args, "per_cycle", False):  # issue 12: per-cycle IMEP, misfires, imbalance
-        from vsensor.pipeline.batch import per_cycle_arrays
-
+    if getattr(args, "per_cycle", False):  # per-cycle IMEP, misfires, imbalance
         extra, meta["per_cycle"] = per_cycle_arrays(bench, result, wheel=a["wheel"])
     # the inputs once more, now that the output's directory may exist (created meanwhile)
     check_output(out, input_files(src), args.force)
     save_estimate(out, result, meta, overwrite=args.force, **({"extra_arrays": extra} if extra else {}))
     if not args.quiet:
-        print(f"wrote {out}: method {method}, wheel {a['wheel']}"
-              + ("" if method == "combustion" else f", others {a['others']}")
+        print(f"wrote {out}: method {result.method}, wheel {a['wheel']}"
+              + (f", others {meta['others']}" if "others" in meta else "")
               + (f", reference cylinder {a['reference_cylinder']}" if a.get("reference_cylinder") else ""))
         for ch, text in a["channels"].items():
             print(f"assumed ({ch} not recorded): {text}")
@@ -303,7 +301,7 @@ def cmd_score(args) -> int:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("estimate", help="estimate cylinder pressures from the crank-angle sensor",
-                              description=__doc__.split("\n\n")[1])
+                              description=__doc__.split("\n\n")[1].replace(_BUILTIN_CHOICES, "|".join(registry.names())))
     p.add_argument("file", help="bench file (.npz); or a folder or glob pattern of them (then -o NAME.csv: one "
                                 "summary row per file and cylinder, as 'vsensor batch')")
     p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz), or the summary (.csv)")
@@ -312,29 +310,27 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", default=None,
                    help="folder/glob: a Dask scheduler address instead of local processes (pip install vsensor[dask])")
     p.add_argument("--cylinder", default="all", help="'all' (default) or cylinder numbers, e.g. 6 or 1,6")
-    p.add_argument("--method", default=None, choices=ALL_METHODS,
-                   help="combustion: model-based joint fit of all cylinders to the flywheel harmonics (default where the "
-                        "engine's load side is described, else rts); "
-                        "rts: Kalman + RTS smoother (the thesis); kalman: filter only; inverse: inverse crank-slider")
+    p.add_argument("--method", default=None, choices=registry.names(), help=registry.describe_methods())
     p.add_argument("--engine", default=None, metavar="ENGINE",
                    help="engine file to use, JSON or TOML (a user's engine file, or one written by 'vsensor "
                         "calibrate'); default the bench file's")
     p.add_argument("--no-transducers", action="store_true",
                    help="combustion: do not use the recorded cylinder pressures (crank-angle sensor only)")
-    p.add_argument("--others", default=None, choices=("measured", "model", "motored"),
-                   help="what the separation assumes about the other cylinders' pressures "
+    p.add_argument("--others", default=None, choices=OTHERS,
+                   help="thesis methods: what the separation assumes about the other cylinders' pressures "
                         "(measured: the reference cylinder's transducer shifted, the thesis; model: "
-                        "transducer-free; default measured if a transducer is recorded, else model)")
+                        "transducer-free; motored: transducer-free without combustion; default measured if a "
+                        "transducer is recorded, else model)")
     p.add_argument("--reference-cylinder", type=int, default=None,
                    help="measured cylinder that stands in for the others with --others measured "
                         "(default 6 if measured, else the lowest measured)")
     p.add_argument("--wheel", default=None, choices=("optical", "inductive"),
                    help="crank-angle sensor (default: optical if recorded, else inductive)")
-    p.add_argument("--debias", action="store_true",
-                   help="remove the separated torque's constant bias found on the gas exchange (beyond the thesis)")
-    p.add_argument("--crankshaft", default="rigid", choices=("rigid", "dynamic"),
-                   help="separation model: 'rigid' (the thesis, Eq. 5.3) or 'dynamic' (harmonic inversion "
-                        "of the 9-DOF model, beyond the thesis)")
+    p.add_argument("--debias", action="store_true", default=None,
+                   help="thesis methods: remove the separated torque's constant bias found on the gas exchange (beyond the thesis)")
+    p.add_argument("--crankshaft", default=None, choices=CRANKSHAFTS,
+                   help="thesis methods: separation model, 'rigid' (the thesis, Eq. 5.3, default) or 'dynamic' "
+                        "(harmonic inversion of the 9-DOF model, beyond the thesis)")
     p.add_argument("--per-cycle", action="store_true",
                    help="also per-cycle results of every cylinder (percycle_* keys): with the combustion method "
                         "IMEP, CA50, peak pressure and its location with 1-sigma, else IMEP; COV, misfire and "

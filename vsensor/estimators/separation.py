@@ -101,6 +101,7 @@ __all__ = [
     "transducer_free_pressures",
     "other_pressures",
     "other_pressures_at",
+    "require_reference_transducer",
     "SeparatedTorque",
     "separate_cylinder_arrays",
     "cad_cycle_arrays",
@@ -259,8 +260,23 @@ def transducer_free_pressures(bench, spec: EngineSpec, grid_deg, rpm: float, *, 
     return p, point
 
 
-def _require_reference(bench, reference_cylinder, measured) -> None:
-    """``others="measured"`` needs the reference cylinder's transducer: a clear error if absent."""
+def require_reference_transducer(bench, reference_cylinder, measured) -> None:
+    """``others="measured"`` needs the reference cylinder's transducer: a clear error if absent.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (its path names the file in the error).
+    reference_cylinder : int or None
+        The reference cylinder (1-based).
+    measured : collection of int
+        The cylinders with a transducer.
+
+    Returns
+    -------
+    None
+        Raises :class:`~vsensor.errors.DataError` naming the file and the channel.
+    """
     if reference_cylinder not in measured:
         raise DataError(bench.path or "<bench>", f"pressure[{reference_cylinder}]",
                         f"others='measured' needs cylinder {reference_cylinder}'s transducer; the file "
@@ -312,7 +328,7 @@ def other_pressures(bench, spec: EngineSpec, grid_deg, others, *, rpm: float, re
     p_mod, point = transducer_free_pressures(bench, spec, grid, rpm, channels=ch, model=model)
     kind = others_name(others)
     if kind == "measured":
-        _require_reference(bench, reference_cylinder, ch.pressure)
+        require_reference_transducer(bench, reference_cylinder, ch.pressure)
         p_all = shifted_pressures(ch.pressure[reference_cylinder], grid, spec, reference_cylinder)
     elif kind == "model":
         p_all = p_mod

@@ -1,4 +1,18 @@
-"""vsensor.evaluation.scoring."""
+"""Scoring of pressure estimates against the measured and the true pressures (beyond the
+thesis's single working point, §5.5).
+
+* :func:`score_estimate` — one estimate file against its bench file's transducers and, for a
+  synthetic file, the truth beside it (``vsensor score``);
+* :func:`accuracy_map`, :func:`combustion_accuracy_map` — an estimator run on every working
+  point of a grid and scored against the truth (the book's accuracy maps), the method of
+  every row taken from the result (``BenchEstimate.method``), never guessed;
+* :func:`accuracy_grid`, :func:`worst_cylinder`, :func:`target_summary` — those rows
+  arranged as speed × load arrays and summarised against :data:`COMBUSTION_TARGETS`;
+* :func:`oracle_pressures`, :func:`true_cycle_averages` — the truth as an oracle input and as
+  cycle-averaged references for the book's comparisons.
+
+Metrics may read the truth; the estimators they run open the bench file only.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +24,10 @@ from tqdm.auto import tqdm
 
 from vsensor.analysis import imep
 from vsensor.conventions import cycle_average
-from vsensor.errors import VsensorError
+from vsensor.errors import DataError, VsensorError
 from vsensor.evaluation.metrics import combustion_errors, pressure_errors
+from vsensor.evaluation.percycle import flat_metric_errors, per_cycle_errors, true_cycle_imep, true_cycle_metrics
 from vsensor.io.bench import load_bench, load_truth, truth_path_for
-from vsensor.errors import DataError
 from vsensor.io.estimate import load_estimate
 from vsensor.pipeline.bench import estimate_bench
 from vsensor.signals.channels import bench_cycle_channels
@@ -74,8 +88,6 @@ def score_estimate(bench_path, estimate_path) -> dict:
             res["null_reasons"]["truth"] = "no truth file beside the bench file"
         out["cylinders"][cyl] = res
     if truth is not None and "percycle_imep_pa" in est:  # issue 12: per-cycle errors
-        from vsensor.evaluation.percycle import flat_metric_errors, per_cycle_errors, true_cycle_imep, true_cycle_metrics
-
         bad = sorted({int(c) for c in est["percycle_cylinder"]} - set(range(1, spec.n_cyl + 1)))
         if bad:
             raise DataError(estimate_path, "percycle_cylinder", f"cylinder {bad[0]} does not exist on the "
@@ -101,8 +113,8 @@ def true_cycle_averages(truth, grid_deg):
 
 
 # ---------------------------------------------------------------- accuracy over the grid (beyond the thesis)
-def accuracy_map(paths, cylinders=None, method: str = "rts", others="measured", wheel: str = "optical",
-                 progress: bool = True, crankshaft: str = "rigid") -> list[dict]:
+def accuracy_map(paths, cylinders=None, method: str = "rts", others=None, wheel: str = "optical",
+                 progress: bool = True, crankshaft: str | None = None) -> list[dict]:
     """Pressure-estimate accuracy of every cylinder at every working point (beyond §5.5).
 
     Runs the chapter-5 pipeline (:func:`vsensor.pipeline.bench.estimate_bench`: CAD torque →
@@ -113,7 +125,9 @@ def accuracy_map(paths, cylinders=None, method: str = "rts", others="measured", 
     to the cylinder's TDC), ``rmse_compression_bar``, ``rmse_expansion_bar`` [bar],
     ``imep_est_bar``, ``imep_true_bar``, ``imep_error_bar`` [bar], ``p_max_error_bar`` [bar]
     and ``theta_max_error_deg`` [deg]. ``crankshaft``: ``"rigid"`` (the thesis's separation)
-    or ``"dynamic"`` (the harmonic 9-DOF inversion). Shows a progress bar over the files.
+    or ``"dynamic"`` (the harmonic 9-DOF inversion); None: rigid. ``others`` None: the
+    shared default (:func:`vsensor.estimators.separation.default_others`, ``"measured"``
+    with a transducer). Shows a progress bar over the files.
     """
 
 
@@ -173,7 +187,7 @@ COMBUSTION_TARGETS = {
 
 
 def combustion_accuracy_map(paths, method: str | None = None, wheel: str | None = None, others=None,
-                            crankshaft: str = "rigid", transducers: bool = True, engine=None,
+                            crankshaft: str | None = None, transducers: bool | None = None, engine=None,
                             progress: bool = True) -> list[dict]:
     """Combustion-parameter accuracy of every cylinder at every working point.
 
@@ -185,6 +199,9 @@ def combustion_accuracy_map(paths, method: str | None = None, wheel: str | None 
     ``method``, ``wheel``, every error key of ``combustion_errors`` (IMEP [%, bar], CA10/50/90
     [deg], peak pressure [%] and its location [deg], RMSE [% of peak]; ``None`` where it
     could not be computed) and ``time_s`` (the estimate's wall time [s] for the whole point).
+    ``method`` is the estimator that ran (``BenchEstimate.method``). The options (``others``,
+    ``crankshaft``, ``transducers``) are passed only where given (None: the method's
+    default); one the method does not take raises :class:`~vsensor.errors.VsensorError`.
     """
     rows = []
     for path in tqdm(list(paths), desc="working points", disable=not progress):
@@ -195,10 +212,9 @@ def combustion_accuracy_map(paths, method: str | None = None, wheel: str | None 
                              transducers=transducers, engine=engine)
         dt = time.perf_counter() - t0
         p_true = true_cycle_averages(load_truth(truth_path_for(path)), res.grid_deg)[0]
-        used = "combustion" if res.combustion is not None else (method or "rts")
         for cyl, est in res.estimates.items():
             e = combustion_errors(res.grid_deg, est.pressure, p_true[cyl - 1], spec, spec.tdc_deg[cyl - 1])
-            row = {"rpm": bench.rpm, "load": bench.load, "cylinder": cyl, "method": used,
+            row = {"rpm": bench.rpm, "load": bench.load, "cylinder": cyl, "method": res.method,
                    "wheel": res.assumptions.get("wheel"), "time_s": dt}
             row.update({k: v for k, v in e.items() if k.endswith(("_pct", "_bar", "_deg"))})
             rows.append(row)

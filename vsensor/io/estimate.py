@@ -1,4 +1,16 @@
-"""vsensor.io.estimate."""
+"""The estimate file: what ``vsensor estimate`` writes and ``vsensor score`` reads (format in
+the book, "The estimate file").
+
+An estimate file is an ``.npz`` with the crank-angle grid ``theta_deg`` [deg], each
+estimated cylinder's pressure ``pressure_pa_cyl{n}`` [Pa], its 1-σ ``sigma_pa_cyl{n}`` [Pa],
+validity mask ``valid_cyl{n}`` and, from the thesis chain, the separated gas torque
+``t_gas_nm_cyl{n}`` [N m]; optional per-cycle arrays ``percycle_*``; and ``meta``, a JSON
+string with the format and version, the estimator that made it (``method``, a name of the
+registry :mod:`vsensor.estimators.registry`), the per-cylinder summary and the units of every
+key (:data:`UNITS`). :func:`save_estimate` writes it atomically; :func:`load_estimate` reads
+formats 1.0 and 2.0, validating every key, and a file written without ``method`` reads with
+``meta["method"] = None``.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +20,7 @@ import numpy as np
 
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.atomic import _check_writable, _commit, _meta_to_json, _write_temp
+from vsensor.io.bench import _open_npz, _parse_estimate_meta, _read_array
 
 __all__ = [
     "save_estimate",
@@ -55,12 +68,34 @@ def _json_safe(obj):
     return obj
 
 
-def save_estimate(path, result: dict, meta: dict, overwrite: bool = False, extra_arrays: dict | None = None):
-    """Write :func:`vsensor.pipeline.bench.estimate_bench`'s result atomically as an estimate ``.npz`` (format in
-    the book, chapter 5, "The estimate file format"). Refuses an existing file unless
-    ``overwrite``. ``extra_arrays`` adds further named arrays (the per-cycle ``percycle_*``
-    keys of ``vsensor estimate --per-cycle``). Returns the path."""
+def save_estimate(path, result, meta: dict, overwrite: bool = False, extra_arrays: dict | None = None):
+    """Write an estimate atomically as an estimate ``.npz`` (module docstring; book,
+    "The estimate file").
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to write.
+    result : vsensor.estimators.registry.BenchEstimate
+        :func:`vsensor.pipeline.bench.estimate_bench`'s result (grid [deg], pressures and
+        1-σ [Pa], masks, separated torques [N m], summary, calibration record, ``method``).
+    meta : dict
+        Further JSON-ready metadata (source, wheel, setpoint, warnings …); a ``method`` in it
+        must agree with ``result.method``.
+    overwrite : bool
+        Replace an existing file (else it is refused).
+    extra_arrays : dict, optional
+        Further named arrays (the per-cycle ``percycle_*`` keys of ``vsensor estimate
+        --per-cycle``).
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+    """
+    method = getattr(result, "method", None)
+    if method is not None and meta.get("method") not in (None, method):
+        raise VsensorError(f"estimate of method {method!r} described as method {meta['method']!r}; nothing written")
     path = Path(path)
     arrays = {"theta_deg": np.asarray(result.grid_deg, float)}
     for c, e in result.estimates.items():
@@ -80,6 +115,8 @@ def save_estimate(path, result: dict, meta: dict, overwrite: bool = False, extra
     if getattr(result, "calibration", None):
         full["calibration"] = _json_safe(result.calibration)
     full.update(_json_safe(_per_cycle_meta_v2(_setpoint_v2(meta))))
+    if method is not None:
+        full["method"] = method
     _check_writable([path], overwrite)
     tmp = _write_temp(path, arrays, _meta_to_json(full, path), compress=True)
     _commit([(tmp, path)], overwrite)
@@ -87,11 +124,22 @@ def save_estimate(path, result: dict, meta: dict, overwrite: bool = False, extra
 
 
 def load_estimate(path) -> dict:
-    """Read an estimate file: a dict of its arrays plus ``meta`` (dict) and ``cylinders``
-    (list of int). Raises :class:`~vsensor.errors.DataError` naming file and key for any
-    unreadable, foreign or malformed file (sizes bounded as for bench files)."""
-    from vsensor.io.bench import _open_npz, _parse_estimate_meta, _read_array
+    """Read an estimate file (formats :data:`READABLE_VERSIONS`; 1.0 renamed to the 2.0 keys).
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The estimate file.
+
+    Returns
+    -------
+    dict
+        Its arrays by key (pressures [Pa], grid [deg] …, :data:`UNITS`), ``meta`` (dict;
+        ``meta["method"]`` the estimator's name, None for a file written without one) and
+        ``cylinders`` (list of int). Any unreadable, foreign or malformed file raises
+        :class:`~vsensor.errors.DataError` naming file and key (sizes bounded as for bench
+        files).
+    """
     path = Path(path)
     with _open_npz(path) as npz:
         if "meta" not in npz.files:
@@ -144,6 +192,9 @@ def load_estimate(path) -> dict:
         meta = _per_cycle_meta_v2(_setpoint_v2(meta))
         meta["units"] = dict(UNITS)
         meta["read_from_format_version"] = "1.0"
+    meta.setdefault("method", None)
+    if meta["method"] is not None and not isinstance(meta["method"], str):
+        raise DataError(path, "meta", f"'method' must be a name, got {meta['method']!r}")
     data["meta"] = meta
     data["cylinders"] = cyls
     return data
@@ -161,8 +212,6 @@ PER_CYCLE_OPTIONAL = {"percycle_work_j": "f", "percycle_ca50_deg": "n", "percycl
 
 def _per_cycle_arrays(npz, path, v1: bool) -> dict:
     """The per-cycle arrays of an estimate file (all or none; 1-D, one entry per firing)."""
-    from vsensor.io.bench import _read_array
-
     old = {v: k for k, v in _V1_PERCYCLE.items()}
     names = {k: (old.get(k, k) if v1 else k) for k in {**PER_CYCLE_KEYS, **PER_CYCLE_OPTIONAL}}
     present = [k for k, n in names.items() if n in npz.files]

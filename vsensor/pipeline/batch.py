@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import csv
 import glob
+import io
 import math
 import os
+import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,10 +26,16 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from vsensor.conventions import own_angle_deg
 from vsensor.errors import VsensorError
+from vsensor.estimators.cyclefit import CycleOptions, per_cycle_combustion
 from vsensor.estimators.misfire import detect_imbalance, detect_misfires
-from vsensor.estimators.percycle import PerCycleResult, per_cycle_from_edges
+from vsensor.estimators.percycle import per_cycle_from_edges
+from vsensor.io.bench import load_bench
+from vsensor.models.kinematics import cylinder_volume_derivative
+from vsensor.pipeline.bench import estimate_bench
 from vsensor.signals.wheel import OPTICAL, Wheel, edge_angles_from_times, wheel_from_meta
+from vsensor.spec import engine_with_load
 
 __all__ = ["bench_edges", "imep_sigma", "PerCycleBench", "per_cycle_bench", "find_recordings",
            "estimate_file", "per_cycle_arrays", "estimate_many", "write_summary_csv", "SUMMARY_FIELDS"]
@@ -54,9 +62,6 @@ def bench_edges(bench, wheel="optical"):
 def imep_sigma(est, spec, cylinder: int) -> float:
     """1-σ [Pa] of a cycle-averaged estimate's IMEP from its pressure 1-σ band, the samples
     taken as fully correlated over each 10° (a conservative, documented simplification)."""
-    from vsensor.models.kinematics import cylinder_volume_derivative
-    from vsensor.conventions import own_angle_deg
-
     phi = np.deg2rad(own_angle_deg(est.theta_deg, spec.tdc_deg[cylinder - 1]))
     step = math.radians(float(np.median(np.diff(est.theta_deg))))
     contrib = np.abs(np.asarray(est.sigma) * cylinder_volume_derivative(phi, spec)) * step
@@ -96,14 +101,12 @@ def per_cycle_bench(bench, base=None, wheel: str = "optical", mean_imep_pa: dict
     ``mean_imep_pa`` {cylinder: Pa} if given (any cycle-averaged fit), else of ``base``,
     else of :func:`vsensor.pipeline.bench.estimate_bench` run here with ``estimate_kwargs``.
     """
-    from vsensor.pipeline.bench import estimate_bench
-
     spec = bench.spec
     source = "given"
     if mean_imep_pa is None:
         if base is None:
             base = estimate_bench(bench, wheel=wheel, **estimate_kwargs)
-        if getattr(base, "combustion", None) is not None:
+        if base.method == "combustion":
             return _per_cycle_combustion(bench, base, wheel, cycle_options, estimate_kwargs.get("engine"))
         mean_imep_pa = {c: s["imep_pa"] for c, s in base.summary.items()}
         sigma_mean_pa = {c: imep_sigma(e, spec, c) for c, e in base.estimates.items()}
@@ -116,9 +119,6 @@ def per_cycle_bench(bench, base=None, wheel: str = "optical", mean_imep_pa: dict
 
 
 def _per_cycle_combustion(bench, base, wheel, cycle_options, engine) -> PerCycleBench:
-    from vsensor.estimators.combustion import engine_with_load
-    from vsensor.estimators.cyclefit import CycleOptions, per_cycle_combustion
-
     spec, _ = engine_with_load(bench.spec if engine is None else engine)
     meas = base.measurement
     # the wheel the fit used (a calibrated Wheel object is passed on as it is)
@@ -186,23 +186,20 @@ def find_recordings(spec_or_paths) -> list[Path]:
     return [p for p in items if not Path(p.stem).suffix == ".truth"]
 
 
-def estimate_file(path, method: str | None = None, others: str = "measured", wheel: str = "optical",
+def estimate_file(path, method: str | None = None, others: str | None = None, wheel: str | None = None,
                   per_cycle: bool = True) -> list[dict]:
     """Summary rows of one bench file (never raises: a failure is one row with ``status``
     ``"failed"`` and the one-line ``error``). ``method`` default: the engine's default
     (:func:`vsensor.pipeline.bench.default_method`, the combustion fit for the DC13, whose
     per-cycle path also gives the spread of CA50 over the cycles, ``ca50_std_deg``)."""
-    from vsensor.io.bench import load_bench
-    from vsensor.pipeline.bench import estimate_bench
-
     try:
         bench = load_bench(path)
         base = estimate_bench(bench, method=method, others=others, wheel=wheel)
-        pcb = per_cycle_bench(bench, base=base, wheel=wheel) if per_cycle else None
+        pcb = per_cycle_bench(bench, base=base, wheel=base.assumptions["wheel"]) if per_cycle else None
         rows = []
         for c, s in base.summary.items():
             row = {"file": str(path), "status": "ok", "error": "", "speed_rpm": bench.rpm, "load_frac": bench.load,
-                   "method": "combustion" if base.combustion is not None else (method or "rts"),
+                   "method": base.method,
                    "cylinder": c, "imep_pa": s["imep_pa"], "p_max_pa": s["p_max_pa"],
                    "theta_max_deg": s["theta_max_deg"], "ca50_deg": s.get("ca50_deg")}
             if pcb is not None:
@@ -274,9 +271,6 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
 
 def write_summary_csv(rows, path) -> Path:
     """Write :func:`estimate_many`'s rows as CSV (atomically), columns :data:`SUMMARY_FIELDS`."""
-    import io
-    import tempfile
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=SUMMARY_FIELDS, extrasaction="ignore")
     w.writeheader()

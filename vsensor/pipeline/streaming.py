@@ -18,6 +18,7 @@ and then by the caller) and the stream tracks every firing around it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -25,13 +26,14 @@ import numpy as np
 
 from vsensor.conventions import CYCLE_DEG
 from vsensor.errors import VsensorError
+from vsensor.estimators.cyclefit import PER_CYCLE_KEYS, BlockEstimator, CycleModel, CycleOptions, record_cycles
 from vsensor.estimators.percycle import (
     PerCycleCalibration,
     firing_order,
     per_cycle_from_works,
 )
 from vsensor.models.torques import inertia
-from vsensor.spec import EngineSpec
+from vsensor.spec import EngineSpec, engine_with_load
 
 __all__ = ["FiringResult", "StreamingPerCycle", "stream_edges", "StreamingCombustion", "stream_combustion",
            "combustion_stream"]
@@ -176,8 +178,6 @@ class StreamingCombustion:
 
     def __init__(self, model, pitch_deg: float = 0.5, first_edge_deg: float = 0.0, mean_cycle=None,
                  detrend: bool = True):
-        from vsensor.estimators.cyclefit import BlockEstimator
-
         self.block = BlockEstimator(model, mean_cycle, detrend)
         self.step = model.opt.step_deg
         self.grid = np.arange(0.0, 720.0 - 1e-9, self.step)
@@ -249,13 +249,9 @@ def combustion_stream(bench, base, block: int = 8, engine=None, options=None, fi
     point). ``engine`` the engine description the estimate used (default the bench file's);
     ``options`` a :class:`~vsensor.estimators.cyclefit.CycleOptions` (default: the per-cycle
     metrics only, :data:`~vsensor.estimators.cyclefit.PER_CYCLE_KEYS`)."""
-    import dataclasses
-
-    from vsensor.estimators.combustion import engine_with_load
-    from vsensor.estimators.cyclefit import PER_CYCLE_KEYS, CycleModel, CycleOptions, record_cycles
-
-    if getattr(base, "combustion", None) is None or getattr(base, "measurement", None) is None:
-        raise VsensorError("combustion_stream needs an estimate made with method='combustion'")
+    if getattr(base, "method", None) != "combustion" or base.combustion is None or base.measurement is None:
+        raise VsensorError(f"combustion_stream needs an estimate made with method='combustion', got "
+                           f"method={getattr(base, 'method', None)!r}")
     opt = options or dataclasses.replace(CycleOptions(), metrics=PER_CYCLE_KEYS)
     spec, _ = engine_with_load(bench.spec if engine is None else engine)
     meas = base.measurement

@@ -1,0 +1,251 @@
+"""The built-in estimators of the registry (:mod:`vsensor.estimators.registry`): the
+model-based combustion fit and the thesis's chain.
+
+``"combustion"`` (beyond the thesis)
+    :mod:`vsensor.estimators.combustion`: every cylinder's Wiebe parameters and the
+    engine-wide thermodynamic globals fitted jointly to the flywheel-speed harmonics through
+    the engine + load-side chain (the load side from :func:`vsensor.spec.engine_with_load`),
+    optionally with the recorded cylinders' pegged pressures. Options
+    :class:`CombustionOptions`. The default where the load side is described or assumed.
+``"rts"``, ``"kalman"``, ``"inverse"`` (the thesis, §5.3–5.5)
+    T_CAD (Eq. 4.15) → cylinder separation (Eq. 5.3,
+    :func:`vsensor.estimators.separation.separate_cylinder`) → pressure estimate of every
+    cylinder by the Kalman filter and RTS smoother, the filter alone, or the inverse
+    crank-slider (:func:`vsensor.estimators.pressure.estimate_from_separation`). Options
+    :class:`vsensor.estimators.separation.SeparationOptions`.
+
+They are registered by :mod:`vsensor.estimators` (one :func:`~vsensor.estimators.registry.register`
+line each).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from vsensor.estimators.combustion import (
+    GLOBAL_NAMES,
+    PARAM_NAMES,
+    FitOptions,
+    fit_working_point,
+    measure,
+    traces_on_engine_grid,
+)
+from vsensor.estimators.pressure import PressureEstimate, estimate_from_separation
+from vsensor.estimators.registry import BenchEstimate, EstimatorInfo, Needs, summarize
+from vsensor.estimators.separation import (
+    SeparationOptions,
+    require_reference_transducer,
+    cad_cycle_arrays,
+    default_others,
+    others_name,
+    separate_cylinder,
+    separate_cylinder_dynamic,
+)
+from vsensor.signals.cad import crank_torque
+from vsensor.signals.channels import bench_cycle_channels, default_reference_cylinder
+from vsensor.spec import EngineSpec, engine_with_load
+
+__all__ = [
+    "CombustionOptions",
+    "run_combustion",
+    "run_thesis_chain",
+    "COMBUSTION",
+    "RTS",
+    "KALMAN",
+    "INVERSE",
+]
+
+
+# ----------------------------------------------------------------------------- combustion
+@dataclass(frozen=True)
+class CombustionOptions:
+    """Options of the model-based combustion estimator (``method="combustion"``).
+
+    Parameters
+    ----------
+    transducers : bool
+        Fit the recorded cylinders' pegged pressures [Pa] too (they identify the
+        thermodynamic globals and the loss torque [N m] of this recording); False: the
+        crank-angle sensor only.
+    fit_options : vsensor.estimators.combustion.FitOptions or None
+        The fit's settings and priors (units in its fields); None: the defaults.
+    """
+
+    transducers: bool = True
+    fit_options: FitOptions | None = None
+
+
+def _finite_or_none(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, context) -> BenchEstimate:
+    """The combustion estimator on one recording (registry protocol).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording, its missing channels completed.
+    engine : EngineSpec
+        The engine description; without a load side the DC13 preset's assumed data sheet
+        is used (:func:`vsensor.spec.engine_with_load`, recorded in ``calibration``).
+    options : CombustionOptions
+        The estimator's options.
+    context : vsensor.estimators.registry.EstimateContext
+        Cylinders, wheel and the engine's source (``context.cad`` is not used).
+
+    Returns
+    -------
+    BenchEstimate
+        Every requested cylinder's pressure [Pa] with 1-σ on the fit's grid [deg], the
+        summary (net and gross IMEP [Pa], peak pressure [Pa] and location [deg], CA10/50/90
+        [deg], burn duration [deg], apparent heat release [J], their 1-σ, the Wiebe
+        parameters), ``combustion`` the fit, ``measurement`` its inputs and ``calibration``
+        what this recording identified.
+    """
+    spec, load_assumed = engine_with_load(engine)
+    opt = options.fit_options or FitOptions()
+    opt = dataclasses.replace(opt, use_transducers=bool(options.transducers) and opt.use_transducers)
+    meas = measure(bench, n_harm=opt.n_harm, wheel=context.wheel)
+    fit = fit_working_point(meas, spec, opt)
+    grid = meas.grid_deg
+    p_eng, s_eng = traces_on_engine_grid(fit, spec, grid)
+    ch = meas.channels if meas.channels is not None else bench_cycle_channels(bench, grid)
+    ests, summ = {}, {}
+    for c in context.cylinders:
+        i = c - 1
+        ests[c] = PressureEstimate(grid, p_eng[i], np.maximum(s_eng[i], 0.0), np.ones(grid.size, bool), "combustion",
+                                   {"params": dict(zip(PARAM_NAMES, map(float, fit.params[i])))})
+        m, sg = fit.metrics[i], fit.sigma[i]
+        row = {"imep_pa": m["imep_net_pa"], "p_max_pa": m["p_max_pa"], "theta_max_deg": m["theta_max_deg"]}
+        for k in ("imep_net_pa", "imep_gross_pa", "ca10_deg", "ca50_deg", "ca90_deg", "burn_duration_deg",
+                  "q_apparent_j"):
+            row[k] = _finite_or_none(m[k])
+        row["sigma"] = {k: _finite_or_none(sg[k]) if k in sg else None for k in m}
+        row["sigma"]["imep_pa"] = row["sigma"].get("imep_net_pa")
+        row["wiebe"] = {k: float(v) for k, v in zip(PARAM_NAMES, fit.params[i])}
+        row["wiebe_sigma"] = {k: _finite_or_none(v) for k, v in zip(PARAM_NAMES, fit.params_sigma[i])}
+        summ[c] = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in row.items()}
+    calib = {
+        "engine": context.engine_source,
+        "load_side": ("from the engine description" if not load_assumed else
+                      "assumed: DC13 preset data sheet (the engine description has none)" if spec.load is not None
+                      else "not described: the shaft is modelled as ending at the flywheel"),
+        "identified_from_this_recording": {
+            "loss_torque_nm": fit.loss_torque, "loss_torque_nominal_nm": fit.loss_torque_nominal,
+            **{k: float(v) for k, v in zip(GLOBAL_NAMES, fit.glob)}},
+        "inputs": ("flywheel speed harmonics, brake torque, manifold pressures"
+                   + (f", measured cylinders {list(fit.transducers)} as known input" if fit.transducers else
+                      "; no cylinder-pressure transducer used")),
+        "mechanics": "not identified from one recording (stiffness and inertia need several working points: "
+                     "vsensor calibrate)",
+        "fit": {"nfev": fit.nfev, "time_s": fit.time_s, "residual_rms": fit.residual_rms, "n_harmonics": opt.n_harm,
+                "wheel": meas.wheel, "n_cycles": meas.n_cycles},
+    }
+    assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}), "wheel": context.wheel,
+                   "phase_from": None, "others": "combustion model (all cylinders fitted)",
+                   "reference_cylinder": None}
+    return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
+                         assumptions=assumptions, combustion=fit, calibration=calib, measurement=meas,
+                         quality=list(meas.quality), options=options)
+
+
+def _combustion_meta(result) -> dict:
+    """The combustion method's estimate-file keys: ``transducers`` (bool)."""
+    return {"transducers": bool(result.options.transducers)}
+
+
+# ----------------------------------------------------------------------------- the thesis's chain
+def run_thesis_chain(bench, engine: EngineSpec, options: SeparationOptions, context, method: str = "rts"
+                     ) -> BenchEstimate:
+    """The thesis's chain on one recording: T_CAD → separation (Eq. 5.3) → ``method``.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording, its missing channels completed.
+    engine : EngineSpec
+        The nominal engine (no load-side model needed).
+    options : vsensor.estimators.separation.SeparationOptions
+        ``others`` (default :func:`vsensor.estimators.separation.default_others`),
+        crankshaft model, debias, reference cylinder and Kalman implementation.
+    context : vsensor.estimators.registry.EstimateContext
+        Cylinders, wheel, progress bar and an optional precomputed T_CAD (``cad``).
+    method : {"rts", "kalman", "inverse"}
+        The pressure estimator (:func:`vsensor.estimators.pressure.estimate_from_separation`).
+
+    Returns
+    -------
+    BenchEstimate
+        T_CAD, the cycle-averaged channels, each cylinder's separation [N m], pressure
+        estimate [Pa] (with 1-σ) and summary; ``options`` with ``others`` and
+        ``reference_cylinder`` as used.
+    """
+    spec = engine
+    reference = options.reference_cylinder
+    if reference is None:
+        reference = default_reference_cylinder(bench)
+    others = default_others(bench) if options.others is None else options.others
+    if others_name(others) == "measured":  # before the signal chain runs
+        require_reference_transducer(bench, reference, bench.pressure)
+    cad = crank_torque(bench, spec, wheel=context.wheel) if context.cad is None else context.cad
+    grid, _, _ = cad_cycle_arrays(cad)
+    ch = bench_cycle_channels(bench, grid)
+    seps, ests, summ = {}, {}, {}
+    for c in tqdm(context.cylinders, desc="cylinders", disable=not context.progress):
+        seps[c] = separate_cylinder(cad, bench, spec, c, others=others, reference_cylinder=reference,
+                                    channels=ch, debias=options.debias)
+        if options.crankshaft == "dynamic":
+            seps[c] = separate_cylinder_dynamic(seps[c], spec)
+        ests[c] = estimate_from_separation(seps[c], method=method, impl=options.impl)
+        summ[c] = summarize(ests[c], spec, c)
+    used_ref = reference if others_name(others) == "measured" else None
+    assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}),
+                   "wheel": getattr(cad, "wheel", None), "phase_from": getattr(cad, "phase_from", "") or None,
+                   "others": others_name(others), "reference_cylinder": used_ref}
+    return BenchEstimate(cad=cad, channels=ch, separations=seps, estimates=ests, summary=summ, grid_deg=grid,
+                         assumptions=assumptions, quality=list(getattr(cad, "quality", []) or []),
+                         options=dataclasses.replace(options, others=others, reference_cylinder=used_ref))
+
+
+def _chain_meta(result) -> dict:
+    """The thesis methods' estimate-file keys: ``others``, ``debias``, ``crankshaft``,
+    ``assumption``, ``reference_cylinder``, ``phase_from``."""
+    o, a = result.options, result.assumptions
+    first = next(iter(result.separations.values()), None)
+    return {"others": a["others"], "debias": bool(o.debias), "crankshaft": o.crankshaft,
+            "assumption": first.assumption if first is not None else None,
+            "reference_cylinder": a["reference_cylinder"], "phase_from": a["phase_from"]}
+
+
+def _chain(method: str):
+    def run(bench, engine, options, context):
+        return run_thesis_chain(bench, engine, options, context, method=method)
+
+    run.__name__ = run.__qualname__ = f"run_{method}"
+    run.__doc__ = f"``run_thesis_chain(..., method={method!r})`` (registry protocol)."
+    return run
+
+
+# ----------------------------------------------------------------------------- registrations
+#: The model-based fit of every cylinder to the flywheel-speed harmonics (beyond the thesis).
+COMBUSTION = EstimatorInfo(
+    name="combustion", options_type=CombustionOptions, needs=Needs(), run=run_combustion,
+    summary="model-based joint fit of all cylinders to the flywheel harmonics (default where the engine's "
+            "load side is described, else rts)",
+    default_rank=0, default_needs=Needs(load_side=True), file_meta=_combustion_meta)
+#: Separation + Kalman filter and RTS smoother (the thesis).
+RTS = EstimatorInfo(name="rts", options_type=SeparationOptions, needs=Needs(), run=_chain("rts"),
+                    summary="Kalman + RTS smoother (the thesis)", default_rank=10, file_meta=_chain_meta)
+#: Separation + Kalman filter only.
+KALMAN = EstimatorInfo(name="kalman", options_type=SeparationOptions, needs=Needs(), run=_chain("kalman"),
+                       summary="filter only", file_meta=_chain_meta)
+#: Separation + inverse crank-slider.
+INVERSE = EstimatorInfo(name="inverse", options_type=SeparationOptions, needs=Needs(), run=_chain("inverse"),
+                        summary="inverse crank-slider", file_meta=_chain_meta)
