@@ -419,6 +419,35 @@ class SeparatedTorque:
     during gas exchange); ``valid`` True on the cylinder's compression and expansion
     strokes (own angle −180…180°), where its gas torque carries pressure information;
     ``omega_mean`` [rad/s]; ``per_cycle`` optional (n_cycles, N) separated torques.
+
+    Parameters
+    ----------
+    theta_deg : ndarray, shape (N,)
+        Engine crank-angle grid [deg].
+    cylinder : int
+        The separated cylinder (1-based).
+    t_gas, t_cad, t_gas_others, mass : ndarray, shape (N,)
+        T̂_gas,k, J(θ)θ̈_CAD, T_gas,−k and f(θ)θ̇² [N m].
+    t_fric, t_aux, t_load : float
+        Mean friction, auxiliary and load torques [N m] (positive, resisting).
+    t_rbm_without : ndarray, shape (N,)
+        T_rbm with cylinder k switched off [N m].
+    others : str
+        The variant (``"measured"``, ``"model"``, ``"motored"``, ``"explicit"``).
+    assumption : str
+        What the variant assumes (:data:`ASSUMPTIONS`).
+    p_others : ndarray, shape (n_cyl, N)
+        The pressures used [Pa].
+    p_model : ndarray, shape (N,)
+        The transducer-free model pressure of cylinder k [Pa].
+    valid : ndarray of bool, shape (N,)
+        The cylinder's compression and expansion strokes.
+    omega_mean : float
+        Mean crank speed [rad/s].
+    per_cycle : ndarray, shape (n_cycles, N), optional
+        Per-cycle separated torques [N m].
+    info : dict
+        Details: ``tdc_deg`` [deg], ``spec``, ``torque_bias`` [N m], working point.
     """
 
     theta_deg: np.ndarray
@@ -467,6 +496,35 @@ def separate_cylinder_arrays(theta_deg, omega, alpha, spec: EngineSpec, cylinder
     intake strokes (own angle 200–340° either side of TDC), where its pressure is known to
     be the manifold pressure. Any error of the *mean* friction, auxiliary or load torque
     enters Eq. (5.3) 1:1 as such a constant and would otherwise land in the cylinder's IMEP.
+
+    Parameters
+    ----------
+    theta_deg : array_like, shape (N,)
+        Engine crank angle [deg].
+    omega : array_like, shape (N,) or (n_cycles, N)
+        Crank speed [rad/s] from the CAD sensor.
+    alpha : array_like, shape (N,) or (n_cycles, N)
+        Crank acceleration [rad/s²].
+    spec : EngineSpec
+        The nominal engine.
+    cylinder : int
+        The cylinder to separate (1-based).
+    p_all : array_like, shape (n_cyl, N)
+        Pressures of all cylinders [Pa] (row ``cylinder-1`` ignored).
+    t_fric, t_aux, t_load : float
+        Mean friction, auxiliary and load torques [N m], positive resisting.
+    others : str
+        Name of the pressure assumption behind ``p_all`` (for the record).
+    p_model : array_like, shape (N,), optional
+        Transducer-free model pressure of the cylinder itself [Pa]; default the crankcase
+        pressure.
+    debias : bool
+        Remove the constant torque bias found on the gas exchange (beyond the thesis).
+
+    Returns
+    -------
+    SeparatedTorque
+        The separated gas torque [N m] and its parts.
     """
     if not (1 <= int(cylinder) <= spec.n_cyl):
         raise VsensorError(f"cylinder {cylinder!r} is not in 1..{spec.n_cyl}")
@@ -519,9 +577,25 @@ def separate_cylinder_arrays(theta_deg, omega, alpha, spec: EngineSpec, cylinder
 
 # ----------------------------------------------------------------------------- adapters
 def cad_cycle_arrays(cad, step_deg: float = 0.5):
-    """(grid_deg (N,), omega (n_cycles, N) [rad/s], alpha (n_cycles, N) [rad/s²]) from a
-    :class:`vsensor.signals.cad.CadTorque`: its per-cycle values on the fixed 0–720° grid
-    (first and last cycles dropped, :meth:`vsensor.signals.cad.CadTorque.per_cycle`)."""
+    """A CAD torque's per-cycle speed and acceleration on the fixed 0–720° grid (first and
+    last cycles dropped, :meth:`vsensor.signals.cad.CadTorque.per_cycle`).
+
+    Parameters
+    ----------
+    cad : vsensor.signals.cad.CadTorque
+        The crank-angle signal chain's result.
+    step_deg : float
+        Grid step [deg].
+
+    Returns
+    -------
+    grid_deg : ndarray, shape (N,)
+        The grid [deg].
+    omega : ndarray, shape (n_cycles, N)
+        Crank speed [rad/s].
+    alpha : ndarray, shape (n_cycles, N)
+        Crank acceleration [rad/s²].
+    """
     if not hasattr(cad, "per_cycle"):
         raise VsensorError("separation needs a vsensor.signals.cad.CadTorque (with per_cycle)")
     grid, _, om = cad.per_cycle(cad.omega, step_deg=step_deg)
@@ -546,6 +620,34 @@ def separate_cylinder(cad, bench, spec: EngineSpec, cylinder: int, others="measu
     (:func:`vsensor.signals.channels.default_reference_cylinder`). Channels the bench
     lacks are replaced by :func:`vsensor.signals.channels.complete_channels`; the result's
     ``info["assumptions"]`` says which assumption replaced what.
+
+    Parameters
+    ----------
+    cad : vsensor.signals.cad.CadTorque
+        T_CAD of the recording (Eq. 4.15).
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec
+        The nominal engine.
+    cylinder : int
+        The cylinder to separate (1-based).
+    others : {"measured", "model", "motored"} or ndarray
+        The other cylinders' pressure assumption (:func:`other_pressures`); an array
+        (n_cyl, N) [Pa] on the CAD grid gives them explicitly.
+    reference_cylinder : int, optional
+        ``others="measured"``: the cylinder whose trace stands in for the others.
+    model : vsensor.models.pressure.PressureModel
+        The transducer-free model's assumed parameters.
+    channels : vsensor.signals.channels.CycleChannels, optional
+        Precomputed cycle-averaged channels on the CAD grid.
+    debias : bool
+        Remove a constant torque bias found on the gas exchange.
+
+    Returns
+    -------
+    SeparatedTorque
+        The separated gas torque [N m] with the working point in ``info`` (``rpm``
+        [rev/min], ``oil_degC`` [°C], ``p_intake``/``p_exhaust`` [Pa], ``imep_target`` [Pa]).
     """
     bench = complete_channels(bench, spec)
     grid, om, al = cad_cycle_arrays(cad)
@@ -609,6 +711,28 @@ def separate_cylinder_dynamic(sep: SeparatedTorque, spec: EngineSpec, cutoff_ord
     ``sep`` is the rigid result of :func:`separate_cylinder` (its ``t_cad``, ``p_others``,
     ``omega_mean`` are reused); ``spec`` the nominal engine. Returns a copy of ``sep`` with
     ``t_gas`` replaced and ``info["crankshaft"] = "dynamic"``. Units: N m, rad/s, Hz.
+
+    Parameters
+    ----------
+    sep : SeparatedTorque
+        The rigid separation of the cylinder.
+    spec : EngineSpec
+        The nominal engine.
+    cutoff_order : float
+        The CAD chain's low-pass cut-off [engine orders].
+    filter_order : int
+        The Butterworth filter's order.
+    min_gain : float
+        Harmonics where the chain's gain abs(H)² is below this keep the rigid result [-].
+    regularisation : float
+        Tikhonov weight ε [-] relative to the rigid-body response.
+    with_load : bool
+        Extend the chain by ``spec.load``.
+
+    Returns
+    -------
+    SeparatedTorque
+        A copy of ``sep`` with the dynamic ``t_gas`` [N m].
     """
 
 
