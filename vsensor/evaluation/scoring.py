@@ -87,7 +87,7 @@ def score_estimate(bench_path, estimate_path) -> dict:
         else:
             res["null_reasons"]["truth"] = "no truth file beside the bench file"
         out["cylinders"][cyl] = res
-    if truth is not None and "percycle_imep_pa" in est:  # issue 12: per-cycle errors
+    if truth is not None and "percycle_imep_pa" in est:  # per-cycle errors
         bad = sorted({int(c) for c in est["percycle_cylinder"]} - set(range(1, spec.n_cyl + 1)))
         if bad:
             raise DataError(estimate_path, "percycle_cylinder", f"cylinder {bad[0]} does not exist on the "
@@ -174,7 +174,7 @@ def accuracy_grid(rows, key: str, cylinder: int | None = None, reduce=np.mean):
     return np.asarray(rpms), np.asarray(loads), out
 
 
-#: The issue's accuracy targets for the worst cylinder (optical disk; the inductive wheel
+#: The accuracy targets for the worst cylinder (optical disk; the inductive wheel
 #: within twice these): key of :func:`vsensor.evaluation.metrics.combustion_errors` →
 #: (label, unit, target).
 COMBUSTION_TARGETS = {

@@ -42,8 +42,23 @@ __all__ = ["bench_edges", "imep_sigma", "PerCycleBench", "per_cycle_bench", "fin
 
 
 def bench_edges(bench, wheel="optical"):
-    """``(edge_times [s], edge_angles [rad])`` of one wheel of a bench recording, phased as
-    :func:`vsensor.signals.cad.crank_torque` phases them."""
+    """One wheel's edge times and unwrapped angles, phased as
+    :func:`vsensor.signals.cad.crank_torque` phases them.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel
+        The wheel.
+
+    Returns
+    -------
+    edge_times : ndarray
+        Edge time stamps [s].
+    edge_angles : ndarray
+        Their unwrapped crank angles [rad].
+    """
     file = bench.path or "bench"
     ref = float(bench.pressure_angle_deg[0]) if len(bench.pressure_angle_deg) else 0.0
     if wheel == "optical":
@@ -60,8 +75,23 @@ def bench_edges(bench, wheel="optical"):
 
 
 def imep_sigma(est, spec, cylinder: int) -> float:
-    """1-σ [Pa] of a cycle-averaged estimate's IMEP from its pressure 1-σ band, the samples
-    taken as fully correlated over each 10° (a conservative, documented simplification)."""
+    """1-σ of a cycle-averaged estimate's IMEP from its pressure 1-σ band, the samples taken
+    as fully correlated over each 10° (a conservative, documented simplification).
+
+    Parameters
+    ----------
+    est : vsensor.estimators.pressure.PressureEstimate
+        The estimate (1-σ ``sigma`` [Pa] on ``theta_deg`` [deg]).
+    spec : EngineSpec
+        The engine.
+    cylinder : int
+        The cylinder (1-based).
+
+    Returns
+    -------
+    float
+        1-σ of the net IMEP [Pa].
+    """
     phi = np.deg2rad(own_angle_deg(est.theta_deg, spec.tdc_deg[cylinder - 1]))
     step = math.radians(float(np.median(np.diff(est.theta_deg))))
     contrib = np.abs(np.asarray(est.sigma) * cylinder_volume_derivative(phi, spec)) * step
@@ -77,7 +107,23 @@ class PerCycleBench:
     combustion path's :class:`~vsensor.estimators.cyclefit.CycleCombustion`), ``misfires``
     and ``imbalance`` the detections, ``cov`` COV of IMEP per cylinder [-], ``combustion``
     the per-cycle combustion result (IMEP, CA50, peak pressure and location per firing) or
-    None, ``method`` which path made it."""
+    None, ``method`` which path made it.
+
+    Parameters
+    ----------
+    result : PerCycleResult or FlatPerCycle
+        Per-firing estimates (IMEP [Pa] and 1-σ per cylinder and cycle).
+    misfires : dict
+        :func:`vsensor.estimators.misfire.detect_misfires`'s result.
+    imbalance : dict
+        :func:`vsensor.estimators.misfire.detect_imbalance`'s result.
+    cov : dict
+        COV of IMEP per cylinder [-].
+    combustion : vsensor.estimators.cyclefit.CycleCombustion or None
+        The per-cycle combustion result.
+    method : str
+        ``"segment work"`` or ``"combustion (record spectrum)"``.
+    """
 
     result: object
     misfires: dict
@@ -100,6 +146,29 @@ def per_cycle_bench(bench, base=None, wheel: str = "optical", mean_imep_pa: dict
     from the segment works of :mod:`vsensor.estimators.percycle` around the mean of
     ``mean_imep_pa`` {cylinder: Pa} if given (any cycle-averaged fit), else of ``base``,
     else of :func:`vsensor.pipeline.bench.estimate_bench` run here with ``estimate_kwargs``.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    base : vsensor.estimators.registry.BenchEstimate, optional
+        A cycle-averaged estimate of this recording; its ``method`` chooses the path.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel
+        The wheel whose edges are used.
+    mean_imep_pa : dict, optional
+        {cylinder: mean net IMEP [Pa]} to track the firings around.
+    sigma_mean_pa : dict, optional
+        {cylinder: 1-σ of that mean [Pa]}.
+    cycle_options : vsensor.estimators.cyclefit.CycleOptions, optional
+        Options of the record-spectrum path.
+    **estimate_kwargs
+        Passed to :func:`vsensor.pipeline.bench.estimate_bench` when ``base`` is made here
+        (``engine`` also selects the engine of the combustion path).
+
+    Returns
+    -------
+    PerCycleBench
+        The per-firing estimates with misfire and imbalance flags and COV.
     """
     spec = bench.spec
     source = "given"
@@ -138,7 +207,24 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
     Always ``percycle_cylinder``, ``percycle_cycle``, ``percycle_imep_pa``,
     ``percycle_sigma_pa`` (IMEP 1-σ), ``percycle_misfire``; the combustion path adds
     ``percycle_ca50_deg``, ``percycle_p_max_pa``, ``percycle_theta_max_deg`` and their 1-σ
-    (``percycle_sigma_ca50_deg`` …), the segment-work path ``percycle_work_j``."""
+    (``percycle_sigma_ca50_deg`` …), the segment-work path ``percycle_work_j``.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    base : vsensor.estimators.registry.BenchEstimate
+        Its cycle-averaged estimate.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel
+        The wheel whose edges are used.
+
+    Returns
+    -------
+    arrays : dict
+        The ``percycle_*`` arrays (IMEP [Pa], CA50 [deg], peak pressure [Pa] …).
+    meta : dict
+        JSON-ready: path, COV, misfires, imbalance, calibration.
+    """
     pcb = per_cycle_bench(bench, base=base, wheel=wheel)
     r = pcb.result
     arrays = {"percycle_cylinder": np.asarray(r.cylinder).astype(np.int64),
@@ -177,7 +263,18 @@ SUMMARY_FIELDS = ("file", "status", "error", "method", "speed_rpm", "load_frac",
 
 def find_recordings(spec_or_paths) -> list[Path]:
     """Bench files of a folder (``*.npz``; the test cell's truth files beside them, stem
-    ending ``.truth``, are skipped, never opened), a glob pattern, or a list."""
+    ending ``.truth``, are skipped, never opened), a glob pattern, or a list.
+
+    Parameters
+    ----------
+    spec_or_paths : str, pathlib.Path or list
+        A folder, a glob pattern or a list of paths.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The bench files, sorted (a list keeps its order).
+    """
     if isinstance(spec_or_paths, (list, tuple)):
         items = [Path(p) for p in spec_or_paths]
     else:
@@ -191,7 +288,30 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
     """Summary rows of one bench file (never raises: a failure is one row with ``status``
     ``"failed"`` and the one-line ``error``). ``method`` default: the engine's default
     (:func:`vsensor.pipeline.bench.default_method`, the combustion fit for the DC13, whose
-    per-cycle path also gives the spread of CA50 over the cycles, ``ca50_std_deg``)."""
+    per-cycle path also gives the spread of CA50 over the cycles, ``ca50_std_deg``). The
+    defaults are those of ``vsensor estimate FILE``: ``others`` and ``wheel`` None take the
+    same rules (:func:`vsensor.estimators.separation.default_others`,
+    :func:`vsensor.signals.cad.default_wheel`), and the row's ``method`` is the estimate's.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The bench file.
+    method : str, optional
+        A registered estimator; default the engine's.
+    others : {"measured", "model", "motored"}, optional
+        Thesis methods: the other cylinders' pressure assumption.
+    wheel : {"optical", "inductive"}, optional
+        The crank-angle sensor.
+    per_cycle : bool
+        Add the per-cycle columns (COV [%], misfires, imbalance [%], CA50 spread [deg]).
+
+    Returns
+    -------
+    list of dict
+        One row per cylinder (:data:`SUMMARY_FIELDS`: IMEP [Pa], peak pressure [Pa], its
+        location and CA50 [deg]), or one failed row.
+    """
     try:
         bench = load_bench(path)
         base = estimate_bench(bench, method=method, others=others, wheel=wheel)
@@ -227,7 +347,26 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
     ``scheduler``: ``None`` — local processes (``workers``, default ``os.cpu_count()``; 1 runs
     in this process); a Dask scheduler address (``"tcp://host:8786"``) or a
     ``distributed.Client`` — the files are mapped over that cluster (needs the ``dask``
-    extra: ``pip install vsensor[dask]``)."""
+    extra: ``pip install vsensor[dask]``).
+
+    Parameters
+    ----------
+    recordings : str, pathlib.Path or list
+        A folder, a glob pattern or a list of bench files.
+    workers : int, optional
+        Local processes (default all cores; 1 runs in this process).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or client instead of local processes.
+    progress : bool
+        Show a progress bar over the files.
+    **kwargs
+        Passed to :func:`estimate_file` (``method``, ``others``, ``wheel``, ``per_cycle``).
+
+    Returns
+    -------
+    list of dict
+        The summary rows of every file, in the files' order.
+    """
     paths = find_recordings(recordings)
     if not paths:
         raise VsensorError(f"no bench files found in {recordings!r}")
@@ -270,7 +409,20 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
 
 
 def write_summary_csv(rows, path) -> Path:
-    """Write :func:`estimate_many`'s rows as CSV (atomically), columns :data:`SUMMARY_FIELDS`."""
+    """Write :func:`estimate_many`'s rows as CSV (atomically), columns :data:`SUMMARY_FIELDS`.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The summary rows (SI units: Pa, deg, rev/min; percentages in %).
+    path : str or pathlib.Path
+        The CSV file to write (its folder is created).
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+    """
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=SUMMARY_FIELDS, extrasaction="ignore")
     w.writeheader()

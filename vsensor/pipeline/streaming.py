@@ -1,5 +1,5 @@
 """Streaming per-cycle estimates: edge time stamps in, each firing's result out as soon as
-its segment is complete (issue 12, beyond the thesis).
+its segment is complete (beyond the thesis).
 
 :class:`StreamingPerCycle` consumes the edge times of a wheel without a gap (the optical
 disk: edge k at ``first_edge_deg + k · pitch``) in chunks of any size, as a DAQ or an ECU
@@ -43,7 +43,23 @@ __all__ = ["FiringResult", "StreamingPerCycle", "stream_edges", "StreamingCombus
 class FiringResult:
     """One firing: ``cylinder``, ``cycle`` (TDC at tdc + 720·cycle deg), ``work`` [J],
     ``imep_pa`` and ``sigma_pa`` [Pa], ``end_angle_deg`` the angle at which it became
-    available, ``available_time`` [s] the time stamp of the edge that completed it."""
+    available, ``available_time`` [s] the time stamp of the edge that completed it.
+
+    Parameters
+    ----------
+    cylinder : int
+        The cylinder (1-based).
+    cycle : int
+        The cycle index.
+    work : float
+        The segment's kinetic-energy change [J].
+    imep_pa, sigma_pa : float
+        The firing's net IMEP and its 1-σ [Pa].
+    end_angle_deg : float
+        Crank angle at which it became available [deg].
+    available_time : float
+        Time stamp of the edge that completed it [s].
+    """
 
     cylinder: int
     cycle: int
@@ -71,6 +87,17 @@ class StreamingPerCycle:
     ``first_edge_deg`` the crank angle of the first edge [deg]. :meth:`StreamingPerCycle.feed` takes a chunk
     of edge times [s] (increasing, continuing the previous chunk) and returns the firings
     completed by it.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The nominal engine.
+    calibration : vsensor.estimators.percycle.PerCycleCalibration
+        The cycle-averaged reference.
+    pitch_deg : float
+        The wheel's edge pitch [deg].
+    first_edge_deg : float
+        Crank angle of the first edge [deg].
     """
 
     def __init__(self, spec: EngineSpec, calibration: PerCycleCalibration, pitch_deg: float = 0.5,
@@ -99,6 +126,18 @@ class StreamingPerCycle:
         return self.tdc0 + self.cal.start_deg + self.seg * i
 
     def feed(self, edge_times) -> list[FiringResult]:
+        """Consume a chunk of edge times.
+
+        Parameters
+        ----------
+        edge_times : array_like
+            Edge time stamps [s], increasing, continuing the previous chunk.
+
+        Returns
+        -------
+        list of FiringResult
+            The firings completed by this chunk.
+        """
         t_new = _checked_chunk(edge_times, self._last_t)
         if t_new.size == 0:
             return []
@@ -145,7 +184,28 @@ class StreamingPerCycle:
 def stream_edges(edge_times, spec: EngineSpec, calibration: PerCycleCalibration, chunk: int = 1000,
                  pitch_deg: float = 0.5, first_edge_deg: float = 0.0) -> list[FiringResult]:
     """Feed a recorded edge sequence through :class:`StreamingPerCycle` in chunks of
-    ``chunk`` edges (a replay of a recording as a live stream)."""
+    ``chunk`` edges (a replay of a recording as a live stream).
+
+    Parameters
+    ----------
+    edge_times : array_like
+        The record's edge time stamps [s].
+    spec : EngineSpec
+        The nominal engine.
+    calibration : vsensor.estimators.percycle.PerCycleCalibration
+        The cycle-averaged reference.
+    chunk : int
+        Edges per chunk.
+    pitch_deg : float
+        The wheel's edge pitch [deg].
+    first_edge_deg : float
+        Crank angle of the first edge [deg].
+
+    Returns
+    -------
+    list of FiringResult
+        Every firing, in order.
+    """
     s = StreamingPerCycle(spec, calibration, pitch_deg, first_edge_deg)
     t = np.asarray(edge_times, float)
     out = []
@@ -157,7 +217,7 @@ def stream_edges(edge_times, spec: EngineSpec, calibration: PerCycleCalibration,
 # ============================================================================ combustion
 class StreamingCombustion:
     """Per-cycle IMEP, CA50, peak pressure and location of every cylinder from edge time
-    stamps as they arrive (issue 12, :mod:`vsensor.estimators.cyclefit`).
+    stamps as they arrive (:mod:`vsensor.estimators.cyclefit`).
 
     Consumes the edges of a wheel without a gap (edge k at ``first_edge_deg + k · pitch``)
     in chunks of any size; the speed of each tooth interval (Eq. 4.14, at the interval's
@@ -174,6 +234,19 @@ class StreamingCombustion:
     length (from a cycle-averaged fit made once, e.g. of an earlier recording);
     ``mean_cycle`` the reference speed cycle (default each block's mean); ``detrend`` as
     in :class:`~vsensor.estimators.cyclefit.BlockEstimator`.
+
+    Parameters
+    ----------
+    model : vsensor.estimators.cyclefit.CycleModel
+        The block model.
+    pitch_deg : float
+        The wheel's edge pitch [deg].
+    first_edge_deg : float
+        Crank angle of the first edge [deg].
+    mean_cycle : ndarray, optional
+        Reference speed cycle [rad/s] on the model's grid.
+    detrend : bool
+        Remove each block's speed trend.
     """
 
     def __init__(self, model, pitch_deg: float = 0.5, first_edge_deg: float = 0.0, mean_cycle=None,
@@ -231,7 +304,31 @@ class StreamingCombustion:
 def stream_combustion(edge_times, model, chunk: int = 1000, pitch_deg: float = 0.5, first_edge_deg: float = 0.0,
                       mean_cycle=None, detrend: bool = True) -> list[dict]:
     """Feed a recorded edge sequence through :class:`StreamingCombustion` in chunks of
-    ``chunk`` edges (a replay of a recording as a live stream)."""
+    ``chunk`` edges (a replay of a recording as a live stream).
+
+    Parameters
+    ----------
+    edge_times : array_like
+        The record's edge time stamps [s].
+    model : vsensor.estimators.cyclefit.CycleModel
+        The block model.
+    chunk : int
+        Edges per chunk.
+    pitch_deg : float
+        The wheel's edge pitch [deg].
+    first_edge_deg : float
+        Crank angle of the first edge [deg].
+    mean_cycle : ndarray, optional
+        Reference speed cycle [rad/s].
+    detrend : bool
+        Remove each block's speed trend.
+
+    Returns
+    -------
+    list of dict
+        Every cycle's results (IMEP [Pa], CA50 [deg], peak pressure [Pa] …, with
+        ``available_time`` [s]).
+    """
     s = StreamingCombustion(model, pitch_deg, first_edge_deg, mean_cycle, detrend)
     t = np.asarray(edge_times, float)
     out = []
@@ -248,7 +345,29 @@ def combustion_stream(bench, base, block: int = 8, engine=None, options=None, fi
     times as they arrive (this recording's, replayed, or a later one at the same working
     point). ``engine`` the engine description the estimate used (default the bench file's);
     ``options`` a :class:`~vsensor.estimators.cyclefit.CycleOptions` (default: the per-cycle
-    metrics only, :data:`~vsensor.estimators.cyclefit.PER_CYCLE_KEYS`)."""
+    metrics only, :data:`~vsensor.estimators.cyclefit.PER_CYCLE_KEYS`).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    base : vsensor.estimators.registry.BenchEstimate
+        Its estimate with ``method == "combustion"``.
+    block : int
+        Cycles per block.
+    engine : EngineSpec, optional
+        The engine description the estimate used (its load side from
+        :func:`vsensor.spec.engine_with_load`).
+    options : vsensor.estimators.cyclefit.CycleOptions, optional
+        Per-cycle options.
+    first_edge_deg : float, optional
+        Crank angle of the stream's first edge [deg]; default the bench's.
+
+    Returns
+    -------
+    StreamingCombustion
+        The prepared stream.
+    """
     if getattr(base, "method", None) != "combustion" or base.combustion is None or base.measurement is None:
         raise VsensorError(f"combustion_stream needs an estimate made with method='combustion', got "
                            f"method={getattr(base, 'method', None)!r}")

@@ -8,8 +8,9 @@ torque (T_load, §2.2.3), the oil temperature (friction and oil-pump models) and
 signal (speed θ̇ in the mass torque, crank angle for the phasing). The nominal
 :class:`~vsensor.spec.EngineSpec` supplies geometry, masses and the torsional model.
 
-Cylinder pressures, ``others`` (the same vocabulary as the cylinder separation,
-:data:`vsensor.estimators.separation.ASSUMPTIONS`):
+Cylinder pressures, ``others`` (the same vocabulary, the same default rule and the same
+implementation as the cylinder separation: :mod:`vsensor.estimators.separation`,
+:func:`~vsensor.estimators.separation.other_pressures_at`):
 
 * ``"measured"`` (the thesis's choice, §5.1.1): the measured pressure of the reference
   cylinder (6 by default, ``reference_cylinder``), pegged, applied to every cylinder
@@ -18,7 +19,7 @@ Cylinder pressures, ``others`` (the same vocabulary as the cylinder separation,
   valve open) equals the measured intake manifold pressure there
   (:func:`vsensor.analysis.peg`).
 * ``"model"``: transducer-free model pressures of every cylinder (a bench with no
-  transducer).
+  transducer); ``"motored"``: the same without combustion.
 * an array (n_cyl, N) [Pa] on the bench's 0.1° grid (``"explicit"``): each cylinder its
   own pressure. The bench records only cylinders 1 and 6, so this is an
   **oracle** variant for the book (pass the test cell's true pressures there), impossible
@@ -87,7 +88,24 @@ class ModelTorque:
     ``name`` (``"rigid"`` for T_rbm or ``"dynamic"`` for T_dcm), ``t`` [s], ``theta`` [rad] (the CAD grid), ``torque``
     [N m], ``rpm``, ``parts`` (named components [N m], e.g. ``gas``, ``mass``, ``friction``,
     ``aux``, ``load`` for the rigid model; ``omega_flywheel``, ``alpha`` for the dynamic
-    one), ``others`` (``"measured"``, ``"model"`` or ``"explicit"``).
+    one), ``others`` (``"measured"``, ``"model"``, ``"motored"`` or ``"explicit"``).
+
+    Parameters
+    ----------
+    name : str
+        ``"rigid"`` or ``"dynamic"``.
+    t : ndarray
+        Time [s].
+    theta : ndarray
+        Crank angle [rad].
+    torque : ndarray
+        The simulated torque [N m].
+    rpm : float
+        Mean engine speed [rev/min].
+    others : str
+        The pressure assumption used.
+    parts : dict
+        Named components [N m] (speeds [rad/s], accelerations [rad/s²]).
     """
 
     name: str
@@ -99,7 +117,23 @@ class ModelTorque:
     parts: dict = field(default_factory=dict, repr=False)
 
     def per_cycle(self, values=None, step_deg: float = 0.5, skip_start: int = 1, skip_end: int = 1):
-        """``values`` (default: the torque) per complete cycle, see :func:`vsensor.conventions.per_cycle`."""
+        """``values`` (default: the torque [N m]) per complete cycle, see
+        :func:`vsensor.conventions.per_cycle`.
+
+        Parameters
+        ----------
+        values : ndarray, optional
+            Values on the time grid (default the torque).
+        step_deg : float
+            Grid step [deg].
+        skip_start, skip_end : int
+            Cycles dropped at either end.
+
+        Returns
+        -------
+        tuple
+            ``(grid_deg, cycles, values (n_cycles, G))``.
+        """
         return per_cycle(self.theta, self.torque if values is None else values, step_deg,
                          skip_start, skip_end)
 
@@ -146,6 +180,28 @@ def rigid_body_model(bench, spec: EngineSpec | None = None, cad: CadTorque | Non
     :func:`cylinder_pressures`; T_fric Eq. (4.2–4.5) and T_aux (sum of the mean-value
     auxiliary models) at the record's mean speed and the cycle's oil temperature; T_load the
     cycle's measured brake torque. ``cad`` defaults to :func:`vsensor.signals.cad.crank_torque` of the bench.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec, optional
+        The nominal engine (default the bench file's).
+    cad : vsensor.signals.cad.CadTorque, optional
+        A precomputed CAD chain result.
+    others : {"measured", "model", "motored"} or ndarray
+        The cylinder pressures (:func:`cylinder_pressures`).
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle sensor for the CAD chain.
+    cutoff_order : float
+        The CAD chain's low-pass cut-off [engine orders].
+
+    Returns
+    -------
+    ModelTorque
+        T_rbm [N m] on the CAD grid with its parts.
     """
     spec = spec or bench.spec
     cad = cad or crank_torque(bench, spec, wheel=wheel, cutoff_order=cutoff_order)
@@ -172,6 +228,24 @@ def dynamic_model_inputs(bench, cad: CadTorque, spec: EngineSpec,
     T_aux,9 + T_fric) (transmission-side auxiliaries and the whole friction at node 9,
     §4.1.1, §4.2.4). Inputs follow the *measured* crank angle, which makes them independent
     of the model's states (§2.4.1).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    cad : vsensor.signals.cad.CadTorque
+        The CAD chain's result (grid, speed).
+    spec : EngineSpec
+        The nominal engine.
+    others : {"measured", "model", "motored"} or ndarray
+        The cylinder pressures (:func:`cylinder_pressures`).
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl + 3, N)
+        Node torques [N m].
     """
 
     th_deg = cad.theta_deg
@@ -199,6 +273,31 @@ def dynamic_model(bench, spec: EngineSpec | None = None, cad: CadTorque | None =
     inputs are simulated first so that the start transient (first mode ≈ 195 Hz, decay
     time ≈ 20 ms for the preset) has died out. Like T_CAD, the first and last cycle are
     dropped by the per-cycle views.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec, optional
+        The nominal engine (default the bench file's).
+    cad : vsensor.signals.cad.CadTorque, optional
+        A precomputed CAD chain result.
+    others : {"measured", "model", "motored"} or ndarray
+        The cylinder pressures (:func:`cylinder_pressures`).
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle sensor for the CAD chain.
+    cutoff_order : float
+        The low-pass cut-off [engine orders].
+    warmup_cycles : int
+        Cycles simulated before the record to let the start transient die out.
+
+    Returns
+    -------
+    ModelTorque
+        T_dcm [N m] on the CAD grid with the flywheel speed [rad/s] and acceleration
+        [rad/s²] in ``parts``.
     """
 
     spec = spec or bench.spec
@@ -224,7 +323,22 @@ def loss_torques(rpm, oil_degC, spec: EngineSpec) -> dict:
     Eq. 4.1, keys ``friction_crank``, ``friction_piston``, ``friction_valve``,
     ``friction_oil``) and every auxiliary unit (Eq. 4.6–4.13 and the mean-value models,
     keys ``aux_<unit>``), plus ``friction_total``, ``aux_total``; ``rpm`` engine speed (array),
-    ``oil_degC`` [°C]. All coefficients are the spec's assumed values (spec.SOURCES)."""
+    ``oil_degC`` [°C]. All coefficients are the spec's assumed values (spec.SOURCES).
+
+    Parameters
+    ----------
+    rpm : float or array_like
+        Engine speed [rev/min].
+    oil_degC : float
+        Oil temperature [°C].
+    spec : EngineSpec
+        The engine.
+
+    Returns
+    -------
+    dict
+        Torque [N m] of every group, shaped like ``rpm``.
+    """
     rpm = np.asarray(rpm, dtype=float)
     out = {f"friction_{k}": np.broadcast_to(torque_from_mep(v, spec), rpm.shape).copy()
            for k, v in friction_mep(rpm, oil_degC, spec).items()}
@@ -246,6 +360,33 @@ class TorqueComparison:
     ``freq_dcm`` [Hz] (oscillation frequency of the error, extrema method over the
     decreasing-torque parts of T_CAD), ``rpm``,
     ``load``, ``wheel``, ``cutoff_order``.
+
+    Parameters
+    ----------
+    cad, rbm, dcm : object
+        T_CAD and the two model torques (``dcm`` None without the dynamic model).
+    grid_deg : ndarray
+        Per-cycle grid [deg].
+    cycles : ndarray
+        Kept cycle indices.
+    t_cad, t_rbm, t_dcm : ndarray, shape (n_cycles, G)
+        Per-cycle torques [N m].
+    errors_rbm, errors_dcm : dict
+        {cylinder: mean abs error [N m]}.
+    freq_rbm, freq_dcm : float
+        Oscillation frequency of the errors [Hz].
+    rpm : float
+        Mean speed [rev/min].
+    load : float
+        Load fraction [-].
+    wheel : str or vsensor.signals.wheel.Wheel
+        The wheel used.
+    cutoff_order : float
+        Low-pass cut-off [engine orders].
+    spec : EngineSpec, optional
+        The engine.
+    assumptions : dict
+        The choices made (channels, wheel, phase, others, reference cylinder).
     """
 
     cad: object
@@ -268,21 +409,53 @@ class TorqueComparison:
     assumptions: dict = field(default_factory=dict)
 
     def error_signal(self, model: str = "rigid"):
-        """``(error [N m], theta [rad])`` of T_CAD − T_model on the CAD chain's uniform time
-        grid (step ``cad.ts``), restricted to the kept cycles."""
+        """T_CAD − T_model on the CAD chain's uniform time grid (step ``cad.ts``), restricted
+        to the kept cycles.
+
+        Parameters
+        ----------
+        model : {"rigid", "dynamic"}
+            The model.
+
+        Returns
+        -------
+        error : ndarray
+            T_CAD − T_model [N m].
+        theta : ndarray
+            Crank angle [rad].
+        """
         keep = _kept_samples(self.cad.theta, self.cycles)
         other = {"rigid": self.rbm, "dynamic": self.dcm}[model]
         return (self.cad.torque - other.torque)[keep], self.cad.theta[keep]
 
     def frequency(self, model: str = "rigid", **kw) -> float:
         """:func:`oscillation_frequency` of the error with other settings (``kw``) [Hz]; by
-        default restricted to the decreasing-torque parts of T_CAD (``reference``)."""
+        default restricted to the decreasing-torque parts of T_CAD (``reference``).
+
+        Parameters
+        ----------
+        model : {"rigid", "dynamic"}
+            The model.
+        **kw
+            Passed to :func:`vsensor.evaluation.metrics.oscillation_frequency`.
+
+        Returns
+        -------
+        float
+            The error's oscillation frequency [Hz].
+        """
         e, th = self.error_signal(model)
         kw.setdefault("reference", self.cad.torque[_kept_samples(self.cad.theta, self.cycles)])
         return oscillation_frequency(e, self.cad.ts, self.cad.rpm, theta=th, **kw)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (what ``vsensor torque --json`` prints)."""
+        """JSON-ready summary (what ``vsensor torque --json`` prints).
+
+        Returns
+        -------
+        dict
+            Speed [rev/min], load [-], errors [N m], frequencies [Hz], assumptions.
+        """
         wheel = getattr(self.wheel, "name", self.wheel)
         if getattr(self.wheel, "tooth_offsets_deg", None) is not None:
             wheel += " (calibrated pitch)"
@@ -308,7 +481,32 @@ def compare_torques(bench, spec=None, wheel: str | None = None, cutoff_order: fl
     ``"measured"`` (that reference shifted) with a transducer and ``"model"`` without.
     Channels the bench lacks are replaced by
     :func:`vsensor.signals.channels.complete_channels`; ``assumptions`` records which
-    assumption replaced what and the choices made."""
+    assumption replaced what and the choices made.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec, optional
+        The nominal engine (default the bench file's).
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle sensor.
+    cutoff_order : float
+        The CAD chain's low-pass cut-off [engine orders].
+    others : {"measured", "model", "motored"} or ndarray, optional
+        The cylinder pressures; default
+        :func:`vsensor.estimators.separation.default_others` (the same rule as
+        ``vsensor estimate``).
+    with_dynamic : bool
+        Also run the dynamic model.
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+
+    Returns
+    -------
+    TorqueComparison
+        The traces [N m], per-cylinder errors [N m] and frequencies [Hz].
+    """
 
     spec = spec or bench.spec
     bench = complete_channels(bench, spec)
