@@ -156,7 +156,13 @@ class EstimatorInfo:
 
     @property
     def option_names(self) -> tuple:
-        """The names of the options this estimator understands."""
+        """The names of the options this estimator understands.
+
+        Returns
+        -------
+        tuple of str
+            The fields of ``options_type``.
+        """
         return tuple(f.name for f in dataclasses.fields(self.options_type))
 
 

@@ -471,12 +471,24 @@ class SeparatedTorque:
 
     @property
     def theta_i(self) -> np.ndarray:
-        """The separated cylinder's own angle [rad] on the grid (0 at its firing TDC)."""
+        """The separated cylinder's own angle on the grid.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Own angle [rad], 0 at its firing TDC.
+        """
         return np.deg2rad(self.theta_deg) - math.radians(self.tdc_deg)
 
     @property
     def tdc_deg(self) -> float:
-        """Engine crank angle [deg] of the separated cylinder's firing TDC."""
+        """The separated cylinder's firing TDC.
+
+        Returns
+        -------
+        float
+            Engine crank angle [deg] of the firing TDC.
+        """
         return float(self.info["tdc_deg"])
 
 

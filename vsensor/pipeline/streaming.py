@@ -264,9 +264,19 @@ class StreamingCombustion:
         self.max_buffer = 0
 
     def feed(self, edge_times) -> list[dict]:
-        """A chunk of edge times [s] (increasing, continuing the previous chunk); returns the
-        results completed by it (:meth:`~vsensor.estimators.cyclefit.BlockEstimator.push`),
-        each with ``available_time`` [s], the time stamp of the edge that completed it."""
+        """Consume a chunk of edge times.
+
+        Parameters
+        ----------
+        edge_times : array_like
+            Edge time stamps [s], increasing, continuing the previous chunk.
+
+        Returns
+        -------
+        list of dict
+            The results completed by it (:meth:`~vsensor.estimators.cyclefit.BlockEstimator.push`),
+            each with ``available_time`` [s], the time stamp of the edge that completed it.
+        """
         t_new = _checked_chunk(edge_times, self._last_t)
         if t_new.size == 0:
             return []
