@@ -2,6 +2,10 @@
 
 * :mod:`vsensor.pipeline.torque` — T_CAD against the rigid-body and dynamic-crankshaft
   models (§4.4, §5.1–5.2);
-* :mod:`vsensor.pipeline.bench` — the pressure estimate of every cylinder of a bench file
-  (the chapter-5 chain behind ``vsensor estimate``).
+* :mod:`vsensor.pipeline.bench` — the pressure estimate of every cylinder of a bench file by
+  any registered estimator (:mod:`vsensor.estimators.registry`; the chain behind
+  ``vsensor estimate``);
+* :mod:`vsensor.pipeline.batch` — per-cycle estimates of a bench file and estimates over many
+  recordings (``vsensor estimate DIR``, ``vsensor batch``), with the same defaults as one file;
+* :mod:`vsensor.pipeline.streaming` — per-cycle estimates from edge times as they arrive.
 """
