@@ -137,21 +137,11 @@ LAYER_EXEMPT = {"vsensor/__init__.py", "vsensor/__main__.py"}
 #: function or by name.
 LAZY_LOADER = ("vsensor/cli/__init__.py", "load_command_module")
 
-#: Files that still import vsensor modules inside functions today and are being cleaned up
-#: on other branches (the file layer, the pipelines, some subcommands). Empty this set when
-#: they are merged; a file listed here that no longer has a function-level import fails
-#: :func:`test_known_exemptions_are_still_needed`, so the list only shrinks.
-KNOWN_FUNCTION_LEVEL = frozenset({
-    "vsensor/cli/batch.py",
-    "vsensor/cli/estimate.py",
-    "vsensor/cli/testcell.py",
-    "vsensor/evaluation/scoring.py",
-    "vsensor/io/estimate.py",
-    "vsensor/pipeline/batch.py",
-    "vsensor/pipeline/streaming.py",
-})
-#: Private names still imported across packages by files being changed on other branches:
-#: (importing file, "module.name"). Empty it with :data:`KNOWN_FUNCTION_LEVEL`.
+#: Temporary exemptions while a refactoring is under way (none today): files allowed to
+#: import vsensor modules inside functions, and (importing file, "module.name") private
+#: imports across packages. An entry that is no longer needed fails
+#: :func:`test_known_exemptions_are_still_needed`, so the lists only shrink.
+KNOWN_FUNCTION_LEVEL = frozenset()
 KNOWN_PRIVATE = frozenset()
 
 

@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from vsensor import testcell
+from vsensor.cli import os_error_message
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import (
     as_npz_path,
@@ -45,6 +46,8 @@ from vsensor.io.bench import (
 from vsensor.io.engine import load_engine, save_engine_file
 from vsensor.io.plausibility import MIN_CYCLES, require_processable
 from vsensor.testcell import grid as testcell_grid
+from vsensor.testcell.engines import testcell_engine
+from vsensor.testcell.pickup import write_raw_recording
 
 __all__ = [
     "parse_load",
@@ -172,7 +175,6 @@ def _simulate_engine(args, engine) -> int:
 
 
 def _write_raw(args, bench, truth) -> None:
-    from vsensor.testcell.pickup import write_raw_recording
 
     info = write_raw_recording(bench, truth, args.raw_pickup, seed=int(args.seed))
     press = " ".join(f"--pressure {c}:{c[1:]}" for c in info["columns"][2:])
@@ -197,7 +199,6 @@ def cmd_simulate(args) -> int:
     if not args.output and not (getattr(args, "engine", None) and args.save_engine):
         raise VsensorError("-o/--output is required: the bench file NAME.npz, or a directory with --grid")
     if getattr(args, "engine", None):
-        from vsensor.testcell.engines import testcell_engine
 
         return _simulate_engine(args, testcell_engine(args.engine))
     if args.grid:
@@ -243,7 +244,6 @@ def cmd_check(args) -> int:
     """Handler of ``vsensor check``: every file is checked; one summary line per valid
     file (plus its plausibility warnings and the engine fields it defaulted), one error line
     per bad file; exit 2 if any is bad."""
-    from vsensor.cli import os_error_message
 
     status = 0
     for name in args.files:

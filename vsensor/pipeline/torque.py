@@ -8,8 +8,9 @@ torque (T_load, §2.2.3), the oil temperature (friction and oil-pump models) and
 signal (speed θ̇ in the mass torque, crank angle for the phasing). The nominal
 :class:`~vsensor.spec.EngineSpec` supplies geometry, masses and the torsional model.
 
-Cylinder pressures, ``others`` (the same vocabulary as the cylinder separation,
-:data:`vsensor.estimators.separation.ASSUMPTIONS`):
+Cylinder pressures, ``others`` (the same vocabulary, the same default rule and the same
+implementation as the cylinder separation: :mod:`vsensor.estimators.separation`,
+:func:`~vsensor.estimators.separation.other_pressures_at`):
 
 * ``"measured"`` (the thesis's choice, §5.1.1): the measured pressure of the reference
   cylinder (6 by default, ``reference_cylinder``), pegged, applied to every cylinder
@@ -18,7 +19,7 @@ Cylinder pressures, ``others`` (the same vocabulary as the cylinder separation,
   valve open) equals the measured intake manifold pressure there
   (:func:`vsensor.analysis.peg`).
 * ``"model"``: transducer-free model pressures of every cylinder (a bench with no
-  transducer).
+  transducer); ``"motored"``: the same without combustion.
 * an array (n_cyl, N) [Pa] on the bench's 0.1° grid (``"explicit"``): each cylinder its
   own pressure. The bench records only cylinders 1 and 6, so this is an
   **oracle** variant for the book (pass the test cell's true pressures there), impossible
@@ -31,16 +32,14 @@ temperature and brake torque.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsensor.conventions import CYCLE_DEG, per_cycle, reference_angle_deg, rpm_to_rad_s
-from vsensor.errors import DataError, VsensorError
 from vsensor.analysis import oscillation_frequency, window_errors
+from vsensor.conventions import per_cycle, rpm_to_rad_s
+from vsensor.estimators.separation import default_others, other_pressures_at, others_name
 from vsensor.models.crankshaft import TorsionalModel, assemble_inputs
-from vsensor.models.pressure import model_pressures, torque_balance_imep
 from vsensor.models.torques import (
     auxiliary_torque,
     auxiliary_torques,
@@ -62,11 +61,9 @@ from vsensor.signals.cad import (
     lowpass_orders,
 )
 from vsensor.signals.channels import (
-    bench_cycle_channels,
     complete_channels,
     cycle_channels,
     default_reference_cylinder,
-    pegged_pressure,
 )
 from vsensor.spec import EngineSpec
 
@@ -87,7 +84,24 @@ class ModelTorque:
     ``name`` (``"rigid"`` for T_rbm or ``"dynamic"`` for T_dcm), ``t`` [s], ``theta`` [rad] (the CAD grid), ``torque``
     [N m], ``rpm``, ``parts`` (named components [N m], e.g. ``gas``, ``mass``, ``friction``,
     ``aux``, ``load`` for the rigid model; ``omega_flywheel``, ``alpha`` for the dynamic
-    one), ``others`` (``"measured"``, ``"model"`` or ``"explicit"``).
+    one), ``others`` (``"measured"``, ``"model"``, ``"motored"`` or ``"explicit"``).
+
+    Parameters
+    ----------
+    name : str
+        ``"rigid"`` or ``"dynamic"``.
+    t : ndarray
+        Time [s].
+    theta : ndarray
+        Crank angle [rad].
+    torque : ndarray
+        The simulated torque [N m].
+    rpm : float
+        Mean engine speed [rev/min].
+    others : str
+        The pressure assumption used.
+    parts : dict
+        Named components [N m] (speeds [rad/s], accelerations [rad/s²]).
     """
 
     name: str
@@ -99,67 +113,56 @@ class ModelTorque:
     parts: dict = field(default_factory=dict, repr=False)
 
     def per_cycle(self, values=None, step_deg: float = 0.5, skip_start: int = 1, skip_end: int = 1):
-        """``values`` (default: the torque) per complete cycle, see :func:`vsensor.conventions.per_cycle`."""
+        """``values`` (default: the torque [N m]) per complete cycle, see
+        :func:`vsensor.conventions.per_cycle`.
+
+        Parameters
+        ----------
+        values : ndarray, optional
+            Values on the time grid (default the torque).
+        step_deg : float
+            Grid step [deg].
+        skip_start, skip_end : int
+            Cycles dropped at either end.
+
+        Returns
+        -------
+        tuple
+            ``(grid_deg, cycles, values (n_cycles, G))``.
+        """
         return per_cycle(self.theta, self.torque if values is None else values, step_deg,
                          skip_start, skip_end)
 
 
-def _others_name(others) -> str:
-    """The name of a pressure assumption: the string itself, or ``"explicit"`` for an array."""
-    return others if isinstance(others, str) else "explicit"
-
-
 def cylinder_pressures(bench, theta_deg, spec: EngineSpec | None = None,
                        others="measured", reference_cylinder: int | None = None) -> np.ndarray:
-    """Pressure of every cylinder [Pa] at the crank angles ``theta_deg`` (unwrapped), (n_cyl, N).
+    """Pressure of every cylinder at the crank angles ``theta_deg`` (unwrapped), the input
+    of T_rbm and T_dcm: :func:`vsensor.estimators.separation.other_pressures_at` (the one
+    implementation of every ``others`` assumption).
 
-    ``others="measured"``: cylinder i at engine angle θ gets the pegged reference-cylinder
-    (``reference_cylinder``, default 6 if measured, else the lowest measured one)
-    pressure at the same own angle, i.e. at θ − θ_TDC,i + θ_TDC,ref taken (mod 720°) from the
-    same cycle (:func:`vsensor.conventions.reference_angle_deg`). An array ``others``
-    (n_cyl, N_bench) [Pa] on the bench's 0.1° grid is interpolated at θ (the oracle variant,
-    see the module docstring). ``"model"``: the
-    transducer-free model pressures of every cylinder (polytropic with a Wiebe combustion
-    term whose IMEP matches the torque balance, :func:`vsensor.models.pressure.model_pressures`),
-    the same every cycle.
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    theta_deg : array_like, shape (N,)
+        Unwrapped engine crank angles [deg].
+    spec : EngineSpec, optional
+        The nominal engine; default the bench file's.
+    others : {"measured", "model", "motored"} or ndarray
+        ``"measured"``: the pegged reference-cylinder pressure at the same own angle, from
+        the same cycle; ``"model"`` / ``"motored"``: the transducer-free model pressures
+        (with / without combustion), the same every cycle; an array (n_cyl, N_bench) [Pa] on
+        the bench's 0.1° grid: each cylinder its own pressure (the oracle variant, see the
+        module docstring).
+    reference_cylinder : int, optional
+        ``"measured"``: default 6 if measured, else the lowest measured one.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl, N)
+        Every cylinder's pressure [Pa] at ``theta_deg``.
     """
-    spec = spec or bench.spec
-    th = np.asarray(theta_deg, dtype=float)
-    a = np.asarray(bench.pressure_angle_deg, dtype=float)
-    if reference_cylinder is None:
-        reference_cylinder = default_reference_cylinder(bench)
-    if isinstance(others, str) and others == "model":
-        bench = complete_channels(bench, spec)
-        grid = np.arange(0.0, 720.0, 0.5)
-        ch = bench_cycle_channels(bench, grid)
-        rpm = float(bench.rpm)
-        oil = float(np.mean(bench.oil_temp_degC))
-        target = torque_balance_imep(float(np.mean(bench.brake_torque)), spec,
-                                     t_fric=float(friction_torque(rpm, oil, spec)),
-                                     t_aux=float(auxiliary_torque(rpm, oil, spec)))
-        p_mod, _ = model_pressures(grid, spec, float(np.mean(ch.intake)), float(np.mean(ch.exhaust)),
-                                   imep_target=target)
-        return np.stack([np.interp(np.mod(th, 720.0), grid, row, period=720.0) for row in p_mod])
-    if isinstance(others, str) and others == "measured":
-        if reference_cylinder is None:
-            raise DataError(bench.path or "bench", "pressure", "no cylinder pressure recorded: the "
-                            "torque models need others='model' (transducer-free)")
-        p_ref = pegged_pressure(bench, reference_cylinder, spec)
-        k = np.clip(np.floor(th / 720.0), math.floor(a[0] / 720.0), math.floor(a[-1] / 720.0))
-        tdc_ref = spec.tdc_deg[reference_cylinder - 1]
-        out = np.empty((spec.n_cyl, th.size))
-        for i, tdc in enumerate(spec.tdc_deg):
-            ang = k * CYCLE_DEG + reference_angle_deg(th, tdc, tdc_ref)
-            out[i] = np.interp(ang, a, p_ref)
-        return out
-    if not isinstance(others, str):
-        p = np.asarray(others, dtype=float)
-        if p.shape != (spec.n_cyl, a.size):
-            raise VsensorError(f"pressures must have shape ({spec.n_cyl}, {a.size}), got {p.shape}")
-        return np.stack([np.interp(th, a, row) for row in p])
-    raise VsensorError(f"unknown others={others!r}: use 'measured', 'model' or an array (n_cyl, N) [Pa] of "
-                       "every cylinder's pressure on the bench's 0.1 deg grid (an oracle: a bench records "
-                       "only its instrumented cylinders)")
+    return other_pressures_at(bench, theta_deg, spec, others, reference_cylinder)
 
 
 # ----------------------------------------------------------------------------- Eq. (4.16)
@@ -173,6 +176,28 @@ def rigid_body_model(bench, spec: EngineSpec | None = None, cad: CadTorque | Non
     :func:`cylinder_pressures`; T_fric Eq. (4.2–4.5) and T_aux (sum of the mean-value
     auxiliary models) at the record's mean speed and the cycle's oil temperature; T_load the
     cycle's measured brake torque. ``cad`` defaults to :func:`vsensor.signals.cad.crank_torque` of the bench.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec, optional
+        The nominal engine (default the bench file's).
+    cad : vsensor.signals.cad.CadTorque, optional
+        A precomputed CAD chain result.
+    others : {"measured", "model", "motored"} or ndarray
+        The cylinder pressures (:func:`cylinder_pressures`).
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle sensor for the CAD chain.
+    cutoff_order : float
+        The CAD chain's low-pass cut-off [engine orders].
+
+    Returns
+    -------
+    ModelTorque
+        T_rbm [N m] on the CAD grid with its parts.
     """
     spec = spec or bench.spec
     cad = cad or crank_torque(bench, spec, wheel=wheel, cutoff_order=cutoff_order)
@@ -185,7 +210,7 @@ def rigid_body_model(bench, spec: EngineSpec | None = None, cad: CadTorque | Non
     torque = rigid_body_torque(cad.theta, cad.omega, t_gas, spec, t_fric=t_fric, t_load=t_load, t_aux=t_aux)  # Eq. (4.16)
     parts = {"gas": t_gas, "mass": -inertia_derivative_factor(cad.theta, spec) * cad.omega**2,
              "friction": t_fric, "aux": t_aux, "load": t_load}
-    return ModelTorque("rigid", cad.t, cad.theta, torque, cad.rpm, _others_name(others), parts)
+    return ModelTorque("rigid", cad.t, cad.theta, torque, cad.rpm, others_name(others), parts)
 
 
 # ----------------------------------------------------------------------------- Eq. (4.17)
@@ -199,6 +224,24 @@ def dynamic_model_inputs(bench, cad: CadTorque, spec: EngineSpec,
     T_aux,9 + T_fric) (transmission-side auxiliaries and the whole friction at node 9,
     §4.1.1, §4.2.4). Inputs follow the *measured* crank angle, which makes them independent
     of the model's states (§2.4.1).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    cad : vsensor.signals.cad.CadTorque
+        The CAD chain's result (grid, speed).
+    spec : EngineSpec
+        The nominal engine.
+    others : {"measured", "model", "motored"} or ndarray
+        The cylinder pressures (:func:`cylinder_pressures`).
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+
+    Returns
+    -------
+    ndarray, shape (n_cyl + 3, N)
+        Node torques [N m].
     """
 
     th_deg = cad.theta_deg
@@ -226,6 +269,31 @@ def dynamic_model(bench, spec: EngineSpec | None = None, cad: CadTorque | None =
     inputs are simulated first so that the start transient (first mode ≈ 195 Hz, decay
     time ≈ 20 ms for the preset) has died out. Like T_CAD, the first and last cycle are
     dropped by the per-cycle views.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec, optional
+        The nominal engine (default the bench file's).
+    cad : vsensor.signals.cad.CadTorque, optional
+        A precomputed CAD chain result.
+    others : {"measured", "model", "motored"} or ndarray
+        The cylinder pressures (:func:`cylinder_pressures`).
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle sensor for the CAD chain.
+    cutoff_order : float
+        The low-pass cut-off [engine orders].
+    warmup_cycles : int
+        Cycles simulated before the record to let the start transient die out.
+
+    Returns
+    -------
+    ModelTorque
+        T_dcm [N m] on the CAD grid with the flywheel speed [rad/s] and acceleration
+        [rad/s²] in ``parts``.
     """
 
     spec = spec or bench.spec
@@ -242,7 +310,7 @@ def dynamic_model(bench, spec: EngineSpec | None = None, cad: CadTorque | None =
     alpha = central_difference(om_f, cad.ts)
     torque = inertia(cad.theta, spec) * alpha  # Eq. (4.17)
     parts = {"omega_flywheel": om_fw, "omega_filtered": om_f, "alpha": alpha}
-    return ModelTorque("dynamic", cad.t, cad.theta, torque, cad.rpm, _others_name(others), parts)
+    return ModelTorque("dynamic", cad.t, cad.theta, torque, cad.rpm, others_name(others), parts)
 
 
 # ----------------------------------------------------------------------------- §4.1-4.2
@@ -251,7 +319,22 @@ def loss_torques(rpm, oil_degC, spec: EngineSpec) -> dict:
     Eq. 4.1, keys ``friction_crank``, ``friction_piston``, ``friction_valve``,
     ``friction_oil``) and every auxiliary unit (Eq. 4.6–4.13 and the mean-value models,
     keys ``aux_<unit>``), plus ``friction_total``, ``aux_total``; ``rpm`` engine speed (array),
-    ``oil_degC`` [°C]. All coefficients are the spec's assumed values (spec.SOURCES)."""
+    ``oil_degC`` [°C]. All coefficients are the spec's assumed values (spec.SOURCES).
+
+    Parameters
+    ----------
+    rpm : float or array_like
+        Engine speed [rev/min].
+    oil_degC : float
+        Oil temperature [°C].
+    spec : EngineSpec
+        The engine.
+
+    Returns
+    -------
+    dict
+        Torque [N m] of every group, shaped like ``rpm``.
+    """
     rpm = np.asarray(rpm, dtype=float)
     out = {f"friction_{k}": np.broadcast_to(torque_from_mep(v, spec), rpm.shape).copy()
            for k, v in friction_mep(rpm, oil_degC, spec).items()}
@@ -273,6 +356,33 @@ class TorqueComparison:
     ``freq_dcm`` [Hz] (oscillation frequency of the error, extrema method over the
     decreasing-torque parts of T_CAD), ``rpm``,
     ``load``, ``wheel``, ``cutoff_order``.
+
+    Parameters
+    ----------
+    cad, rbm, dcm : object
+        T_CAD and the two model torques (``dcm`` None without the dynamic model).
+    grid_deg : ndarray
+        Per-cycle grid [deg].
+    cycles : ndarray
+        Kept cycle indices.
+    t_cad, t_rbm, t_dcm : ndarray, shape (n_cycles, G)
+        Per-cycle torques [N m].
+    errors_rbm, errors_dcm : dict
+        {cylinder: mean abs error [N m]}.
+    freq_rbm, freq_dcm : float
+        Oscillation frequency of the errors [Hz].
+    rpm : float
+        Mean speed [rev/min].
+    load : float
+        Load fraction [-].
+    wheel : str or vsensor.signals.wheel.Wheel
+        The wheel used.
+    cutoff_order : float
+        Low-pass cut-off [engine orders].
+    spec : EngineSpec, optional
+        The engine.
+    assumptions : dict
+        The choices made (channels, wheel, phase, others, reference cylinder).
     """
 
     cad: object
@@ -295,21 +405,53 @@ class TorqueComparison:
     assumptions: dict = field(default_factory=dict)
 
     def error_signal(self, model: str = "rigid"):
-        """``(error [N m], theta [rad])`` of T_CAD − T_model on the CAD chain's uniform time
-        grid (step ``cad.ts``), restricted to the kept cycles."""
+        """T_CAD − T_model on the CAD chain's uniform time grid (step ``cad.ts``), restricted
+        to the kept cycles.
+
+        Parameters
+        ----------
+        model : {"rigid", "dynamic"}
+            The model.
+
+        Returns
+        -------
+        error : ndarray
+            T_CAD − T_model [N m].
+        theta : ndarray
+            Crank angle [rad].
+        """
         keep = _kept_samples(self.cad.theta, self.cycles)
         other = {"rigid": self.rbm, "dynamic": self.dcm}[model]
         return (self.cad.torque - other.torque)[keep], self.cad.theta[keep]
 
     def frequency(self, model: str = "rigid", **kw) -> float:
         """:func:`oscillation_frequency` of the error with other settings (``kw``) [Hz]; by
-        default restricted to the decreasing-torque parts of T_CAD (``reference``)."""
+        default restricted to the decreasing-torque parts of T_CAD (``reference``).
+
+        Parameters
+        ----------
+        model : {"rigid", "dynamic"}
+            The model.
+        **kw
+            Passed to :func:`vsensor.evaluation.metrics.oscillation_frequency`.
+
+        Returns
+        -------
+        float
+            The error's oscillation frequency [Hz].
+        """
         e, th = self.error_signal(model)
         kw.setdefault("reference", self.cad.torque[_kept_samples(self.cad.theta, self.cycles)])
         return oscillation_frequency(e, self.cad.ts, self.cad.rpm, theta=th, **kw)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (what ``vsensor torque --json`` prints)."""
+        """JSON-ready summary (what ``vsensor torque --json`` prints).
+
+        Returns
+        -------
+        dict
+            Speed [rev/min], load [-], errors [N m], frequencies [Hz], assumptions.
+        """
         wheel = getattr(self.wheel, "name", self.wheel)
         if getattr(self.wheel, "tooth_offsets_deg", None) is not None:
             wheel += " (calibrated pitch)"
@@ -335,14 +477,39 @@ def compare_torques(bench, spec=None, wheel: str | None = None, cutoff_order: fl
     ``"measured"`` (that reference shifted) with a transducer and ``"model"`` without.
     Channels the bench lacks are replaced by
     :func:`vsensor.signals.channels.complete_channels`; ``assumptions`` records which
-    assumption replaced what and the choices made."""
+    assumption replaced what and the choices made.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording.
+    spec : EngineSpec, optional
+        The nominal engine (default the bench file's).
+    wheel : {"optical", "inductive"} or vsensor.signals.wheel.Wheel, optional
+        The crank-angle sensor.
+    cutoff_order : float
+        The CAD chain's low-pass cut-off [engine orders].
+    others : {"measured", "model", "motored"} or ndarray, optional
+        The cylinder pressures; default
+        :func:`vsensor.estimators.separation.default_others` (the same rule as
+        ``vsensor estimate``).
+    with_dynamic : bool
+        Also run the dynamic model.
+    reference_cylinder : int, optional
+        ``others="measured"``: the reference cylinder.
+
+    Returns
+    -------
+    TorqueComparison
+        The traces [N m], per-cylinder errors [N m] and frequencies [Hz].
+    """
 
     spec = spec or bench.spec
     bench = complete_channels(bench, spec)
     if reference_cylinder is None:
         reference_cylinder = default_reference_cylinder(bench)
     if others is None:
-        others = "measured" if reference_cylinder is not None else "model"
+        others = default_others(bench)
     cad = crank_torque(bench, spec, wheel=wheel, cutoff_order=cutoff_order)
     rbm = rigid_body_model(bench, spec, cad=cad, others=others,
                            reference_cylinder=reference_cylinder)
@@ -360,8 +527,8 @@ def compare_torques(bench, spec=None, wheel: str | None = None, cutoff_order: fl
     e_d = window_errors(grid, t_cad, t_dcm, spec) if dcm else {c: float("nan") for c in range(1, spec.n_cyl + 1)}
     assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}),
                    "wheel": cad.wheel, "phase_from": cad.phase_from or None,
-                   "others": _others_name(others),
-                   "reference_cylinder": reference_cylinder if _others_name(others) == "measured" else None}
+                   "others": others_name(others),
+                   "reference_cylinder": reference_cylinder if others_name(others) == "measured" else None}
     return TorqueComparison(cad, rbm, dcm, grid, cycles, t_cad, t_rbm, t_dcm,
                             window_errors(grid, t_cad, t_rbm, spec), e_d, f_r, f_d,
                             cad.rpm, bench.load, wheel if wheel is not None else cad.wheel, cutoff_order, spec,
