@@ -10,6 +10,7 @@ import re
 import shlex
 import subprocess
 import sys
+import types
 
 import pytest
 
@@ -30,7 +31,11 @@ def _blocks(lang):
 @pytest.mark.parametrize(("page", "code"), _blocks("python"))
 def test_page_python_block_runs(page, code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    exec(compile(code, str(page), "exec"), {"__name__": "__book__"})
+    # run as a module of its own, as a reader's script would be (a dataclass in the block
+    # looks its module up), without this test file's __future__ flags
+    module = types.ModuleType("__book__")
+    monkeypatch.setitem(sys.modules, "__book__", module)
+    exec(compile(code, str(page), "exec", dont_inherit=True), module.__dict__)
 
 
 def _run_bash(page, code, cwd):

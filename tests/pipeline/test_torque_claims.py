@@ -23,7 +23,7 @@ from vsensor._book.thesis import (
     THESIS_TABLES,
     within_factor,
 )
-from vsensor.evaluation.metrics import oscillation_frequency, window_errors
+from vsensor.analysis import oscillation_frequency, window_errors
 from vsensor.spec import dc13
 
 SPEEDS, LOADS = (800, 1600, 1900), (0.5, 1.0)
