@@ -47,6 +47,22 @@ CHECKED_MODULES = [
     "vsensor.signals.wheel",
     "vsensor.signals.cad",
     "vsensor.signals.channels",
+    "vsensor.pipeline.batch",
+    "vsensor.pipeline.bench",
+    "vsensor.pipeline.streaming",
+    "vsensor.pipeline.torque",
+    "vsensor.estimators.combustion",
+    "vsensor.estimators.cyclefit",
+    "vsensor.estimators.misfire",
+    "vsensor.estimators.percycle",
+    "vsensor.estimators.pressure",
+    "vsensor.estimators.registry",
+    "vsensor.estimators.separation",
+    "vsensor.estimators.builtin",
+    "vsensor.models.kinematics",
+    "vsensor.models.torques",
+    "vsensor.models.crankshaft",
+    "vsensor.models.pressure",
 ]
 
 #: Modules documented on other branches (some of them new there); checked but allowed to
@@ -63,18 +79,7 @@ PENDING_MODULES = [
     "vsensor.io.readers",
     "vsensor.io.recording",
     "vsensor.io.tabular",
-    "vsensor.pipeline.batch",
-    "vsensor.pipeline.bench",
-    "vsensor.pipeline.streaming",
-    "vsensor.pipeline.torque",
     "vsensor.signals.pickup",
-    "vsensor.estimators.combustion",
-    "vsensor.estimators.cyclefit",
-    "vsensor.estimators.misfire",
-    "vsensor.estimators.percycle",
-    "vsensor.estimators.pressure",
-    "vsensor.estimators.registry",
-    "vsensor.estimators.separation",
 ]
 
 _PENDING_REASON = "documented on another branch; move to CHECKED_MODULES after the merge"

@@ -123,7 +123,19 @@ GLOBAL_NAMES = ("c_ivc", "gamma_c", "gamma_e", "dp_pump_bar")
 def engine_with_load(spec: EngineSpec) -> tuple[EngineSpec, bool]:
     """Deprecated alias of :func:`vsensor.spec.engine_with_load` (the load-side default
     lives beside the engine description now); warns ``DeprecationWarning``, removed in the
-    next release."""
+    next release.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine description.
+
+    Returns
+    -------
+    (EngineSpec, bool)
+        The engine with a load side (its own, or the DC13 preset's assumed data sheet) and
+        whether the load side was assumed.
+    """
     warnings.warn("vsensor.estimators.combustion.engine_with_load is deprecated: use "
                   "vsensor.spec.engine_with_load (or EngineSpec.with_assumed_load)", DeprecationWarning, stacklevel=2)
     return _spec_engine_with_load(spec)

@@ -156,7 +156,7 @@ class EstimatorInfo:
 
     @property
     def option_names(self) -> tuple:
-        """The names of the options this estimator understands.
+        """The names of the options this estimator understands [-].
 
         Returns
         -------

@@ -471,7 +471,7 @@ class SeparatedTorque:
 
     @property
     def theta_i(self) -> np.ndarray:
-        """The separated cylinder's own angle on the grid.
+        """The separated cylinder's own angle on the grid [rad].
 
         Returns
         -------
@@ -482,7 +482,7 @@ class SeparatedTorque:
 
     @property
     def tdc_deg(self) -> float:
-        """The separated cylinder's firing TDC.
+        """The separated cylinder's firing TDC [deg].
 
         Returns
         -------
