@@ -132,8 +132,9 @@ def _estimate_many(args) -> int:
     if not paths:
         raise VsensorError(f"{args.file}: no bench files (*.npz) found")
     check_output(out, [Path(p) for p in paths], args.force)
+    engine = engine_file(args.engine) if args.engine else None  # one engine for every file
     return run_many(paths, out, args.workers, args.scheduler, args.quiet, method=args.method,
-                    others=args.others, wheel=args.wheel, per_cycle=True)
+                    others=args.others, wheel=args.wheel, per_cycle=True, engine=engine)
 
 
 def cmd_estimate(args) -> int:
@@ -146,11 +147,9 @@ def cmd_estimate(args) -> int:
     check_output(out, input_files(src), args.force)
     bench = load_bench(src)
     require_processable(bench, args.wheel)
-    engine = None
-    if args.engine:
-        engine = load_engine(args.engine)
+    engine = engine_file(args.engine) if args.engine else None  # its spec and learned wheel
     cyls = parse_cylinders(args.cylinder, bench.spec.n_cyl)
-    method = args.method or default_method(engine or bench.spec)
+    method = args.method or default_method(engine.spec if engine is not None else bench.spec)
     ref = args.reference_cylinder
     if ref is not None and ref not in bench.pressure:
         raise VsensorError(f"--reference-cylinder {ref}: {src} has cylinder pressures "
@@ -196,21 +195,21 @@ def cmd_estimate(args) -> int:
     return 0
 
 
-def load_engine(path) -> EngineSpec:
-    """The engine of ``--engine``, through the one loader :func:`vsensor.io.engine.load_engine`.
+def engine_file(path) -> engine_files.EngineFile:
+    """The engine file of ``--engine``, through the one loader :func:`vsensor.io.engine.load_engine`.
 
     Parameters
     ----------
     path : str or Path
         A JSON or TOML engine file: a user's description (nothing taken from the DC13
         preset unless asked for) or a complete ``EngineSpec.to_dict`` (e.g. written by
-        ``vsensor calibrate``, possibly under an ``"engine"`` key beside its report); or a
-        bench file (``.npz``) whose engine is taken.
+        ``vsensor calibrate``, possibly under an ``"engine"`` key beside its report, with the
+        wheel it learned); or a bench file (``.npz``) whose engine is taken.
 
     Returns
     -------
-    EngineSpec
-        The engine (SI units).
+    vsensor.io.engine.EngineFile
+        The engine (SI units) and what the file says was identified.
 
     Raises
     ------
@@ -222,7 +221,23 @@ def load_engine(path) -> EngineSpec:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(str(p))
-    return engine_files.load_engine(p).spec
+    return engine_files.load_engine(p)
+
+
+def load_engine(path) -> EngineSpec:
+    """The engine of ``--engine`` (:func:`engine_file`), its spec only.
+
+    Parameters
+    ----------
+    path : str or Path
+        As :func:`engine_file`.
+
+    Returns
+    -------
+    EngineSpec
+        The engine (SI units).
+    """
+    return engine_file(path).spec
 
 
 def _pm(v, s, scale=1.0, fmt="{:.2f}"):

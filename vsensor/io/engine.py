@@ -69,6 +69,7 @@ __all__ = [
     "geometry_from_dict",
     "learned_wheel",
     "with_learned_wheel",
+    "apply_learned_wheel",
 ]
 
 #: Fields an engine file must give (unless ``"preset": "dc13"``).
@@ -430,8 +431,7 @@ def learned_wheel(engine: EngineFile) -> dict | None:
 
 def with_learned_wheel(bench, engine: EngineFile):
     """The bench with an engine file's learned inductive-wheel tooth offsets in its metadata
-    (``sensors.inductive.tooth_offsets_deg``), so every step that builds the wheel from the
-    bench applies them. A bench that already carries its own offsets keeps them.
+    (:func:`apply_learned_wheel` with :func:`learned_wheel`).
 
     Parameters
     ----------
@@ -445,21 +445,43 @@ def with_learned_wheel(bench, engine: EngineFile):
     vsensor.io.bench.BenchData
         ``bench`` itself when the engine file learned no wheel or the bench has its own,
         otherwise a copy with the offsets.
+    """
+    learned = learned_wheel(engine)
+    return bench if learned is None else apply_learned_wheel(bench, learned, engine.source)
+
+
+def apply_learned_wheel(bench, learned: dict, source: str = "the learned wheel"):
+    """The bench with learned inductive-wheel tooth offsets in its metadata
+    (``sensors.inductive.tooth_offsets_deg``), so that every step that builds the wheel from
+    the bench applies them. A bench that already carries its own offsets keeps them.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (never modified).
+    learned : dict
+        ``{"teeth", "missing", "tooth_offsets_deg"}`` (offsets [deg] per tooth position),
+        as :func:`learned_wheel` returns.
+    source : str
+        Where it was learned (named in messages).
+
+    Returns
+    -------
+    vsensor.io.bench.BenchData
+        ``bench`` itself when it has its own offsets or no inductive wheel, otherwise a copy
+        with the offsets.
 
     Raises
     ------
     VsensorError
-        The engine file's wheel is not the bench's (another tooth count or gap).
+        The learned wheel is not the bench's (another tooth count or gap).
     """
-    learned = learned_wheel(engine)
-    if learned is None:
-        return bench
     ind = ((bench.meta or {}).get("sensors") or {}).get("inductive")
     if not isinstance(ind, dict) or ind.get("tooth_offsets_deg") is not None:
         return bench
     teeth, missing = int(ind.get("teeth", 60)), int(ind.get("missing", 2))
     if (teeth, missing) != (int(learned["teeth"]), int(learned.get("missing", missing))):
-        raise VsensorError(f"{engine.source}: its learned wheel is {learned['teeth']}-{learned.get('missing')}, "
+        raise VsensorError(f"{source}: its learned wheel is {learned['teeth']}-{learned.get('missing')}, "
                            f"the bench {bench.path or ''} has a {teeth}-{missing} wheel")
     meta = json.loads(json.dumps(bench.meta))
     meta["sensors"]["inductive"]["tooth_offsets_deg"] = [float(x) for x in learned["tooth_offsets_deg"]]

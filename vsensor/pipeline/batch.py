@@ -32,6 +32,7 @@ from vsensor.estimators.cyclefit import CycleOptions, per_cycle_combustion
 from vsensor.estimators.misfire import detect_imbalance, detect_misfires
 from vsensor.estimators.percycle import per_cycle_from_edges
 from vsensor.io.bench import load_bench
+from vsensor.io.engine import EngineFile, with_learned_wheel
 from vsensor.models.kinematics import cylinder_volume_derivative
 from vsensor.pipeline.bench import estimate_bench
 from vsensor.signals.wheel import OPTICAL, Wheel, edge_angles_from_times, wheel_from_meta
@@ -284,7 +285,7 @@ def find_recordings(spec_or_paths) -> list[Path]:
 
 
 def estimate_file(path, method: str | None = None, others: str | None = None, wheel: str | None = None,
-                  per_cycle: bool = True) -> list[dict]:
+                  per_cycle: bool = True, engine=None) -> list[dict]:
     """Summary rows of one bench file (never raises: a failure is one row with ``status``
     ``"failed"`` and the one-line ``error``). ``method`` default: the engine's default
     (:func:`vsensor.pipeline.bench.default_method`, the combustion fit for the DC13, whose
@@ -305,6 +306,9 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
         The crank-angle sensor.
     per_cycle : bool
         Add the per-cycle columns (COV [%], misfires, imbalance [%], CA50 spread [deg]).
+    engine : EngineSpec or vsensor.io.engine.EngineFile, optional
+        The engine to use instead of the bench file's (as ``vsensor estimate --engine``:
+        a calibrated engine file's learned wheel is applied too).
 
     Returns
     -------
@@ -314,8 +318,12 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
     """
     try:
         bench = load_bench(path)
-        base = estimate_bench(bench, method=method, others=others, wheel=wheel)
-        pcb = per_cycle_bench(bench, base=base, wheel=base.assumptions["wheel"]) if per_cycle else None
+        if isinstance(engine, EngineFile):  # its learned wheel for the per-cycle step too
+            bench = with_learned_wheel(bench, engine)
+        base = estimate_bench(bench, method=method, others=others, wheel=wheel, engine=engine)
+        spec = engine.spec if isinstance(engine, EngineFile) else engine
+        pcb = (per_cycle_bench(bench, base=base, wheel=base.assumptions["wheel"], engine=spec)
+               if per_cycle else None)
         rows = []
         for c, s in base.summary.items():
             row = {"file": str(path), "status": "ok", "error": "", "speed_rpm": bench.rpm, "load_frac": bench.load,
@@ -360,7 +368,8 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
     progress : bool
         Show a progress bar over the files.
     **kwargs
-        Passed to :func:`estimate_file` (``method``, ``others``, ``wheel``, ``per_cycle``).
+        Passed to :func:`estimate_file` (``method``, ``others``, ``wheel``, ``per_cycle``,
+        ``engine``).
 
     Returns
     -------

@@ -17,6 +17,7 @@ from __future__ import annotations
 from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.registry import BenchEstimate, EstimateContext, summarize
+from vsensor.io.engine import EngineFile, with_learned_wheel
 from vsensor.signals.cad import default_wheel
 from vsensor.signals.channels import complete_channels
 from vsensor.spec import EngineSpec
@@ -120,9 +121,10 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
         by the harmonic inversion of the nominal 9-DOF model
         (:func:`vsensor.estimators.separation.separate_cylinder_dynamic`); default
         ``"rigid"``.
-    engine : EngineSpec, optional
+    engine : EngineSpec or vsensor.io.engine.EngineFile, optional
         The engine description to use (e.g. a calibrated one, ``vsensor calibrate``);
-        default the bench file's nominal engine. Without a load side the combustion fit uses
+        default the bench file's nominal engine. An engine file's learned wheel (its tooth
+        offsets, :func:`vsensor.io.engine.with_learned_wheel`) is applied to the bench. Without a load side the combustion fit uses
         the DC13 preset's assumed data sheet (:func:`vsensor.spec.engine_with_load`,
         recorded in ``calibration``).
     transducers : bool, optional
@@ -153,6 +155,9 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     >>> res = estimate_bench(load_bench(bench_path(800, 1.0)), cylinders=[6])
     >>> round(res.summary[6]["imep_pa"] / 1e5)      # bar  # doctest: +SKIP
     """
+    if isinstance(engine, EngineFile):  # an engine file: its spec, and the wheel it learned
+        bench = with_learned_wheel(bench, engine)
+        engine = engine.spec
     spec = bench.spec if engine is None else engine
     info = registry.get(default_method(spec) if method is None else method)
     given = {"others": others, "reference_cylinder": reference_cylinder, "impl": impl, "debias": debias,
