@@ -98,12 +98,22 @@ class BenchData:
     pressure : dict[int, ndarray]
         Measured cylinder pressure [Pa] keyed by cylinder number (1 and 6 on the bench),
         each shape (N,), with transducer offset and noise (pegging needed).
-    intake_pressure, exhaust_pressure : ndarray, shape (N,)
-        Manifold pressures [Pa] on the same 0.1 deg grid.
+    intake_pressure : ndarray, shape (N,)
+        Intake-manifold pressure [Pa] on the same 0.1 deg grid.
+    exhaust_pressure : ndarray, shape (N,)
+        Exhaust-manifold pressure [Pa] on the same 0.1 deg grid.
     brake_torque : ndarray, shape (n_cycles,)
         Cycle-averaged brake torque from the dynamometer [N m].
-    oil_temp_degC, coolant_temp_degC : ndarray, shape (n_cycles,)
-        Cycle-averaged oil and coolant temperatures [°C].
+    oil_temp_degC : ndarray, shape (n_cycles,)
+        Cycle-averaged oil temperature [°C].
+    coolant_temp_degC : ndarray, shape (n_cycles,)
+        Cycle-averaged coolant temperature [°C].
+    path : str or None
+        The file the data were loaded from (None for data built in memory); names the
+        data in messages.
+    warnings : tuple of str
+        Plausibility warnings of the loader (:mod:`vsensor.io.plausibility`): suspicious
+        but possible values, shown by ``vsensor check`` and recorded in estimates.
     """
 
     meta: dict
@@ -119,13 +129,11 @@ class BenchData:
     oil_temp_degC: np.ndarray
     coolant_temp_degC: np.ndarray
     path: str | None = None
-    #: Plausibility warnings of the loader (:mod:`vsensor.io.plausibility`): suspicious
-    #: but possible values, shown by ``vsensor check`` and recorded in estimates.
     warnings: tuple = ()
 
     @property
     def spec(self) -> EngineSpec:
-        """The nominal engine specification stored in the metadata."""
+        """The nominal engine specification stored in the metadata [-] (its fields in SI units)."""
         return EngineSpec.from_dict(self.meta["engine"])
 
     @property
@@ -140,7 +148,7 @@ class BenchData:
 
     @property
     def n_cycles(self) -> int:
-        """Number of recorded engine cycles."""
+        """Number of recorded engine cycles [-]."""
         return int(self.meta["n_cycles"])
 
 
@@ -167,6 +175,11 @@ class TruthData:
     gas_torque : ndarray, shape (n_cyl, N)
         True gas torque of each cylinder [N m] on the pressure grid (Eq. 2.1 at the
         throw's own angle is not the flywheel angle; this uses the flywheel angle grid).
+    extra : dict[str, ndarray]
+        Further arrays of the simulator, by name (stored as ``extra_<name>``; units as the
+        test cell documents them).
+    path : str or None
+        The file the data were loaded from (None for data built in memory).
     """
 
     meta: dict
@@ -241,6 +254,23 @@ def working_point_name(rpm: float, load: float) -> str:
 
     ``rpm`` is the speed setpoint [RPM], ``load`` the load setpoint as a fraction of
     full-load torque [-] (0–1); both are rounded to integers (RPM, percent).
+
+    Parameters
+    ----------
+    rpm : float
+        Speed setpoint [RPM], > 0.
+    load : float
+        Load setpoint as a fraction of full-load torque [-], 0–1.
+
+    Returns
+    -------
+    str
+        The stem ``wp_<rpm>rpm_<percent>pct`` (no suffix).
+
+    Raises
+    ------
+    VsensorError
+        ``rpm`` not a positive number or ``load`` outside 0–1.
     """
     rpm = float(rpm)
     load = float(load)
@@ -279,6 +309,16 @@ def truth_path_for(bench_path) -> Path:
 
     A path that already ends in ``.truth.npz`` is returned unchanged; a path without the
     ``.npz`` suffix gets ``.truth.npz`` appended.
+
+    Parameters
+    ----------
+    bench_path : str or Path
+        The bench file ``NAME.npz`` (or ``NAME``, or already the truth file).
+
+    Returns
+    -------
+    Path
+        The truth file ``NAME.truth.npz``.
     """
     p = Path(bench_path)
     if p.name.endswith(_TRUTH_SUFFIX):
@@ -341,6 +381,29 @@ def save_bench(bench: BenchData, path, overwrite: bool = False, compress: bool =
     The file is written to a temporary file in the same directory and moved into place
     with ``os.replace``, so a reader never sees a half-written file. An existing file
     raises :class:`FileExistsError` unless ``overwrite=True``. Returns the path written.
+
+    Parameters
+    ----------
+    bench : BenchData
+        The channels and metadata to write (checked as :func:`load_bench` checks a file).
+    path : str or Path
+        The bench file ``NAME.npz``; a ``.truth.npz`` name is refused.
+    overwrite : bool, optional
+        Replace an existing file (default False: refuse).
+    compress : bool, optional
+        Deflate the arrays (default True).
+
+    Returns
+    -------
+    Path
+        The bench file written.
+
+    Raises
+    ------
+    FileExistsError
+        The file exists and ``overwrite`` is false.
+    vsensor.errors.DataError
+        ``bench`` fails the loader's checks.
     """
     path = _as_npz_path(path)
     if path.name.endswith(_TRUTH_SUFFIX):
@@ -357,6 +420,29 @@ def save_truth(truth: TruthData, path, overwrite: bool = False, compress: bool =
 
     ``path`` may be the bench path (``NAME.npz``) or the truth path (``NAME.truth.npz``).
     Returns the truth path written.
+
+    Parameters
+    ----------
+    truth : TruthData
+        The simulator's data to write (checked as :func:`load_truth` checks a file).
+    path : str or Path
+        The bench path ``NAME.npz`` or the truth path ``NAME.truth.npz``.
+    overwrite : bool, optional
+        Replace an existing file (default False: refuse).
+    compress : bool, optional
+        Deflate the arrays (default True).
+
+    Returns
+    -------
+    Path
+        The truth file written, ``NAME.truth.npz``.
+
+    Raises
+    ------
+    FileExistsError
+        The file exists and ``overwrite`` is false.
+    vsensor.errors.DataError
+        ``truth`` fails the loader's checks.
     """
     path = truth_path_for(_as_npz_path(path))
     _check_writable([path], overwrite)
@@ -378,6 +464,34 @@ def save_working_point(bench: BenchData, truth: TruthData | None, path, overwrit
     process creates meanwhile is not replaced either (the files are hard-linked into place)
     and whatever this call had placed is removed again. ``truth=None`` writes the bench file
     only. Returns ``(bench_path, truth_path)``.
+
+    Parameters
+    ----------
+    bench : BenchData
+        The bench channels and metadata.
+    truth : TruthData or None
+        The simulator's data, or None for a bench file alone.
+    path : str or Path
+        The bench file ``NAME.npz`` (the truth file goes beside it); a ``.truth.npz`` name
+        is refused.
+    overwrite : bool, optional
+        Replace existing files (default False: refuse).
+    compress : bool, optional
+        Deflate the arrays (default True).
+
+    Returns
+    -------
+    bench_path : Path
+        The bench file written.
+    truth_path : Path or None
+        The truth file written (None when ``truth`` is None).
+
+    Raises
+    ------
+    FileExistsError
+        A file exists and ``overwrite`` is false (nothing is written).
+    vsensor.errors.DataError
+        ``bench`` or ``truth`` fails the loader's checks.
     """
     bench_path = _as_npz_path(path)
     if bench_path.name.endswith(_TRUTH_SUFFIX):
@@ -754,6 +868,8 @@ def load_truth(path) -> TruthData:
     Returns
     -------
     TruthData
+        The validated true pressures [Pa], node angles [rad] and speeds [rad/s], gas
+        torques [N m] and the metadata.
     """
     path = truth_path_for(Path(path))
     meta, lazy = _read_all(path)
@@ -1051,7 +1167,25 @@ def _validated_truth_content(truth: TruthData, path) -> tuple[dict, dict]:
 
 
 def validate_truth(truth: TruthData, path=None) -> TruthData:
-    """Apply the truth loader's checks to an in-memory :class:`TruthData`; returns it."""
+    """Apply the truth loader's checks to an in-memory :class:`TruthData`; returns it.
+
+    Parameters
+    ----------
+    truth : TruthData
+        The data.
+    path : str or Path, optional
+        Names the data in errors (default ``truth.path`` or ``"<memory>"``).
+
+    Returns
+    -------
+    TruthData
+        ``truth`` itself.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        The first problem the loader would report for such a file.
+    """
     _validated_truth_content(truth, path or truth.path or "<memory>")
     return truth
 
@@ -1068,6 +1202,9 @@ def summary(bench: BenchData) -> str:
     Returns
     -------
     str
+        Setpoint, cycles, duration [s], edge and pulse counts, pressure cylinders and
+        grid step [deg], format version and the channels not recorded, e.g.
+        ``"wp_0800rpm_050pct.npz: 800 rpm, load 50 %, 50 cycles, ..."``.
     """
     name = Path(bench.path).name if bench.path else "<memory>"
     t = bench.optical_edge_times if len(bench.optical_edge_times) else bench.inductive_edge_times

@@ -40,7 +40,16 @@ ROLES = ("pickup", "pickup_kind", "cam", "edge_times", "cam_pulse_times", "press
 
 @dataclass(frozen=True)
 class ChannelRef:
-    """An MDF channel: its name and, where the name is ambiguous, its group index."""
+    """An MDF channel: its name and, where the name is ambiguous, its group index.
+
+    Attributes
+    ----------
+    name : str
+        The channel's name in the file, as ``asammdf`` lists it.
+    group : int or None
+        Index of the channel group [-] (0 first) that holds the channel; ``None`` when the
+        name occurs in one group only.
+    """
 
     name: str
     group: int | None = None
@@ -52,13 +61,23 @@ class ChannelMap:
 
     Attributes
     ----------
-    pickup, cam, edge_times, cam_pulse_times, intake_pressure, exhaust_pressure : ChannelRef or None
-        ``pickup``/``cam`` are sampled voltages [V]; ``edge_times``/``cam_pulse_times``
-        channels whose *values* are time stamps [s]; manifold pressures sampled [Pa or V].
+    pickup : ChannelRef or None
+        The crank pickup, a sampled voltage [V].
     pickup_kind : str
         ``"pulse"`` or ``"bipolar"`` (see :func:`vsensor.signals.pickup.detect_edges`).
+    cam : ChannelRef or None
+        The cam phase sensor, a sampled voltage [V].
+    edge_times : ChannelRef or None
+        A channel whose *values* are the crank's tooth edge time stamps [s] (instead of
+        ``pickup``).
+    cam_pulse_times : ChannelRef or None
+        A channel whose *values* are the cam pulse time stamps [s] (instead of ``cam``).
     pressure : dict[int, ChannelRef]
-        Cylinder number → pressure transducer channel.
+        Cylinder number → pressure transducer channel (sampled [Pa or V]).
+    intake_pressure : ChannelRef or None
+        The intake-manifold pressure, sampled [Pa or V].
+    exhaust_pressure : ChannelRef or None
+        The exhaust-manifold pressure, sampled [Pa or V].
     source : str
         Where the map came from (file name or "dict"), for messages.
     """
@@ -74,7 +93,14 @@ class ChannelMap:
     source: str = "dict"
 
     def refs(self) -> dict:
-        """Role → ChannelRef of every mapped channel (pressures as ``pressure[N]``)."""
+        """Role → ChannelRef of every mapped channel (pressures as ``pressure[N]``).
+
+        Returns
+        -------
+        dict[str, ChannelRef]
+            The mapped roles (a :data:`ROLES` name, or ``pressure[N]`` for cylinder N) and
+            their channels, unmapped roles left out.
+        """
         out = {r: getattr(self, r) for r in ("pickup", "cam", "edge_times", "cam_pulse_times",
                                               "intake_pressure", "exhaust_pressure")
                if getattr(self, r) is not None}
@@ -107,6 +133,12 @@ def load_channel_map(spec, source: str | None = None) -> ChannelMap:
         The mapping, or the path of a JSON or TOML file holding it.
     source : str, optional
         Name used in messages (default the file name, or "dict").
+
+    Returns
+    -------
+    ChannelMap
+        The validated map: every key a :data:`ROLES` name, at least one crank channel
+        (``pickup`` or ``edge_times``).
 
     Raises
     ------
@@ -180,11 +212,13 @@ class MdfChannel:
     Attributes
     ----------
     name : str
-    time : ndarray
+        The channel's name in the file.
+    time : ndarray, shape (N,)
         Time stamps [s] of the samples (the channel group's master channel).
-    samples : ndarray
+    samples : ndarray, shape (N,)
         Values (float64), in ``unit``.
     unit : str
+        The unit the file states for the samples (e.g. ``"V"``, ``"bar"``; empty if none).
     """
 
     name: str
@@ -196,7 +230,17 @@ class MdfChannel:
 @dataclass(frozen=True)
 class MdfRecording:
     """The mapped channels of an MDF file: ``channels`` role → :class:`MdfChannel`
-    (pressures under ``pressure[N]``), plus the map and the file."""
+    (pressures under ``pressure[N]``), plus the map and the file.
+
+    Attributes
+    ----------
+    path : str
+        The MDF file read.
+    channels : dict[str, MdfChannel]
+        Role (a :data:`ROLES` name, or ``pressure[N]`` for cylinder N) → the channel read.
+    channel_map : ChannelMap
+        The map the channels were read with.
+    """
 
     path: str
     channels: dict
@@ -213,12 +257,16 @@ class MdfRecording:
         Returns
         -------
         MdfChannel or None
+            The channel read for ``role``.
         """
         return self.channels.get(role)
 
     @property
     def pressure(self) -> dict:
-        """Cylinder → :class:`MdfChannel` of the pressure channels."""
+        """Cylinder → :class:`MdfChannel` of the pressure channels [Pa or V, as read].
+
+        Keyed by cylinder number, ascending; the samples in the unit the file states.
+        """
         return {c: self.channels[f"pressure[{c}]"] for c in sorted(self.channel_map.pressure)}
 
 
@@ -242,6 +290,7 @@ def list_channels(path) -> list[str]:
     Returns
     -------
     list of str
+        The channel names, sorted.
     """
     asammdf = _asammdf()
     p = Path(path)
@@ -264,6 +313,7 @@ def read_mdf(path, channel_map) -> MdfRecording:
     Returns
     -------
     MdfRecording
+        Every mapped channel with its own time stamps [s], in the file's units.
 
     Raises
     ------

@@ -126,6 +126,7 @@ class Recording:
         Returns
         -------
         Channel or None
+            The first channel of that kind (of that cylinder), None if there is none.
         """
         for ch in self.channels:
             if ch.kind == kind and (cylinder is None or ch.cylinder == cylinder):
@@ -144,7 +145,10 @@ class Recording:
 
     @property
     def crank(self) -> Channel | None:
-        """The crank channel: the pickup voltage if there is one, else the edge times."""
+        """The crank channel [V or s]: the pickup voltage if there is one, else the edge times.
+
+        None if the recording has neither.
+        """
         return self.pickup or self.edges
 
     @property
@@ -159,7 +163,7 @@ class Recording:
 
     @property
     def pressure(self) -> dict:
-        """Cylinder → its pressure :class:`Channel` (Pa, or V before scaling), in cylinder order."""
+        """Cylinder → its pressure :class:`Channel` [Pa, or V before scaling], in cylinder order."""
         return {ch.cylinder: ch for ch in sorted((c for c in self.channels if c.kind == "pressure"),
                                                  key=lambda c: c.cylinder)}
 
@@ -174,5 +178,6 @@ class Recording:
         Returns
         -------
         Recording
+            The new recording (validated again); ``self`` is unchanged.
         """
         return dataclasses.replace(self, **changes)
