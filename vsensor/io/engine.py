@@ -123,7 +123,7 @@ DEFAULT_RULES = {
 class EngineFile:
     """An engine read, and where each of its fields came from.
 
-    Parameters
+    Attributes
     ----------
     spec : EngineSpec
         The engine (SI units, degrees in ``..._deg``).

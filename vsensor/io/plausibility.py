@@ -446,7 +446,7 @@ def _check_gap_against_cam(ind_t, cam, teeth, missing, gap_end, meta, file, warn
 
 # ----------------------------------------------------------------------------- processing
 def require_processable(bench, wheel=None) -> None:
-    """What the signal chain needs beyond a valid file; raises :class:`DataError`.
+    """What the signal chain needs beyond a valid file; raises :class:`~vsensor.errors.DataError`.
 
     At least :data:`MIN_CYCLES` engine cycles (the first and the last are dropped), and the
     edges of the wheel asked for (``None``: the optical disk if recorded, else the inductive

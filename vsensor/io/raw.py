@@ -195,6 +195,9 @@ def decode_raw(t, pickup_v, wheel: Wheel, pressure_v=None, pressure_t=None, cam_
     Returns
     -------
     RawImport
+        Edges, the phased wheel decode (0 mod 720° = cylinder 1's firing TDC), the cam
+        pulse times [s] and, given pressure channels, the pegged pressures [Pa] on the
+        crank grid [deg].
     """
     pickup_kind, pickup_channel = pickup.kind, pickup.channel
     tdc_from, gap_end_deg, loss_angle_deg = phase.tdc_from, phase.gap_end_deg, phase.loss_angle_deg
@@ -340,6 +343,7 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
     Returns
     -------
     RawImport
+        As :func:`decode_raw` returns it.
 
     Notes
     -----
@@ -368,6 +372,7 @@ def parse_wheel(text: str, gap_end_deg: float = 0.0) -> Wheel:
     Returns
     -------
     Wheel
+        N positions, M missing, the gap at ``gap_end_deg`` [deg].
 
     Raises
     ------
@@ -465,6 +470,8 @@ def decode_recording(rec: Recording, engine, phase: PhaseOptions = PhaseOptions(
     Returns
     -------
     RawImport
+        The phased decode; pressures [Pa] on the crank grid [deg] when the recording has
+        any.
 
     Raises
     ------

@@ -165,6 +165,7 @@ class RawReader:
         Returns
         -------
         bool
+            True if this reader takes the file.
         """
         p = Path(path)
         if p.suffix.lower() in BINARY_SUFFIXES or _is_binary(p):
@@ -196,6 +197,8 @@ class RawReader:
         Returns
         -------
         Recording
+            Format ``"raw"``: the pickup voltage [V] with its sample times [s], pressures by
+            cylinder and the cam voltage [V] where given.
         """
         table = read_columns(path)
         t = table.column(time_col) * time_scale
@@ -234,6 +237,7 @@ class EdgesReader:
         Returns
         -------
         bool
+            True if this reader takes the file.
         """
         p = Path(path)
         if p.suffix.lower() in BINARY_SUFFIXES or _is_binary(p):
@@ -284,6 +288,7 @@ class MdfReader:
         Returns
         -------
         bool
+            True if this reader takes the file.
         """
         p = Path(path)
         return p.suffix.lower() in (".mf4", ".mdf") or _head(p, 3) == b"MDF"
@@ -421,6 +426,8 @@ def read_recording(path, format: str | None = None, wheel: str | Wheel | None = 
     Returns
     -------
     Recording
+        The file's channels with their units, the wheel, the engine (if given) and the
+        format that read it.
 
     Raises
     ------

@@ -38,7 +38,7 @@ CHANNEL_KINDS = ("pickup_voltage", "edge_times", "cam_voltage", "cam_pulse_times
 class Channel:
     """One channel of a recording.
 
-    Parameters
+    Attributes
     ----------
     name : str
         The channel's name in the file (a column or an MDF channel), for messages.
@@ -74,7 +74,7 @@ class Channel:
 class Recording:
     """The channels of one recording file, typed, before decoding.
 
-    Parameters
+    Attributes
     ----------
     source : str
         The file read.
@@ -145,7 +145,7 @@ class Recording:
 
     @property
     def crank(self) -> Channel | None:
-        """The crank channel [V or s]: the pickup voltage if there is one, else the edge times.
+        """The crank channel [V or s], the pickup voltage if there is one, else the edge times.
 
         None if the recording has neither.
         """

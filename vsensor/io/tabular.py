@@ -58,7 +58,8 @@ class Table:
     lines: np.ndarray
 
     def column(self, name: str) -> np.ndarray:
-        """The column ``name`` (float64); a :class:`DataError` lists the columns there are.
+        """The column ``name`` (float64); a :class:`~vsensor.errors.DataError` lists the
+        columns there are.
 
         Parameters
         ----------
@@ -168,6 +169,8 @@ def read_columns(path, delimiter: str | None = "auto", comment: str = "#",
     Returns
     -------
     Table
+        The columns (float64), their names and units as the file gives them, and the line
+        number of every row.
 
     Raises
     ------

@@ -84,10 +84,14 @@ class PulseEdges:
         (``bipolar``) each edge belongs to.
     baseline : float
         Baseline [V] that was subtracted.
-    kind, edge : str
-        How the edges were found.
-    file, channel : str
-        Where the signal came from (for error messages).
+    kind : str
+        How the edges were found: ``"pulse"`` or ``"bipolar"``.
+    edge : str
+        Which crossing was timed: ``"rising"`` or ``"falling"``.
+    file : str
+        The file the signal came from (for error messages).
+    channel : str
+        The signal's channel name (for error messages).
     """
 
     times: np.ndarray
@@ -158,6 +162,7 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
     Returns
     -------
     PulseEdges
+        Edge times [s], each edge's amplitude [V] and the baseline [V] subtracted.
 
     Raises
     ------
@@ -281,16 +286,20 @@ class WheelDecode:
         Unwrapped crank angle [rad] of every edge; the edge after each gap lies at
         ``wheel.gap_end_deg`` mod 360°, plus ``phase_deg``.
     gaps : ndarray of int
-        Indices i of the gap intervals (edge i → i+1).
+        Indices i [-] of the gap intervals (edge i → i+1).
     slot : ndarray of int, shape (K,)
-        Tooth position on the wheel, 0 = first edge after the gap.
+        Tooth position on the wheel [-], 0 = first edge after the gap.
     revolution : ndarray of int, shape (K,)
-        Revolution counter, 0 from the first edge after the first gap (edges before it:
+        Revolution counter [-], 0 from the first edge after the first gap (edges before it:
         −1).
     wheel : Wheel
+        The N−M wheel decoded (its ``gap_end_deg`` [deg] places the gap).
     phase_deg : float
         Shift [deg] applied for the 720° phase (0 or 360 after a ``phase_from_*``).
-    file, channel : str
+    file : str
+        The file the edges came from (for error messages).
+    channel : str
+        The edges' channel name (for error messages).
     """
 
     edge_times: np.ndarray
@@ -320,6 +329,7 @@ class WheelDecode:
         Returns
         -------
         WheelDecode
+            A copy with ``angle`` [rad] and ``phase_deg`` [deg] shifted.
         """
         return replace(self, angle=self.angle + math.radians(deg), phase_deg=self.phase_deg + deg)
 
@@ -344,6 +354,7 @@ def decode_wheel(edge_times, wheel: Wheel, reference_deg: float = 0.0, file: str
     Returns
     -------
     WheelDecode
+        The edges with their unwrapped angle [rad], gap intervals, slots and revolutions.
 
     Raises
     ------
@@ -407,6 +418,8 @@ def phase_from_cam(dec: WheelDecode, cam_pulse_times, cam_pulse_deg: float,
     Parameters
     ----------
     dec : WheelDecode
+        The decoded wheel (:func:`decode_wheel`): angle [rad] in the engine's crank angle
+        mod 360°, the 720° phase still open.
     cam_pulse_times : array_like
         Cam pulse times [s] (e.g. ``detect_edges`` on the cam channel).
     cam_pulse_deg : float
@@ -417,7 +430,7 @@ def phase_from_cam(dec: WheelDecode, cam_pulse_times, cam_pulse_deg: float,
     Returns
     -------
     float
-        Apply with ``dec.shifted(shift)``.
+        Shift [deg], 0 or 360; apply with ``dec.shifted(shift)``.
     """
     tc = np.asarray(cam_pulse_times, float)
     tc = tc[(tc > dec.edge_times[0]) & (tc < dec.edge_times[-1])]
@@ -443,6 +456,8 @@ def phase_from_pressure(dec: WheelDecode, sample_times, pressure, tdc_deg: float
     Parameters
     ----------
     dec : WheelDecode
+        The decoded wheel (:func:`decode_wheel`): angle [rad] in the engine's crank angle
+        mod 360°, the 720° phase still open.
     sample_times : array_like
         Pressure sample times [s].
     pressure : array_like
@@ -492,6 +507,8 @@ def phase_from_speed(dec: WheelDecode, tdc_deg: float = 0.0, half_width_deg: flo
     Parameters
     ----------
     dec : WheelDecode
+        The decoded wheel (:func:`decode_wheel`): angle [rad] in the engine's crank angle
+        mod 360°, the 720° phase still open.
     tdc_deg : float
         A cylinder's firing TDC [deg] in the engine's crank angle (0: cylinder 1).
     half_width_deg : float
@@ -693,6 +710,7 @@ class CrankResampled:
     start_time : float
         Time [s] at the grid's first point.
     n_cycles : int
+        Number of whole engine cycles [-] the grid covers.
     """
 
     angle_deg: np.ndarray
@@ -730,6 +748,8 @@ def resample_to_crank(sample_times, values, dec: WheelDecode, step_deg: float = 
     Returns
     -------
     CrankResampled
+        The grid [deg] from the first firing TDC in the record, the values on it and where
+        the grid starts (crank angle [deg], time [s]).
     """
     ts = np.asarray(sample_times, float)
     vals = np.asarray(values, float)
