@@ -47,6 +47,17 @@ CHECKED_MODULES = [
     "vsensor.signals.wheel",
     "vsensor.signals.cad",
     "vsensor.signals.channels",
+    "vsensor.signals.pickup",
+    "vsensor.io.atomic",
+    "vsensor.io.bench",
+    "vsensor.io.engine",
+    "vsensor.io.mdf",
+    "vsensor.io.pickup",
+    "vsensor.io.plausibility",
+    "vsensor.io.raw",
+    "vsensor.io.readers",
+    "vsensor.io.recording",
+    "vsensor.io.tabular",
     "vsensor.pipeline.batch",
     "vsensor.pipeline.bench",
     "vsensor.pipeline.streaming",
@@ -68,18 +79,7 @@ CHECKED_MODULES = [
 #: Modules documented on other branches (some of them new there); checked but allowed to
 #: fail until the branches are merged.
 PENDING_MODULES = [
-    "vsensor.io.atomic",
-    "vsensor.io.bench",
-    "vsensor.io.engine",
     "vsensor.io.estimate",
-    "vsensor.io.mdf",
-    "vsensor.io.pickup",
-    "vsensor.io.plausibility",
-    "vsensor.io.raw",
-    "vsensor.io.readers",
-    "vsensor.io.recording",
-    "vsensor.io.tabular",
-    "vsensor.signals.pickup",
 ]
 
 _PENDING_REASON = "documented on another branch; move to CHECKED_MODULES after the merge"
