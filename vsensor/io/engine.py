@@ -124,7 +124,7 @@ DEFAULT_RULES = {
 class EngineFile:
     """An engine read, and where each of its fields came from.
 
-    Parameters
+    Attributes
     ----------
     spec : EngineSpec
         The engine (SI units, degrees in ``..._deg``).
