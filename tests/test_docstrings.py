@@ -49,6 +49,7 @@ CHECKED_MODULES = [
     "vsensor.signals.channels",
     "vsensor.signals.pickup",
     "vsensor.io.atomic",
+    "vsensor.io.estimate",
     "vsensor.io.bench",
     "vsensor.io.engine",
     "vsensor.io.mdf",
@@ -76,13 +77,12 @@ CHECKED_MODULES = [
     "vsensor.models.pressure",
 ]
 
-#: Modules documented on other branches (some of them new there); checked but allowed to
-#: fail until the branches are merged.
+#: Modules allowed to fail while their documentation is being written (none today); listed
+#: here they are checked as expected failures and reported when they pass.
 PENDING_MODULES = [
-    "vsensor.io.estimate",
 ]
 
-_PENDING_REASON = "documented on another branch; move to CHECKED_MODULES after the merge"
+_PENDING_REASON = "being documented; move to CHECKED_MODULES when it passes"
 
 #: Section titles whose entries are parameters.
 PARAMETER_SECTIONS = ("Parameters", "Other Parameters")

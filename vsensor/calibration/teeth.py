@@ -85,7 +85,7 @@ def balanced_orders(tdc_deg, max_order: float, tol: float = 1e-6) -> tuple[int, 
     """Integer crank orders at which identical cylinders' torques add up.
 
     A torque pattern repeated by every cylinder at its own firing TDC has crank-order
-    content at order ``o`` proportional to |Σ_i exp(j o θ_i)| (θ_i the firing TDCs); for an
+    content at order ``o`` proportional to the magnitude of Σ_i exp(j·o·θ_i) (θ_i the firing TDCs); for an
     even-firing inline six that is every multiple of 3, for a single cylinder every order.
     At the other integer orders only differences between cylinders excite the shaft.
 

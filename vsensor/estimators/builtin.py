@@ -14,7 +14,7 @@ model-based combustion fit and the thesis's chain.
     crank-slider (:func:`vsensor.estimators.pressure.estimate_from_separation`). Options
     :class:`vsensor.estimators.separation.SeparationOptions`.
 
-They are registered by :mod:`vsensor.estimators` (one :func:`~vsensor.estimators.registry.register`
+They are registered by ``vsensor.estimators`` (one :func:`~vsensor.estimators.registry.register`
 line each).
 """
 

@@ -14,7 +14,7 @@ here, so adding an estimator is one module and one :func:`register` line (book, 
 reference, "Adding an estimator").
 
 The built-in estimators (:mod:`vsensor.estimators.builtin`) are registered when
-:mod:`vsensor.estimators` is imported: ``"combustion"`` (the model-based fit, the default
+``vsensor.estimators`` is imported: ``"combustion"`` (the model-based fit, the default
 where the engine's load side is described or assumed) and the thesis's chain ``"rts"``,
 ``"kalman"``, ``"inverse"`` (cylinder separation Eq. 5.3 + pressure estimator, §5.3–5.5).
 """

@@ -7,7 +7,7 @@ validity mask ``valid_cyl{n}`` and, from the thesis chain, the separated gas tor
 ``t_gas_nm_cyl{n}`` [N m]; optional per-cycle arrays ``percycle_*``; and ``meta``, a JSON
 string with the format and version, the estimator that made it (``method``, a name of the
 registry :mod:`vsensor.estimators.registry`), the per-cylinder summary and the units of every
-key (:data:`UNITS`). :func:`save_estimate` writes it atomically; :func:`load_estimate` reads
+key (``UNITS``). :func:`save_estimate` writes it atomically; :func:`load_estimate` reads
 formats 1.0 and 2.0, validating every key, and a file written without ``method`` reads with
 ``meta["method"] = None``.
 """
@@ -124,7 +124,7 @@ def save_estimate(path, result, meta: dict, overwrite: bool = False, extra_array
 
 
 def load_estimate(path) -> dict:
-    """Read an estimate file (formats :data:`READABLE_VERSIONS`; 1.0 renamed to the 2.0 keys).
+    """Read an estimate file (formats ``READABLE_VERSIONS``; 1.0 renamed to the 2.0 keys).
 
     Parameters
     ----------
@@ -134,7 +134,7 @@ def load_estimate(path) -> dict:
     Returns
     -------
     dict
-        Its arrays by key (pressures [Pa], grid [deg] …, :data:`UNITS`), ``meta`` (dict;
+        Its arrays by key (pressures [Pa], grid [deg] …, ``UNITS``), ``meta`` (dict;
         ``meta["method"]`` the estimator's name, None for a file written without one) and
         ``cylinders`` (list of int). Any unreadable, foreign or malformed file raises
         :class:`~vsensor.errors.DataError` naming file and key (sizes bounded as for bench

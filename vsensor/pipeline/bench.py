@@ -6,9 +6,9 @@ keywords onto the chosen estimator's options dataclass and runs it through the r
 (:mod:`vsensor.estimators.registry`): the model-based ``"combustion"`` fit (the default
 where the engine's load side is described or assumed) or the thesis's chain (T_CAD →
 cylinder separation Eq. 5.3 → ``"rts"``, ``"kalman"`` or ``"inverse"``, §5.3–5.5). The
-result is one type, :class:`BenchEstimate`, whose ``method`` says which estimator made it.
+result is one type, :class:`~vsensor.estimators.registry.BenchEstimate`, whose ``method`` says which estimator made it.
 
-:data:`ALL_METHODS`, :data:`DEFAULT_METHOD` and :func:`default_method` are derived from the
+``ALL_METHODS``, ``DEFAULT_METHOD`` and :func:`default_method` are derived from the
 registry (kept here for the callers that import them from this module).
 """
 
@@ -26,8 +26,6 @@ __all__ = [
     "ALL_METHODS",
     "DEFAULT_METHOD",
     "default_method",
-    "BenchEstimate",
-    "summarize",
     "estimate_bench",
 ]
 
@@ -138,7 +136,7 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
 
     Returns
     -------
-    BenchEstimate
+    vsensor.estimators.registry.BenchEstimate
         ``method``, the options used, the cycle-averaged channels, each cylinder's pressure
         estimate [Pa] (with 1-σ) and summary (IMEP [Pa], peak pressure [Pa] and its
         location [deg], combustion metrics), plus what the method adds (T_CAD and the
