@@ -370,12 +370,26 @@ class CylinderGeometry:
         Connecting-rod length l [m].
     compression_ratio : float
         Compression ratio [-].
+    tdc_deg : tuple of float
+        Firing TDC [deg] of each cylinder in the engine frame (default one cylinder at 0;
+        :func:`vsensor.calibration.unfired.identify_unfired` sums over them).
     """
 
     bore: float
     stroke: float
     conrod_length: float
     compression_ratio: float
+    tdc_deg: tuple = (0.0,)
+
+    @property
+    def n_cyl(self) -> int:
+        """Number of cylinders [-] (one per TDC angle)."""
+        return len(self.tdc_deg)
+
+    @property
+    def tdc_rad(self) -> np.ndarray:
+        """Firing TDC of each cylinder [rad], shape (n_cyl,)."""
+        return np.radians(np.asarray(self.tdc_deg, float))
 
     @property
     def crank_radius(self) -> float:
