@@ -73,6 +73,8 @@ __all__ = [
     "MotoredFit",
     "fit_motored",
     "polytropic_exponents",
+    "MIN_WINDOWS_PER_PARAMETER",
+    "MIN_RELATIVE_SPAN",
 ]
 
 
@@ -216,6 +218,43 @@ def rundown_curve(edge_times, edge_angle, window_rev: int = 2, rev_starts=None,
     return RundownCurve(w[keep], d[keep], tc[k][keep], int(window_rev))
 
 
+#: Windows demanded per fitted coefficient: an exact (windows = coefficients) or nearly exact
+#: fit has no residual to judge it by (three run-downs of 3 windows each once fitted a
+#: friction anywhere between 0.2 and 8.8 N m, silently).
+MIN_WINDOWS_PER_PARAMETER = 3
+
+#: Smallest speed span, relative to the top speed, for friction terms in ω and ω²: over a
+#: narrower span the columns 1, ω, ω² are nearly collinear (the condition number grows as
+#: 1/span²) and only the mean drag is determined.
+MIN_RELATIVE_SPAN = 0.2
+
+
+def _check_identifiable(omega, n_par, degree, what="run-down"):
+    """Refuse an exact or under-determined fit (see :data:`MIN_WINDOWS_PER_PARAMETER`,
+    :data:`MIN_RELATIVE_SPAN`)."""
+    w = np.asarray(omega, float)
+    need = MIN_WINDOWS_PER_PARAMETER * n_par
+    if w.size < need:
+        raise VsensorError(f"the {what} has {w.size} windows ({w.min():.3g}-{w.max():.3g} rad/s): too few "
+                           f"for {n_par} unknowns, needs at least {need} ({MIN_WINDOWS_PER_PARAMETER} per "
+                           "unknown; an exact fit is no identification): a longer run-down, a lower "
+                           "min_speed, or a lower friction degree")
+    if degree >= 1 and (w.max() - w.min()) < MIN_RELATIVE_SPAN * w.max():
+        raise VsensorError(f"the {what} spans {w.min():.3g}-{w.max():.3g} rad/s, "
+                           f"{100 * (w.max() - w.min()) / w.max():.0f} % of its top speed: a friction "
+                           f"polynomial of degree {degree} needs at least {100 * MIN_RELATIVE_SPAN:.0f} % "
+                           "(a longer run-down, or degree=0 for the mean drag)")
+
+
+def _lstsq_cov(A, y):
+    """Least squares with the covariance scaled by the residual (dof = rows − columns)."""
+    x, *_ = np.linalg.lstsq(A, y, rcond=None)
+    r = y - A @ x
+    dof = max(A.shape[0] - A.shape[1], 1)
+    cov = np.linalg.pinv(A.T @ A) * float(r @ r) / dof
+    return x, cov, r
+
+
 def fit_deceleration(curve: RundownCurve, degree: int = 2) -> np.ndarray:
     """The deceleration polynomial T_f(ω)/J = Σ_j q_j ω^j (j = 0…degree) by least squares:
     the identifiable part of a single run-down.
@@ -231,7 +270,14 @@ def fit_deceleration(curve: RundownCurve, degree: int = 2) -> np.ndarray:
     -------
     ndarray, shape (degree + 1,)
         Coefficients q_j, lowest power first [rad/s², 1/s, 1/rad, …].
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        Fewer than :data:`MIN_WINDOWS_PER_PARAMETER` × (degree + 1) windows, or (degree ≥ 1)
+        a speed span below :data:`MIN_RELATIVE_SPAN` of the top speed.
     """
+    _check_identifiable(curve.omega, degree + 1, degree)
     A = np.vander(curve.omega, degree + 1, increasing=True)
     q, *_ = np.linalg.lstsq(A, curve.decel, rcond=None)
     return q
@@ -253,6 +299,14 @@ class RundownFit:
         What fixed the scale (``"inertia"``, ``"friction_ref"``, ``"added_inertia"``).
     rms_residual : float
         Rms of the fit's residual in torque [N m].
+    n_windows : int
+        Run-down windows fitted [-] (both run-downs with ``added_inertia``).
+    inertia_sigma : float
+        1-σ of J [kg m²] (0 when J was given).
+    coefficients_sigma : ndarray
+        1-σ of the c_j (LS covariance scaled by the residual; J given or propagated).
+    used : dict
+        What the identification rested on: the reference and its value, degree, windows.
     """
 
     inertia: float
@@ -260,6 +314,10 @@ class RundownFit:
     omega_range: tuple
     reference: str
     rms_residual: float
+    n_windows: int = 0
+    inertia_sigma: float = float("nan")
+    coefficients_sigma: np.ndarray = None
+    used: dict = None
 
     def friction_torque(self, omega) -> np.ndarray:
         """The identified drag at given speeds.
@@ -323,35 +381,55 @@ def identify_rundown(curve: RundownCurve, inertia: float | None = None,
     if given[0] == "added_inertia":
         if curve_added is None:
             raise VsensorError("added_inertia needs the second run-down, curve_added=")
+        _check_identifiable(np.concatenate([curve.omega, curve_added.omega]), degree + 2, degree,
+                            "pair of run-downs")
         # J d0 - P(ω) = 0 ;  J d1 - P(ω) = -ΔJ d1
         A0 = np.column_stack([curve.decel, -np.vander(curve.omega, degree + 1, increasing=True)])
         A1 = np.column_stack([curve_added.decel,
                               -np.vander(curve_added.omega, degree + 1, increasing=True)])
         A = np.vstack([A0, A1])
         y = np.concatenate([np.zeros(curve.omega.size), -added_inertia * curve_added.decel])
-        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        x, cov, res = _lstsq_cov(A, y)
         J, coef = float(x[0]), x[1:]
         if not J > 0:
             raise VsensorError(f"the two run-downs give a non-positive inertia ({J:.3g} kg m^2): is "
                                "the added inertia large enough to change the deceleration?")
-        res = A @ x - y
+        sig = np.sqrt(np.diag(cov))
         lo = min(lo, float(curve_added.omega.min()))
         hi = max(hi, float(curve_added.omega.max()))
-        return RundownFit(J, coef, (lo, hi), "added_inertia", float(np.sqrt(np.mean(res**2))))
-    q = fit_deceleration(curve, degree)
+        n = curve.omega.size + curve_added.omega.size
+        return RundownFit(J, coef, (lo, hi), "added_inertia", float(np.sqrt(np.mean(res**2))), n,
+                          float(sig[0]), sig[1:], {"reference": "added_inertia",
+                                                   "added_inertia_kg_m2": float(added_inertia),
+                                                   "degree": degree, "windows": n})
+    _check_identifiable(curve.omega, degree + 1, degree)
+    A = np.vander(curve.omega, degree + 1, increasing=True)
+    q, cq, _ = _lstsq_cov(A, curve.decel)
     if given[0] == "inertia":
         J = float(inertia)
+        sJ = 0.0
+        cc = J**2 * cq
+        used = {"reference": "inertia", "inertia_kg_m2": J}
     else:
         w_ref, T_ref = friction_ref
-        d_ref = float(np.polynomial.polynomial.polyval(w_ref, q))
+        v = np.vander(np.atleast_1d(float(w_ref)), degree + 1, increasing=True)[0]
+        d_ref = float(v @ q)
         if not d_ref > 0:
             raise VsensorError(f"the run-down shows no deceleration at {w_ref:.3g} rad/s")
         if not lo <= w_ref <= hi:
             raise VsensorError(f"friction_ref speed {w_ref:.3g} rad/s lies outside the run-down's "
                                f"{lo:.3g}-{hi:.3g} rad/s")
         J = float(T_ref) / d_ref
-    res = J * (np.vander(curve.omega, degree + 1, increasing=True) @ q - curve.decel)
-    return RundownFit(J, J * q, (lo, hi), given[0], float(np.sqrt(np.mean(res**2))))
+        # c = J q = T_ref q / (v·q): Jacobian wrt q
+        G = J * (np.eye(q.size) - np.outer(q, v) / d_ref)
+        cc = G @ cq @ G.T
+        sJ = J * math.sqrt(float(v @ cq @ v)) / d_ref
+        used = {"reference": "friction_ref", "friction_ref_rad_s": float(w_ref),
+                "friction_ref_nm": float(T_ref)}
+    used.update(degree=degree, windows=int(curve.omega.size))
+    res = J * (A @ q - curve.decel)
+    return RundownFit(J, J * q, (lo, hi), given[0], float(np.sqrt(np.mean(res**2))),
+                      int(curve.omega.size), float(sJ), np.sqrt(np.diag(cc)), used)
 
 
 # ----------------------------------------------------------------------------- motored
@@ -480,8 +558,8 @@ def _loss_integrals(phi_deg, geom, loss_model):
 
 def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
                 window_deg: float = 40.0, fit_offset: bool = True, period_deg: float = 720.0,
-                loss_model: str = "wall", file: str = "signal",
-                channel: str = "pressure") -> MotoredFit:
+                loss_model: str = "wall", exponent_range: tuple = (1.1, 1.45),
+                file: str = "signal", channel: str = "pressure") -> MotoredFit:
     """TDC offset, polytropic exponent and loss angle from a motored pressure trace.
 
     Parameters
@@ -503,6 +581,9 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
         Cycle length [deg].
     loss_model : {"wall", "constant"}
         Shapes of the loss term (see the module docstring).
+    exponent_range : (float, float)
+        Physical range [-] of the polytropic exponent of a motored compression (air, with
+        heat loss: 1.1–1.45); a fit outside it is refused.
     file, channel : str
         Named in error messages.
 
@@ -515,7 +596,8 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     Raises
     ------
     vsensor.errors.DataError
-        Angle and pressure shapes differ, or fewer than 20 samples in the window.
+        Angle and pressure shapes differ, fewer than 20 samples in the window, or a fitted
+        exponent outside ``exponent_range``.
     ValueError
         An unknown ``loss_model``.
     """
@@ -555,6 +637,12 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     dp = float(sol.x[1] * scale) if fit_offset else 0.0
     coef, _ = inner(delta, dp)
     n, k = float(coef[1]), tuple(float(c) for c in coef[2:])
+    if not exponent_range[0] <= n <= exponent_range[1]:
+        raise DataError(file, channel, f"the motored fit gives a polytropic exponent of {n:.3g}, outside "
+                                       f"the physical {exponent_range[0]:g}-{exponent_range[1]:g}: check the "
+                                       "pressure gain and offset (a wrongly scaled or pegged trace), the TDC "
+                                       f"guess ({tdc_guess_deg:.4g} deg) and the window (+-{window_deg:g} deg, "
+                                       "valves closed)")
     # model peak: d ln p/dφ = −n V'/V − Σ k_j g_j = 0 near TDC
     phi = np.linspace(-10.0, 10.0, 20001)
     dl = -n * np.gradient(_lnV(phi, geometry), np.radians(phi))
