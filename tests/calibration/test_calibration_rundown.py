@@ -238,3 +238,51 @@ def test_motored_fit_on_a_heat_transfer_trace():
         np.mod(tdc, 720.0), abs=0.1)
     nc, ne = polytropic_exponents(phi, p, GEOM)
     assert 1.2 < nc < 1.4 and 1.2 < ne < 1.45
+
+
+# ----------------------------------------------------------------------------- refusals
+def test_exact_three_window_rundown_is_refused():
+    """Three windows fit a three-coefficient drag exactly (no residual to judge it by): such
+    fits once gave a friction anywhere between 0.2 and 8.8 N m, silently."""
+    from vsensor.calibration.rundown import RundownCurve
+
+    w = np.array([100.0, 130.0, 160.0])
+    curve = RundownCurve(w, _tf(w) / J_TRUE, np.array([0.0, 1.0, 2.0]), 2)
+    with pytest.raises(VsensorError, match="3 windows .* too few for 3 unknowns, needs at least 9"):
+        identify_rundown(curve, inertia=J_TRUE)
+    with pytest.raises(VsensorError, match="too few"):
+        identify_rundown(curve, friction_ref=(130.0, float(_tf(130.0))))
+    with pytest.raises(VsensorError, match="too few"):
+        identify_rundown(curve, added_inertia=0.04, curve_added=curve)
+    # enough windows but a 10 % speed span: only the mean drag
+    w = np.linspace(150.0, 165.0, 12)
+    narrow = RundownCurve(w, _tf(w) / J_TRUE, np.arange(12.0), 2)
+    with pytest.raises(VsensorError, match="needs at least 20 %"):
+        identify_rundown(narrow, inertia=J_TRUE)
+    assert identify_rundown(narrow, inertia=J_TRUE, degree=0).n_windows == 12
+
+
+def test_fit_reports_windows_sigma_and_what_it_used(rundowns):
+    _, curve = rundowns["base"]
+    fit = identify_rundown(curve, friction_ref=(200.0, float(_tf(200.0))))
+    assert fit.n_windows == curve.omega.size >= 9
+    assert fit.used["reference"] == "friction_ref" and fit.used["friction_ref_rad_s"] == 200.0
+    assert 0 < fit.inertia_sigma < 0.01 * fit.inertia
+    assert abs(fit.inertia - J_TRUE) < 5 * fit.inertia_sigma + 1e-4 * J_TRUE
+    assert fit.coefficients_sigma.shape == fit.coefficients.shape
+    assert identify_rundown(curve, inertia=J_TRUE).inertia_sigma == 0.0
+
+
+def test_motored_exponent_out_of_range_is_refused():
+    """A trace with a gain 1000 times too small and its offset in Pa (pegged, no offset
+    fitted) looks almost flat: the fit gives n = 0.013, which must not be accepted."""
+    th = np.arange(0.0, 3 * 720.0, 0.1)
+    phi = _own(th, 1.7)
+    vb = cylinder_volume(-math.pi, GEOM)
+    p = np.where(np.abs(phi) < 180.0, 1e5 * (vb / cylinder_volume(np.radians(phi), GEOM)) ** 1.33
+                 * np.exp(-0.05 * np.radians(phi + 180.0)), 1e5)
+    with pytest.raises(VsensorError, match=r"exponent of 0\.01.*outside the physical 1\.1-1\.45.*gain"):
+        fit_motored(th, p * 1e-3 + 1e5, GEOM, fit_offset=False, loss_model="constant")
+    with pytest.raises(VsensorError, match=r"exponent of 0\.67"):  # a 10 bar offset left in
+        fit_motored(th, p + 10e5, GEOM, fit_offset=False, loss_model="constant")
+    assert fit_motored(th, p, GEOM, fit_offset=False, loss_model="constant").exponent == pytest.approx(1.33, abs=0.01)

@@ -419,6 +419,10 @@ def identify_unfired(edge_times, geometry, edge_angle=None, wheel: Wheel | None 
         raise VsensorError(f"kappa {k0:.3g} is not a polytropic exponent of air (1.0-1.7)")
 
     om, ints_all, good_all = _speeds(t, th)
+    if not (np.all(np.isfinite(om)) and np.all(om > 0)
+            and all(np.all(np.isfinite(x)) for x in ints_all)):
+        raise DataError(file, channel, "the speed from the edge times is not positive and finite "
+                                       "everywhere: a timer too coarse for the tooth pitch, or lost edges")
     period = 4 * math.pi / n_cyl
     # windows: gas-torque periods from the first edge
     widx = np.floor((th - th[0]) / period).astype(int)
@@ -464,8 +468,9 @@ def identify_unfired(edge_times, geometry, edge_angle=None, wheel: Wheel | None 
         raise DataError(file, channel,
                         f"the record spans {w_lo:.3g}-{w_hi:.3g} rad/s, {100 * (w_hi - w_lo) / w_hi:.0f} % "
                         f"of its top speed: friction in omega^{d} needs a span of at least "
-                        f"{100 * min_relative_span:.0f} % (a longer run-down, or friction_degree=0 for "
-                        "the mean drag)")
+                        f"{100 * min_relative_span:.0f} % (a longer run-down; friction_degree=0 is safe only "
+                        "where the drag is nearly constant: a drag varying by 13 % over the stretch "
+                        "biased J by 36 % in a test)")
 
     # rows: edges; columns: J_rot, m_osc, c_j, C
     e = 0.5 * om_k**2
