@@ -285,4 +285,5 @@ def test_motored_exponent_out_of_range_is_refused():
         fit_motored(th, p * 1e-3 + 1e5, GEOM, fit_offset=False, loss_model="constant")
     with pytest.raises(VsensorError, match=r"exponent of 0\.67"):  # a 10 bar offset left in
         fit_motored(th, p + 10e5, GEOM, fit_offset=False, loss_model="constant")
-    assert fit_motored(th, p, GEOM, fit_offset=False, loss_model="constant").exponent == pytest.approx(1.33, abs=0.01)
+    ok = fit_motored(th, p, GEOM, fit_offset=False, loss_model="constant")
+    assert ok.exponent == pytest.approx(1.33, abs=0.01)

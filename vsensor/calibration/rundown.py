@@ -44,6 +44,13 @@ are found by nonlinear least squares on the pressure residual.
 :func:`polytropic_exponents` gives the apparent exponents of compression and expansion
 (slopes of ln p over ln V in two windows).
 
+Without a known J or friction reference, :mod:`vsensor.calibration.unfired` identifies J,
+m_osc and the drag from the *within-cycle* speed swing of the same record.
+
+Every fit refuses an exact or under-determined problem: at least
+:data:`MIN_WINDOWS_PER_PARAMETER` windows per unknown and, for a drag depending on speed, a
+speed span of :data:`MIN_RELATIVE_SPAN` of the top speed.
+
 Entry points: :func:`rundown_segment` → :func:`rundown_curve` → :func:`identify_rundown`
 (a :class:`RundownFit`) for the run-down; :func:`fit_motored` (a :class:`MotoredFit`) for
 the motored pressure.
@@ -638,11 +645,11 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     coef, _ = inner(delta, dp)
     n, k = float(coef[1]), tuple(float(c) for c in coef[2:])
     if not exponent_range[0] <= n <= exponent_range[1]:
-        raise DataError(file, channel, f"the motored fit gives a polytropic exponent of {n:.3g}, outside "
-                                       f"the physical {exponent_range[0]:g}-{exponent_range[1]:g}: check the "
-                                       "pressure gain and offset (a wrongly scaled or pegged trace), the TDC "
-                                       f"guess ({tdc_guess_deg:.4g} deg) and the window (+-{window_deg:g} deg, "
-                                       "valves closed)")
+        raise DataError(file, channel,
+                        f"the motored fit gives a polytropic exponent of {n:.3g}, outside the physical "
+                        f"{exponent_range[0]:g}-{exponent_range[1]:g}: check the pressure gain and offset "
+                        f"(a wrongly scaled or pegged trace), the TDC guess ({tdc_guess_deg:.4g} deg) and "
+                        f"the window (+-{window_deg:g} deg, valves closed)")
     # model peak: d ln p/dφ = −n V'/V − Σ k_j g_j = 0 near TDC
     phi = np.linspace(-10.0, 10.0, 20001)
     dl = -n * np.gradient(_lnV(phi, geometry), np.radians(phi))

@@ -21,10 +21,12 @@ energy). T_f(ω) = Σ_j c_j ω^j (smooth in speed; c_j ≥ 0 not imposed). W_gas
 with Eq. (2.1)/(2.17): T_gas,i = (p_i − p_0) A_p ds_i/dθ, each cylinder a polytrope
 p = p_im (V_ivc/V)^κ between IVC and EVO and p_im otherwise (engine off: intake =
 exhaust = ambient). The energy form needs the speed at the edges only, not the
-acceleration (no second difference of quantised times): ω_k = 1/t'(θ_k) from a cubic
-spline of edge time against edge angle (the gap of a 60−2 wheel is one longer knot
-interval). Weighted least squares: the timer's quantisation makes the noise of e_k grow
-∝ ω_k³, so row k has weight (ω_ref/ω_k)³.
+acceleration (no second difference of quantised times): ω_k = 1/t'(θ_k) from a
+least-squares quintic spline of edge time against edge angle with knots every two pitches
+(a low-pass: the torques live below ≈ order 15); the two edges either side of a gap are
+left out of the rows (their slopes are ≈ 50 times less accurate). Weighted least
+squares: the timer's quantisation makes the noise of e_k grow ∝ ω_k³, so row k has
+weight (ω_ref/ω_k)³.
 
 **Refusals** (:class:`vsensor.errors.DataError` / :class:`vsensor.errors.VsensorError`):
 
@@ -41,8 +43,11 @@ interval). Weighted least squares: the timer's quantisation makes the noise of e
 **What the result rests on** (``used``): the intake pressure (default 1 atm, assumed),
 κ (default 1.30, assumed; or fitted by a bounded 1-D search in 1.15–1.45 when the data
 decide it), the valve events (default at BDC), the crankcase pressure and the geometry.
-J scales with the assumed gas torque: roughly ∝ p_im, and ≈ +8 %/0.05 in κ for a
-DC13-class engine (reported as ``kappa_sensitivity``). The 1-σ are the statistical part
+J scales with the assumed gas torque: roughly ∝ p_im, and ≈ +13 % per +0.05 in κ for a
+DC13-class engine (reported as ``kappa_sensitivity``). The friction polynomial must fit
+the drag over the fitted stretch: a misfit drag trend leaks into J through the energy's
+run-down trend (a constant drag over a stretch where the true one varied by 13 % gave J
+36 % low in a test). The 1-σ are the statistical part
 only (LS covariance scaled by the weighted residual, inflated for its lag-1
 autocorrelation); they do not contain the κ or p_im assumptions.
 
