@@ -44,6 +44,7 @@ CHECKED_MODULES = [
     "vsensor.calibration.mechanics",
     "vsensor.calibration.rundown",
     "vsensor.calibration.teeth",
+    "vsensor.calibration.unfired",
     "vsensor.signals.wheel",
     "vsensor.signals.cad",
     "vsensor.signals.channels",
