@@ -64,6 +64,7 @@ CHECKED_MODULES = [
     "vsensor.pipeline.bench",
     "vsensor.pipeline.streaming",
     "vsensor.pipeline.torque",
+    "vsensor.pipeline.calibrate",
     "vsensor.estimators.combustion",
     "vsensor.estimators.cyclefit",
     "vsensor.estimators.misfire",

@@ -7,5 +7,7 @@
   ``vsensor estimate``);
 * :mod:`vsensor.pipeline.batch` — per-cycle estimates of a bench file and estimates over many
   recordings (``vsensor estimate DIR``, ``vsensor batch``), with the same defaults as one file;
-* :mod:`vsensor.pipeline.streaming` — per-cycle estimates from edge times as they arrive.
+* :mod:`vsensor.pipeline.streaming` — per-cycle estimates from edge times as they arrive;
+* :mod:`vsensor.pipeline.calibrate` — calibrate once on a few instrumented working points
+  (the production wheel's teeth and the mechanics; ``vsensor calibrate``), then run crank only.
 """

@@ -1,0 +1,216 @@
+"""Calibrate once on the bench, then run crank only: the engine file a few instrumented
+working points teach (beyond the thesis).
+
+:func:`calibrate_engine` is what ``vsensor calibrate`` runs. From several bench recordings
+of one engine it learns
+
+* the production wheel's tooth-angle errors from the inductive wheel's own edge times, at
+  every file together (:func:`vsensor.calibration.teeth.learn_wheel_from_benches`; no
+  reference encoder, nothing taken from the optical disk);
+* the mechanics of the engine + load-side chain (:func:`vsensor.calibration.mechanics.calibrate_mechanics`)
+  from the speed of the wheel the files have, with or without their pressure transducers.
+
+The result is an engine file (:meth:`EngineCalibration.document`, JSON) that
+``vsensor estimate --engine`` and :func:`vsensor.pipeline.bench.estimate_bench` read: the
+calibrated :class:`~vsensor.spec.EngineSpec` under ``"engine"``, the learned wheel under
+``"identified"."wheel"`` (applied to every bench estimated with it), and what was identified
+from which inputs under ``"calibration"``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, calibrate_mechanics
+from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches
+from vsensor.errors import VsensorError
+from vsensor.estimators.combustion import FitOptions, measure
+from vsensor.io.engine import EngineFile, apply_learned_wheel, load_engine
+from vsensor.signals.cad import default_wheel
+
+__all__ = ["EngineCalibration", "files_wheel", "calibrate_engine"]
+
+
+@dataclass
+class EngineCalibration:
+    """What :func:`calibrate_engine` identified.
+
+    Attributes
+    ----------
+    mechanics : vsensor.calibration.mechanics.MechanicsCalibration
+        The calibrated engine + load-side chain (factors [-] with their 1-σ of the log).
+    teeth : vsensor.calibration.teeth.ToothCalibration or None
+        The inductive wheel's learned tooth offsets [deg], or None (not learned).
+    wheel : str
+        The wheel whose speed the mechanics were fitted to.
+    transducers : bool
+        Whether the recorded cylinder pressures took part.
+    sources : list of str
+        The bench files (or ``"bench"``) the calibration used.
+    time_s : float
+        Wall time of the calibration [s].
+    """
+
+    mechanics: MechanicsCalibration
+    teeth: ToothCalibration | None
+    wheel: str
+    transducers: bool
+    sources: list = field(default_factory=list)
+    time_s: float = 0.0
+
+    def learned_wheel(self) -> dict | None:
+        """The learned wheel as an engine file stores it (``identified.wheel``).
+
+        Returns
+        -------
+        dict or None
+            ``teeth``, ``missing``, ``gap_end_deg`` [deg], ``tooth_offsets_deg`` and
+            ``sigma_deg`` [deg] per tooth position, ``unidentified_orders``, ``files`` and
+            ``quality``; None when no wheel was learned.
+        """
+        if self.teeth is None:
+            return None
+        w = self.teeth.wheel
+        return {"teeth": w.positions_per_rev, "missing": w.missing, "gap_end_deg": w.gap_end_deg,
+                "tooth_offsets_deg": [round(float(x), 6) for x in self.teeth.offsets_deg],
+                "sigma_deg": [round(float(x), 6) for x in self.teeth.sigma_deg],
+                "unidentified_orders": [int(o) for o in self.teeth.unidentified_orders],
+                "files": list(self.sources), "quality": list(self.teeth.quality),
+                "note": "tooth angle errors of the inductive wheel learned from its own edge times "
+                        "(vsensor.calibration.teeth); applied by vsensor estimate --engine"}
+
+    def document(self, benches=None) -> dict:
+        """The engine file's content (JSON-ready).
+
+        Parameters
+        ----------
+        benches : sequence of vsensor.io.bench.BenchData, optional
+            The calibrated recordings, to label the per-point loss torques by setpoint.
+
+        Returns
+        -------
+        dict
+            ``{"engine": EngineSpec.to_dict(), "calibration": {...}, "identified": {"wheel": ...}}``
+            (``identified`` only when a wheel was learned).
+        """
+        cal = self.mechanics
+        labels = ([f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches] if benches is not None
+                  else [str(i) for i in range(len(cal.loss_torques))])
+        doc = {"engine": cal.engine.to_dict(),
+               "calibration": {"files": list(self.sources), "transducers": self.transducers, "wheel": self.wheel,
+                               "factors": {k: {"factor": f, "sigma_log": s} for k, (f, s) in cal.factors().items()},
+                               "friction_factor": cal.friction_factor,
+                               "loss_torques_nm": dict(zip(labels, cal.loss_torques)),
+                               "time_s": self.time_s, "nfev": cal.nfev}}
+        wheel = self.learned_wheel()
+        if wheel is not None:
+            doc["identified"] = {"wheel": wheel}
+        return doc
+
+    def engine_file(self, benches=None) -> EngineFile:
+        """The calibrated engine as :func:`vsensor.io.engine.load_engine` would read it back.
+
+        Parameters
+        ----------
+        benches : sequence of vsensor.io.bench.BenchData, optional
+            As :meth:`document`.
+
+        Returns
+        -------
+        vsensor.io.engine.EngineFile
+            The calibrated spec with the learned wheel, ready for ``estimate_bench(engine=...)``.
+        """
+        return load_engine(self.document(benches))
+
+
+def files_wheel(benches, sources=None) -> str:
+    """The wheel every recording has: the optical disk where all have it, else the inductive
+    wheel.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        The recordings.
+    sources : sequence of str, optional
+        Their names, for the message.
+
+    Returns
+    -------
+    {"optical", "inductive"}
+        The shared wheel.
+
+    Raises
+    ------
+    VsensorError
+        The recordings share no wheel.
+    """
+    kinds = {default_wheel(b) for b in benches}
+    if len(kinds) == 1:
+        return kinds.pop()
+    if all(len(b.inductive_edge_times) for b in benches):
+        return "inductive"
+    names = ", ".join(str(s) for s in (sources or [b.path or "bench" for b in benches]))
+    raise VsensorError(f"the recordings do not share a wheel ({names}): name one")
+
+
+def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
+                     names=MECH_PARAMS, learn_wheel: bool = True, sources=None) -> EngineCalibration:
+    """Learn the production wheel and the mechanics from several recordings of one engine.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        Two or more working points of the engine (more speeds and loads identify more).
+    engine : EngineSpec or vsensor.io.engine.EngineFile, optional
+        The base engine; default the first recording's.
+    wheel : {"optical", "inductive"}, optional
+        The wheel whose speed the mechanics are fitted to; default :func:`files_wheel`.
+    transducers : bool
+        Let the recorded cylinder pressures take part in the mechanical calibration.
+    names : tuple of str
+        The mechanical parameters to identify (:data:`vsensor.calibration.mechanics.MECH_PARAMS`).
+    learn_wheel : bool
+        Learn the inductive wheel's tooth offsets from the recordings (where all have it).
+    sources : sequence of str, optional
+        The recordings' file names (recorded in the engine file).
+
+    Returns
+    -------
+    EngineCalibration
+        The calibrated mechanics, the learned wheel and what was used.
+
+    Raises
+    ------
+    VsensorError
+        No recording, recordings of different engines, or an unknown parameter name.
+    """
+    benches = list(benches)
+    if not benches:
+        raise VsensorError("calibrate_engine needs at least one recording")
+    sources = [str(s) for s in (sources or [b.path or f"bench {i}" for i, b in enumerate(benches)])]
+    n_cyl = {b.spec.n_cyl for b in benches}
+    if len(n_cyl) > 1:
+        raise VsensorError(f"the recordings are of engines with {sorted(n_cyl)} cylinders: calibrate one engine")
+    bad = [n for n in names if n not in MECH_PARAMS]
+    if bad:
+        raise VsensorError(f"unknown mechanical parameters {bad}; choose from {', '.join(MECH_PARAMS)}")
+    if isinstance(engine, EngineFile):
+        engine = engine.spec
+    spec = benches[0].spec if engine is None else engine
+    wheel = wheel or files_wheel(benches, sources)
+    t0 = time.perf_counter()
+    teeth = None
+    if learn_wheel and all(len(b.inductive_edge_times) for b in benches):
+        teeth = learn_wheel_from_benches(benches, "inductive")
+        w = teeth.wheel
+        learned = {"teeth": w.positions_per_rev, "missing": w.missing, "tooth_offsets_deg": list(teeth.offsets_deg)}
+        benches = [apply_learned_wheel(b, learned, "the recordings") for b in benches]
+    meas = [measure(b, wheel=wheel) for b in benches]
+    mech = calibrate_mechanics(meas, spec, FitOptions(use_transducers=transducers), names=tuple(names))
+    dt = time.perf_counter() - t0
+    if not all(math.isfinite(f) for f, _ in mech.factors().values()):
+        raise VsensorError("the mechanical calibration did not converge to finite factors")
+    return EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
+                             sources=sources, time_s=dt)
