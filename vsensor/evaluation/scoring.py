@@ -185,6 +185,19 @@ COMBUSTION_TARGETS = {
     "rmse_pct": ("RMSE −60…+120°", "% of peak", 5.0),
 }
 
+#: The targets of the production configuration (the 60−2 wheel, crank only, after a
+#: calibration on a few instrumented points), worst cylinder: IMEP within the 3 % a
+#: torque-based engine control needs for cylinder balancing, CA50 within the 1.5° a
+#: combustion-phasing loop needs, the peak pressure within 6 % and its location within 2°
+#: for the mechanical-load limit, the trace within 5 % of its peak.
+PRODUCTION_TARGETS = {
+    "imep_error_pct": ("IMEP", "%", 3.0),
+    "ca50_error_deg": ("CA50", "deg", 1.5),
+    "p_max_error_pct": ("peak pressure", "%", 6.0),
+    "theta_max_error_deg": ("location of peak", "deg", 2.0),
+    "rmse_pct": ("RMSE −60…+120°", "% of peak", 5.0),
+}
+
 
 def combustion_accuracy_map(paths, method: str | None = None, wheel: str | None = None, others=None,
                             crankshaft: str | None = None, transducers: bool | None = None, engine=None,
@@ -217,8 +230,64 @@ def combustion_accuracy_map(paths, method: str | None = None, wheel: str | None 
             row = {"rpm": bench.rpm, "load": bench.load, "cylinder": cyl, "method": res.method,
                    "wheel": res.assumptions.get("wheel"), "time_s": dt}
             row.update({k: v for k, v in e.items() if k.endswith(("_pct", "_bar", "_deg"))})
+            row.update(_sigmas(res.summary.get(cyl, {})))
             rows.append(row)
     return rows
+
+
+def _sigmas(summary: dict) -> dict:
+    """The estimate's own 1-σ in the units of the errors (``*_sigma_bar``, ``*_sigma_deg``,
+    ``*_sigma_pct``), where the estimator gives one."""
+    sg = summary.get("sigma") or {}
+    out = {}
+    if sg.get("imep_pa") is not None:
+        out["imep_sigma_bar"] = sg["imep_pa"] / 1e5
+    for k in ("ca50_deg", "theta_max_deg"):
+        if sg.get(k) is not None:
+            out[k.replace("_deg", "_sigma_deg")] = sg[k]
+    if sg.get("p_max_pa") is not None and summary.get("p_max_pa"):
+        out["p_max_sigma_pct"] = 100.0 * sg["p_max_pa"] / summary["p_max_pa"]
+    return out
+
+
+#: Errors and the 1-σ that should cover them (:func:`sigma_coverage`).
+COVERAGE_PAIRS = {
+    "IMEP": ("imep_error_bar", "imep_sigma_bar"),
+    "CA50": ("ca50_error_deg", "ca50_sigma_deg"),
+    "peak pressure": ("p_max_error_pct", "p_max_sigma_pct"),
+    "location of peak": ("theta_max_error_deg", "theta_max_sigma_deg"),
+}
+
+
+def sigma_coverage(rows, pairs=COVERAGE_PAIRS) -> list[dict]:
+    """How often the estimate's own 1-σ covers its error against the truth.
+
+    An honest 1-σ covers about 68 % of the errors (a normal error); much less means the
+    stated uncertainty is too small, much more that it is too wide to be useful.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`combustion_accuracy_map` rows (every cylinder at every working point).
+    pairs : dict
+        Quantity → (error key, 1-σ key), in the same unit.
+
+    Returns
+    -------
+    list of dict
+        Per quantity: ``quantity``, ``coverage`` (fraction of the rows with
+        abs(error) ≤ 1-σ) [-], ``median_ratio`` (median of abs(error) / 1-σ) [-] and ``n``
+        (rows with both values).
+    """
+    out = []
+    for name, (ek, sk) in pairs.items():
+        e = np.array([abs(r[ek]) for r in rows if r.get(ek) is not None and r.get(sk)], float)
+        s = np.array([r[sk] for r in rows if r.get(ek) is not None and r.get(sk)], float)
+        ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+        e, s = e[ok], s[ok]
+        out.append({"quantity": name, "coverage": float(np.mean(e <= s)) if e.size else float("nan"),
+                    "median_ratio": float(np.median(e / s)) if e.size else float("nan"), "n": int(e.size)})
+    return out
 
 
 def worst_cylinder(rows, key: str) -> dict:

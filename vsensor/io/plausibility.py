@@ -379,7 +379,9 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings, cam=Non
             raise DataError(file, "inductive_edge_times", f"the gaps are {spacing} edges apart "
                             f"but the metadata says {teeth}-{missing} ({per_rev} edges/rev)")
         ratio = float(np.median(dt[gaps] / np.median(dt)))
-        if abs(ratio - (missing + 1)) > 0.5:
+        # a real wheel's edges beside the gap may sit up to about half a pitch off (learned as
+        # tooth offsets): the gap is told from one tooth more or less by three quarters of a pitch
+        if abs(ratio - (missing + 1)) > 0.75:
             raise DataError(file, "inductive_edge_times", f"the gap spans {ratio:.2f} pitches "
                             f"but the metadata says {missing} missing teeth ({missing + 1} pitches)")
         if gap_end is not None and opt_t.size <= 2 and cam is not None and cam.size:
@@ -388,18 +390,23 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings, cam=Non
         if gap_end is not None and opt_t.size > 2:
             te = ind_t[gaps + 1]
             te = te[(te > opt_t[0]) & (te < opt_t[-1])]
-            if te.size:
+            inside = ind_t[(ind_t > opt_t[0]) & (ind_t < opt_t[-1])]
+            if te.size and inside.size:
+                pitch = 360.0 / teeth
                 ang = first_deg + np.interp(te, opt_t, np.arange(opt_t.size)) * 360.0 / epr
                 dev = ((ang - gap_end + 180.0) % 360.0) - 180.0
-                d = float(np.median(dev))
-                pitch = 360.0 / teeth
+                # the wheel's frame from all its edges (a displaced edge beside the gap moves
+                # only itself), the whole pitches from the first edge after the gap
+                every = first_deg + np.interp(inside, opt_t, np.arange(opt_t.size)) * 360.0 / epr
+                frame = float(np.median(((every - gap_end + 0.5 * pitch) % pitch) - 0.5 * pitch))
+                d = frame + pitch * round((float(np.median(dev)) - frame) / pitch)
                 if abs(d) > 0.5 * pitch:
                     raise DataError(file, "meta", f"'sensors.inductive.gap_end_deg' = {gap_end:g} "
                                     f"but the optical disk puts the first edge after the gap at "
                                     f"{(gap_end + d) % 360.0:.2f} deg")
                 if abs(d) > 0.1 * pitch:
-                    warnings.append(f"inductive_edge_times: first edge after the gap is "
-                                    f"{d:+.2f} deg from 'sensors.inductive.gap_end_deg'")
+                    warnings.append(f"inductive_edge_times: the wheel's edges sit {d:+.2f} deg from "
+                                    "where 'sensors.inductive.gap_end_deg' puts them")
     clock = _number(ind, "clock_hz", file, "sensors.inductive.clock_hz")
     if clock:
         _clock_warning(ind_t, clock, "inductive_edge_times", warnings)

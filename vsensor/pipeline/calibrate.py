@@ -4,9 +4,11 @@ working points teach (beyond the thesis).
 :func:`calibrate_engine` is what ``vsensor calibrate`` runs. From several bench recordings
 of one engine it learns
 
-* the production wheel's tooth-angle errors from the inductive wheel's own edge times, at
-  every file together (:func:`vsensor.calibration.teeth.learn_wheel_from_benches`; no
-  reference encoder, nothing taken from the optical disk);
+* the production wheel's tooth-angle errors (:func:`learn_production_wheel`): against the
+  bench's optical disk where every file has it (an end-of-line teach-in, every crank
+  order), else from the inductive wheel's own edge times at every file together
+  (:func:`vsensor.calibration.teeth.learn_wheel_from_benches`, no reference encoder; the
+  orders it cannot tell from the engine's motion stay unknown and are listed);
 * the mechanics of the engine + load-side chain (:func:`vsensor.calibration.mechanics.calibrate_mechanics`)
   from the speed of the wheel the files have, with or without their pressure transducers.
 
@@ -23,14 +25,17 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, calibrate_mechanics
 from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches
+from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import FitOptions, measure
 from vsensor.io.engine import EngineFile, apply_learned_wheel, load_engine
 from vsensor.signals.cad import default_wheel
 
-__all__ = ["EngineCalibration", "files_wheel", "calibrate_engine"]
+__all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "calibrate_engine"]
 
 
 @dataclass
@@ -51,6 +56,8 @@ class EngineCalibration:
         The bench files (or ``"bench"``) the calibration used.
     time_s : float
         Wall time of the calibration [s].
+    wheel_reference : {"optical", "crank"} or None
+        What the wheel was learned against (:func:`learn_production_wheel`).
     """
 
     mechanics: MechanicsCalibration
@@ -59,6 +66,7 @@ class EngineCalibration:
     transducers: bool
     sources: list = field(default_factory=list)
     time_s: float = 0.0
+    wheel_reference: str | None = None
 
     def learned_wheel(self) -> dict | None:
         """The learned wheel as an engine file stores it (``identified.wheel``).
@@ -67,8 +75,8 @@ class EngineCalibration:
         -------
         dict or None
             ``teeth``, ``missing``, ``gap_end_deg`` [deg], ``tooth_offsets_deg`` and
-            ``sigma_deg`` [deg] per tooth position, ``unidentified_orders``, ``files`` and
-            ``quality``; None when no wheel was learned.
+            ``sigma_deg`` [deg] per tooth position, ``unidentified_orders``, ``files``,
+            ``quality`` and ``reference``; None when no wheel was learned.
         """
         if self.teeth is None:
             return None
@@ -78,8 +86,11 @@ class EngineCalibration:
                 "sigma_deg": [round(float(x), 6) for x in self.teeth.sigma_deg],
                 "unidentified_orders": [int(o) for o in self.teeth.unidentified_orders],
                 "files": list(self.sources), "quality": list(self.teeth.quality),
-                "note": "tooth angle errors of the inductive wheel learned from its own edge times "
-                        "(vsensor.calibration.teeth); applied by vsensor estimate --engine"}
+                "reference": self.wheel_reference,
+                "note": ("tooth angle errors of the inductive wheel taught against the optical disk"
+                         if self.wheel_reference == "optical" else
+                         "tooth angle errors of the inductive wheel learned from its own edge times "
+                         "(vsensor.calibration.teeth)") + "; applied by vsensor estimate --engine"}
 
     def document(self, benches=None) -> dict:
         """The engine file's content (JSON-ready).
@@ -155,6 +166,57 @@ def files_wheel(benches, sources=None) -> str:
     raise VsensorError(f"the recordings do not share a wheel ({names}): name one")
 
 
+def learn_production_wheel(benches, reference: str | None = None) -> tuple[ToothCalibration, str]:
+    """The inductive wheel's tooth-angle errors from several recordings of one engine.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        Recordings with the inductive wheel's edge times.
+    reference : {"optical", "crank"}, optional
+        ``"optical"``: each recording's inductive edges against its optical disk
+        (:func:`vsensor.calibration.wheel.calibrate_inductive`), averaged over the recordings
+        — every order of the tooth pattern, its mean excepted; ``"crank"``: the wheel's own
+        edge times only (:func:`vsensor.calibration.teeth.learn_wheel_from_benches`). Default
+        the optical disk where every recording has it.
+
+    Returns
+    -------
+    (vsensor.calibration.teeth.ToothCalibration, str)
+        The learned offsets [deg] with their 1-σ, and the reference used.
+
+    Raises
+    ------
+    VsensorError
+        No recording, one without the inductive wheel, or ``"optical"`` asked for without
+        an optical disk.
+    """
+    benches = list(benches)
+    if not benches or not all(len(b.inductive_edge_times) for b in benches):
+        raise VsensorError("learning the production wheel needs the inductive wheel's edge times in every recording")
+    has_optical = all(len(b.optical_edge_times) >= 2 for b in benches)
+    reference = reference or ("optical" if has_optical else "crank")
+    if reference == "crank":
+        return learn_wheel_from_benches(benches, "inductive"), "crank"
+    if reference != "optical":
+        raise VsensorError(f"unknown wheel reference {reference!r}: 'optical' or 'crank'")
+    if not has_optical:
+        raise VsensorError("the optical teach-in needs the optical disk in every recording")
+    wheels = [calibrate_inductive(b) for b in benches]
+    offs = np.array([w.tooth_offsets_deg for w in wheels], float)
+    present = np.arange(wheels[0].edges_per_rev)
+    offs[:, present] -= offs[:, present].mean(axis=1, keepdims=True)
+    mean = offs.mean(axis=0)
+    n = offs.shape[0]
+    sigma = offs.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.full(mean.size, float("nan"))
+    quality = [] if n > 1 else [{"flag": "single_record", "detail": "one recording: the teach-in's spread is unknown"}]
+    records = [{"edges": int(len(b.inductive_edge_times)), "rpm_min": float(b.rpm), "rpm_max": float(b.rpm),
+                "deviation_rms_deg": float(np.sqrt(np.mean((o[present] - mean[present]) ** 2)))}
+               for b, o in zip(benches, offs)]
+    return ToothCalibration(wheel=wheels[0].with_offsets(mean), offsets_deg=mean, sigma_deg=np.nan_to_num(sigma),
+                            unidentified_orders=(0,), records=records, quality=quality), "optical"
+
+
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
                      names=MECH_PARAMS, learn_wheel: bool = True, sources=None) -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
@@ -172,7 +234,8 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     names : tuple of str
         The mechanical parameters to identify (:data:`vsensor.calibration.mechanics.MECH_PARAMS`).
     learn_wheel : bool
-        Learn the inductive wheel's tooth offsets from the recordings (where all have it).
+        Learn the inductive wheel's tooth offsets from the recordings, where all have it
+        (:func:`learn_production_wheel`).
     sources : sequence of str, optional
         The recordings' file names (recorded in the engine file).
 
@@ -201,9 +264,9 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     spec = benches[0].spec if engine is None else engine
     wheel = wheel or files_wheel(benches, sources)
     t0 = time.perf_counter()
-    teeth = None
+    teeth, reference = None, None
     if learn_wheel and all(len(b.inductive_edge_times) for b in benches):
-        teeth = learn_wheel_from_benches(benches, "inductive")
+        teeth, reference = learn_production_wheel(benches)
         w = teeth.wheel
         learned = {"teeth": w.positions_per_rev, "missing": w.missing, "tooth_offsets_deg": list(teeth.offsets_deg)}
         benches = [apply_learned_wheel(b, learned, "the recordings") for b in benches]
@@ -213,4 +276,4 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     if not all(math.isfinite(f) for f, _ in mech.factors().values()):
         raise VsensorError("the mechanical calibration did not converge to finite factors")
     return EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
-                             sources=sources, time_s=dt)
+                             sources=sources, time_s=dt, wheel_reference=reference)

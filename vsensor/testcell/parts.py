@@ -179,6 +179,11 @@ class TestCellParameters:
     inductive_missing: int = 2
     inductive_gap_end_deg: float = 84.0  # crank angle (mod 360) of the first edge after the gap
     inductive_pitch_error_deg: float = 0.05  # rms, fixed by the wheel
+    inductive_eccentricity_deg: float = 0.03  # run-out of the wheel: 1st-order angle error amplitude
+    # the edges beside the gap displaced [pitch] (last before it, first after it): the flux of a
+    # tooth next to the missing ones is lopsided, so its edge is read early or late (real wheels:
+    # up to about half a pitch)
+    inductive_gap_edge_shift_pitch: tuple[float, float] = (-0.2, 0.35)
     inductive_jitter_s: float = 1e-6  # rms
     inductive_clock_hz: float = 1e6  # ECU timer: multiples of 1 us
     # --- camshaft phase sensor

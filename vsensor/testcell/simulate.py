@@ -298,7 +298,11 @@ def _measure(res, drive, cell, nominal, true, cond, var, pressure_fn, oil_fn, co
 
     # ---- inductive 60-2 wheel
     pitch_ind = wheel_pitch_errors(cell.inductive_teeth, cell.inductive_pitch_error_deg,
-                                   cell.wheel_seed + 1)
+                                   cell.wheel_seed + 1, cell.inductive_eccentricity_deg)
+    ind_pitch = 360.0 / cell.inductive_teeth
+    before, after = cell.inductive_gap_edge_shift_pitch
+    pitch_ind[cell.inductive_teeth - cell.inductive_missing - 1] += before * ind_pitch  # last edge before the gap
+    pitch_ind[0] += after * ind_pitch  # first edge after it
     ind_deg = sensors.inductive_edge_angles_deg(0.0, rec_end_deg, cell.inductive_teeth,
                                                 cell.inductive_missing, cell.inductive_gap_end_deg,
                                                 pitch_ind)

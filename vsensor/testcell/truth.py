@@ -71,13 +71,15 @@ __all__ = [
 ]
 
 #: Version of the test-cell model; part of every cache key. Bump when the physics changes.
-TESTCELL_VERSION = "2.0"
+TESTCELL_VERSION = "2.1"
 
 # Test-cell version history (physics): 1.3 — the estimators' nine-node chain with other
 # values (sections +5 % ± 5 %, damper −12 % stiffness, ×2.25 damping) and the estimators'
 # MEP friction ×1.1; 2.0 — the true shaft is a different STRUCTURE (:func:`~vsensor.testcell.parts.true_shaft`) and
 # the losses a different MODEL (:mod:`vsensor.testcell.losses`); the first mode is kept at
-# ~220 Hz damped (v1.3: 222 Hz), which reproduced the thesis's 1600-RPM ranking.
+# ~220 Hz damped (v1.3: 222 Hz), which reproduced the thesis's 1600-RPM ranking; 2.1 — the
+# production wheel as a real one: a run-out (0.03 deg) and the edges beside its gap displaced
+# by −0.2 and +0.35 pitch, which the estimators are not told (they learn them, or not).
 
 @functools.lru_cache(maxsize=16)
 def true_engine(nominal: EngineSpec) -> EngineSpec:
