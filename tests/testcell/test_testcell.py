@@ -182,11 +182,16 @@ def test_inductive_wheel_gap():
     dt = np.diff(t)
     big = np.nonzero(dt > 2.0 * np.median(dt))[0]
     assert big.size == 2 * N_CYC - 1 or big.size == 2 * N_CYC  # one gap per revolution
-    assert np.median(dt[big] / np.median(dt)) == pytest.approx(info["missing"] + 1, rel=0.1)
-    # the edge after the first gap sits at gap_end_deg: compare with the optical encoder
+    # the edges beside the gap are displaced on the wheel (test cell 2.1): the gap is
+    # missing + 1 pitches plus both displacements
+    before, after = TestCellParameters().inductive_gap_edge_shift_pitch
+    assert np.median(dt[big] / np.median(dt)) == pytest.approx(info["missing"] + 1 - before + after, rel=0.03)
+    # the edge after the first gap sits at gap_end_deg plus its displacement: compare with
+    # the optical encoder
     opt = bench.optical_edge_times
     ang = np.interp(t[big[0] + 1], opt, np.arange(opt.size) * 0.5)
-    assert ang % 360.0 == pytest.approx(info["gap_end_deg"], abs=0.3)
+    pitch = 360.0 / info["teeth"]
+    assert ang % 360.0 == pytest.approx(info["gap_end_deg"] + after * pitch, abs=0.3)
 
 
 def test_pressure_transducers_have_offset_and_noise():

@@ -83,7 +83,7 @@ from vsensor.errors import VsensorError
 from vsensor.models.crankshaft import torsional_matrices
 from vsensor.models.kinematics import cylinder_volume, piston_acceleration, piston_velocity
 from vsensor.models.torques import auxiliary_torque, friction_torque
-from vsensor.signals.cad import default_wheel, inductive_phase
+from vsensor.signals.cad import cycle_speed_harmonics, default_wheel, inductive_phase
 from vsensor.signals.channels import bench_cycle_channels, complete_channels
 from vsensor.signals.wheel import OPTICAL, Wheel, speed_from_edges_repaired, wheel_from_meta
 from vsensor.spec import EngineSpec
@@ -516,6 +516,10 @@ class Measurement:
     speed : tuple or None
         The whole record's ``(theta [rad], omega [rad/s], pitch [deg])`` per tooth
         interval (:func:`record_speed`: the per-cycle estimator reuses it).
+    speed_harm_sigma : ndarray, shape (M + 1,), or None
+        1-σ of each harmonic [rad/s] (:func:`vsensor.signals.cad.cycle_speed_harmonics`):
+        the wheel's timing noise and the cycle-to-cycle variation; the fit's weights add it
+        to their floor.
     """
 
     rpm: float
@@ -532,6 +536,7 @@ class Measurement:
     channels: object = None  # the vsensor.signals.channels.CycleChannels on grid_deg
     quality: list = field(default_factory=list)  # sensor faults repaired (signals.wheel.repair_edges)
     speed: tuple | None = None  # the whole record's (theta [rad], omega [rad/s], pitch [deg]), for the per-cycle path
+    speed_harm_sigma: np.ndarray | None = None  # 1-sigma of each harmonic [rad/s]
 
 
 def _wheel_speed(bench, wheel):
@@ -550,14 +555,14 @@ def _wheel_speed(bench, wheel):
         raise VsensorError(f"unknown wheel {wheel!r}: 'optical', 'inductive' or a Wheel")
     file = bench.path or "bench"
     if w is OPTICAL:
-        _, _, _, th, om, quality = speed_from_edges_repaired(
+        te, ang, _, th, om, quality = speed_from_edges_repaired(
             bench.optical_edge_times, OPTICAL, first_edge_deg=bench.optical_first_edge_deg,
             reference_deg=float(bench.pressure_angle_deg[0]) if len(bench.pressure_angle_deg) else 0.0, file=file)
     else:
         kw = inductive_phase(bench, w, spec)  # cam pulses, the imported first-edge angle or the engine itself
         kw.pop("phase_from", None)
-        _, _, _, th, om, quality = speed_from_edges_repaired(bench.inductive_edge_times, w, file=file, **kw)
-    return w, name, th, om, quality
+        te, ang, _, th, om, quality = speed_from_edges_repaired(bench.inductive_edge_times, w, file=file, **kw)
+    return w, name, th, om, quality, te, ang
 
 
 def record_speed(bench, wheel=None) -> tuple[np.ndarray, np.ndarray, float]:
@@ -582,7 +587,7 @@ def record_speed(bench, wheel=None) -> tuple[np.ndarray, np.ndarray, float]:
     pitch : float
         The wheel's tooth pitch [deg].
     """
-    w, _, th, om, _ = _wheel_speed(bench, wheel)
+    w, _, th, om, _, _, _ = _wheel_speed(bench, wheel)
     return th, om, float(w.pitch_deg)
 
 
@@ -590,10 +595,11 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
     """Flywheel-speed harmonics and the cycle-averaged manifold pressures, brake torque and
     pegged transducer traces of a bench recording.
 
-    Speed: Eq. (4.14) per tooth interval (:func:`vsensor.signals.wheel.speed_from_edges`),
-    averaged over the complete cycles (:func:`vsensor.conventions.per_cycle`, first and last
-    cycles dropped) on a ``step_deg`` grid, Fourier transformed; the interval average is a
-    boxcar of the pitch Δ, corrected by dividing by sinc(m Δ/720). ``wheel``: ``"optical"``,
+    Speed: the mean cycle's harmonics fitted to the tooth intervals of the complete cycles
+    (first and last cycles dropped, :func:`vsensor.conventions.per_cycle`) by
+    :func:`vsensor.signals.cad.cycle_speed_harmonics` — Eq. (4.14)'s Δθ/Δt of every interval
+    taken as the exact interval mean of dt/dθ, so the pitch, the gap and a drift over the
+    record do not filter or bias the harmonics — with each harmonic's noise. ``wheel``: ``"optical"``,
     ``"inductive"`` (the nominal 60−2 wheel of the bench metadata) or a
     :class:`~vsensor.signals.wheel.Wheel` (e.g. a calibrated inductive wheel).
 
@@ -615,12 +621,11 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
         temperature [°C] and the pegged transducer traces [Pa].
     """
     spec = bench.spec
-    w, name, th, om, quality = _wheel_speed(bench, wheel)
+    w, name, th, om, quality, te, ang = _wheel_speed(bench, wheel)
     grid, cycles, per = per_cycle(th, om, step_deg=step_deg)
-    om_c = per.mean(axis=0)
-    n = om_c.size
-    c = np.fft.rfft(om_c)[:n_harm + 1] / n
-    c = c / np.sinc(np.arange(n_harm + 1) * w.pitch_deg / 720.0)
+    # the mean cycle's harmonics fitted to the tooth intervals themselves (no interpolation
+    # between teeth, the gap's width exact, the record's drift removed), with their noise
+    c, c_sigma = cycle_speed_harmonics(ang, te, n_harm, int(cycles[0]), int(cycles.size), step_deg=step_deg)
     bench = complete_channels(bench, spec)  # channels a recording lacks: documented substitutes
     ch = bench_cycle_channels(bench, grid)
     nb = len(bench.brake_torque)
@@ -630,7 +635,7 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
                        brake_torque=float(np.mean(np.asarray(bench.brake_torque, float)[1:nb - 1])),
                        oil_degC=float(np.mean(bench.oil_temp_degC)), grid_deg=grid, p_meas=dict(ch.pressure),
                        n_cycles=int(cycles.size), wheel=name, channels=ch, quality=quality,
-                       speed=(th, om, float(w.pitch_deg)))
+                       speed=(th, om, float(w.pitch_deg)), speed_harm_sigma=c_sigma)
 
 
 # ============================================================================ the fit
@@ -828,7 +833,9 @@ class Problem:
         self.w = 2 * math.pi * m * meas.omega_mean / (4 * math.pi)
         self.J_tot = float(np.sum(spec.node_inertias))
         eq_meas = np.abs(meas.speed_harm[1:opt.n_harm + 1] * self.w * self.J_tot)
-        self.sig_m = np.sqrt(opt.sigma_harm**2 + (opt.rel_harm * eq_meas) ** 2)
+        noise = 0.0 if meas.speed_harm_sigma is None else \
+            np.asarray(meas.speed_harm_sigma)[1:opt.n_harm + 1] * self.w * self.J_tot  # measured, equivalent torque
+        self.sig_m = np.sqrt(opt.sigma_harm**2 + (opt.rel_harm * eq_meas) ** 2 + noise ** 2)
         self.scale = 1j * self.w * self.J_tot / self.sig_m
         if opt.f_max_hz is not None:
             self.scale = np.where(self.w / (2 * math.pi) <= opt.f_max_hz, self.scale, 0.0)

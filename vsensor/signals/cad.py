@@ -575,3 +575,87 @@ def crank_torque(bench, spec: EngineSpec | None = None, wheel: str | None = None
         cad.phase_from = phase_from
         return cad
     raise VsensorError(f"unknown wheel {wheel!r} (use 'optical' or 'inductive')")
+
+
+# ----------------------------------------------------------------------------- mean-cycle harmonics
+def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int, n_cycles: int,
+                          drift_degree: int = 3, step_deg: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Harmonics of the mean engine cycle's flywheel speed, fitted to the tooth intervals
+    exactly (beyond the thesis's resample-and-filter chain, §4.3).
+
+    Each tooth interval gives Δt/Δθ, the mean over the interval of the slowness
+    u(θ) = dt/dθ = 1/ω(θ) [s/rad], exactly, whatever the interval's width (a 6° tooth, an
+    18° gap, a displaced tooth). The slowness is modelled as a slow drift over the record
+    (Legendre polynomials in angle up to ``drift_degree``) plus a Fourier series of the
+    720° cycle, harmonics 1 … ``n_harm`` (orders ½ … n_harm/2); every column is averaged
+    over its interval analytically and the coefficients come from one linear least-squares
+    solve. The mean cycle's speed ω = 1/u (drift at its mean) is then sampled every
+    ``step_deg`` and Fourier transformed: neither interpolation between teeth nor the gap's
+    width filters the harmonics, and a speed drift over the record does not leak into them.
+
+    Parameters
+    ----------
+    edge_angle : ndarray, shape (K,)
+        Unwrapped crank angle of every edge [rad] (tooth offsets applied, faults repaired).
+    edge_times : ndarray, shape (K,)
+        Its time stamps [s].
+    n_harm : int
+        Highest harmonic of the 720° cycle [-].
+    first_cycle, n_cycles : int
+        The cycles used: engine cycles ``first_cycle`` … ``first_cycle + n_cycles − 1``
+        (cycle k spans 720k … 720(k+1) deg).
+    drift_degree : int
+        Degree of the drift polynomial over the record [-].
+    step_deg : float
+        Grid step [deg] on which the mean cycle's speed is transformed.
+
+    Returns
+    -------
+    c : ndarray of complex, shape (n_harm + 1,)
+        Harmonics c_m [rad/s] of the mean cycle's speed, ω(θ) = c_0 + Σ 2 Re(c_m e^{j m θ/2})
+        (θ in rad), as ``numpy.fft.rfft`` / N of the sampled cycle.
+    sigma : ndarray, shape (n_harm + 1,)
+        1-σ of each harmonic's complex value [rad/s], from the least-squares covariance
+        scaled by the residual: the timing noise and the cycle-to-cycle variation about the
+        mean cycle (residuals taken as independent, so a lower bound).
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        Too few intervals inside the cycles for the harmonics asked for.
+    """
+    ang = np.asarray(edge_angle, float)
+    t = np.asarray(edge_times, float)
+    lo, hi = first_cycle * 4 * np.pi, (first_cycle + n_cycles) * 4 * np.pi
+    a, b = ang[:-1], ang[1:]
+    keep = (a >= lo - 1e-9) & (b <= hi + 1e-9)
+    a, b = a[keep], b[keep]
+    u = np.diff(t)[keep] / (b - a)  # interval mean of dt/dθ [s/rad], exact
+    m = np.arange(1, n_harm + 1)
+    if u.size < 3 * (2 * n_harm + drift_degree + 1):
+        raise VsensorError(f"{u.size} tooth intervals in {n_cycles} cycles: too few for {n_harm} harmonics")
+    xa, xb = np.outer(a / 2, m), np.outer(b / 2, m)  # cycle phase m θ/2
+    den = (b - a)[:, None] / 2 * m[None, :]
+    cos_mean = (np.sin(xb) - np.sin(xa)) / den
+    sin_mean = -(np.cos(xb) - np.cos(xa)) / den
+    z = (0.5 * (a + b) - 0.5 * (lo + hi)) / (0.5 * (hi - lo))  # −1 … 1 over the cycles used
+    drift = np.polynomial.legendre.legvander(z, drift_degree)  # column 0: the mean
+    A = np.hstack([drift, cos_mean, sin_mean])
+    scale = np.sqrt(np.sum(A * A, axis=0))
+    An = A / scale
+    coef, *_ = np.linalg.lstsq(An, u, rcond=None)
+    res = u - An @ coef
+    s2 = float(res @ res) / max(1, u.size - A.shape[1])
+    cov_diag = s2 * np.diag(np.linalg.pinv(An.T @ An)) / scale ** 2
+    coef = coef / scale
+    d = drift_degree + 1
+    grid = np.radians(np.arange(0.0, 720.0 - 1e-9, step_deg))
+    u_cycle = coef[0] + np.cos(np.outer(grid / 2, m)) @ coef[d:d + n_harm] \
+        + np.sin(np.outer(grid / 2, m)) @ coef[d + n_harm:]
+    om = 1.0 / u_cycle
+    c = np.fft.rfft(om)[:n_harm + 1] / om.size
+    # δω ≈ −ω̄² δu; the complex harmonic (a − j b)/2 of cos/sin amplitudes a, b
+    w2 = float(np.real(c[0])) ** 2
+    sig_u = np.sqrt(cov_diag[d:d + n_harm] + cov_diag[d + n_harm:]) / 2
+    sigma = np.concatenate([[w2 * math.sqrt(cov_diag[0])], w2 * sig_u])
+    return c, sigma
