@@ -340,8 +340,11 @@ def _identify_rundown_reference(curve, ref, layout, new, src) -> dict:
            "used": dict(fit.used or {})}
     if "inertia" not in ref:
         out["written"] = _set_inertia(new, layout, src, mean=fit.inertia)
-    else:
+    elif new.get("preset") or "flywheel_inertia" in new or "total_inertia" in new:
         out["written"] = {"inertia": "given (--inertia): the engine file's inertia left as it was"}
+    else:
+        out["written"] = _set_inertia(new, layout, src, mean=fit.inertia)
+        out["written"]["meaning"] = "total_inertia = the given --inertia (the engine file had none)"
     return out, fit.coefficients
 
 
