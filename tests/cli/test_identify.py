@@ -8,15 +8,16 @@ p_im = 1 atm, what the command assumes by default), a friction polynomial; class
 angle (0.5° steps, the 6° teeth on the grid), the edges of a 60−2 wheel whose first tooth
 after the gap sits at ``GAP_END``, quantised to 1 µs and written as one ``edge_time`` column.
 
-Measured (these records): DC13-class six 1000 → 200 RPM (27 revolutions; the fit above
-the default 300 RPM, 66 windows): J_rot −0.07 %. The 68 × 54 mm single cylinder
-2500 → 600 RPM (306 revolutions, the firing revolution from the speed's compression dip):
-J_rot −0.02 %. With tooth errors of 0.05° rms (plus +0.3°/−0.2° beside the gap) and the
-wheel not learned, J comes out 17 % (one cylinder) to 23 % (six) low; learned from the
-run-down itself, the one cylinder's J is within 1 % (asserted 5 %), the six's stays
-≈ 15 % low: the tooth errors at its balanced orders 3, 6, 9, 12 look like the engine's own
-torques and no record can tell them apart (the test only checks that the wheel is learned
-and written there).
+Measured (these records, through the command; p_0 = p_im there, 1e5 Pa in the simulation):
+DC13-class six 1000 → 200 RPM (22 revolutions above the default 300 RPM, 66 windows):
+J_rot 2.888 ± 0.001 kg m² against 2.888, m_osc −0.02 %. The 68 × 54 mm single cylinder
+2500 → 600 RPM (298 revolutions fitted, 149 windows, the firing revolution from the speed's
+compression dip): J_rot −0.45 %, m_osc +2 %. With tooth errors of 0.05° rms (plus
++0.3°/−0.2° beside the gap) on the single cylinder, J comes out 9.0 % low with the wheel
+not learned and 0.6 % low with it learned from the run-down itself (asserted: 5 % low or
+more, and within 5 %). (On the six the same errors cost ≈ 23 %, and learning leaves
+≈ 15 %: the tooth errors at its balanced orders 3, 6, 9, 12 look like the engine's own
+torques, and no record of the wheel alone tells them apart.)
 """
 
 from __future__ import annotations
@@ -195,9 +196,8 @@ def test_learned_wheel_corrects_the_inertia(tmp_path, capsys):
     j_plain = json.loads(plain.read_text())["identified"]["rundown"]["inertia_kg_m2"]
     doc = json.loads(learned.read_text())
     j_learned = doc["identified"]["rundown"]["inertia_kg_m2"]
-    print(j_plain / spec.rotating_inertia - 1, j_learned / spec.rotating_inertia - 1)
-    assert j_plain < 0.95 * spec.rotating_inertia  # measured −17 %
-    assert j_learned == pytest.approx(spec.rotating_inertia, rel=0.05)  # measured within 1 %
+    assert j_plain < 0.95 * spec.rotating_inertia  # measured −9.0 %
+    assert j_learned == pytest.approx(spec.rotating_inertia, rel=0.05)  # measured −0.6 %
     assert "wheel" not in json.loads(plain.read_text())["identified"] or \
         "tooth_offsets_deg" not in json.loads(plain.read_text())["identified"]["wheel"]
     w = learned_wheel(load_engine(learned))
@@ -262,7 +262,6 @@ def test_refused_reference_fit_exits_2(one, tmp_path, capsys):
     assert doc["total_inertia"] == 0.08  # the engine file had none: the given one is written
 
 
-@pytest.mark.slow  # imports and estimates a recording with the identified engine
 def test_estimate_accepts_the_identified_engine(one, tmp_path, capsys):
     out = tmp_path / "identified.json"
     assert _identify(one, out, "--gap-end-deg", str(GAP_END), "-q") == 0

@@ -368,6 +368,7 @@ def _identify_unfired_cli(args, rec, crank, edges, seg, wheel, gap, gap_from, ge
                            crankcase_pressure=data.get("crankcase_pressure"),
                            file=rec.source, channel=crank.name)
     used = dict(fit.used)
+    used["tdc_deg"] = [round(float(x), 6) for x in used.get("tdc_deg", [])]
     used.update({
         "geometry": f"the engine file {src} (bore, stroke, conrod_length, compression_ratio)",
         "kappa_source": (f"{kappa_from}; " if kappa is not None else "") + str(fit.used["kappa_source"]),
@@ -383,7 +384,7 @@ def _identify_unfired_cli(args, rec, crank, edges, seg, wheel, gap, gap_from, ge
     out = {"method": "compression torque of the unfired cylinders, no inertia or friction reference "
                      "(vsensor.calibration.unfired.identify_unfired)",
            "inertia_kg_m2": fit.inertia, "inertia_sigma_kg_m2": fit.inertia_sigma,
-           "inertia_meaning": "J_rot, the angle-independent inertia (EngineSpec.rotating_inertia)",
+           "inertia_meaning": "J_rot: the angle-independent inertia, EngineSpec.rotating_inertia",
            "m_osc_kg": fit.m_osc, "m_osc_sigma_kg": fit.m_osc_sigma,
            "m_osc_meaning": "oscillating mass per cylinder (piston + the rod's oscillating share); no "
                             "engine-file field holds it (EngineSpec has m_piston, m_rod, rod_cg_to_big_end): "
