@@ -15,9 +15,9 @@ J_rot 2.888 ± 0.001 kg m² against 2.888, m_osc −0.02 %. The 68 × 54 mm sing
 compression dip): J_rot −0.45 %, m_osc +2 %. With tooth errors of 0.05° rms (plus
 +0.3°/−0.2° beside the gap) on the single cylinder, J comes out 9.0 % low with the wheel
 not learned and 0.6 % low with it learned from the run-down itself (asserted: 5 % low or
-more, and within 5 %). (On the six the same errors cost ≈ 23 %, and learning leaves
-≈ 15 %: the tooth errors at its balanced orders 3, 6, 9, 12 look like the engine's own
-torques, and no record of the wheel alone tells them apart.)
+more, and within 5 %). (On the six the same errors cost 18.2 %, and learning leaves
+9.4 %: the tooth errors at its balanced orders 3, 6, 9, 12 look like the engine's own
+torques, and no record of the wheel alone tells them apart; not asserted.)
 """
 
 from __future__ import annotations
