@@ -33,7 +33,7 @@ from vsensor.io.engine import learned_wheel, load_engine
 from vsensor.models.kinematics import cylinder_angles, cylinder_volume
 from vsensor.models.torques import gas_torque, inertia, inertia_derivative_factor
 from vsensor.signals.wheel import Wheel, edge_angles
-from vsensor.testcell.pickup import PickupModel, tooth_times
+from vsensor.testcell.pickup import PickupModel, pickup_voltage, tooth_times
 
 GAP_END = 57.0  # deg: crank angle of the first edge after the gap (cylinder 1 firing TDC = 0)
 W602 = Wheel("60-2", 60, 2, GAP_END)
@@ -280,3 +280,33 @@ def test_estimate_accepts_the_identified_engine(one, tmp_path, capsys):
     with np.load(est, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
     assert meta["wheel"] == "inductive"
+
+
+def test_motored_needs_no_inertia_and_learns_the_wheel(tmp_path, capsys):
+    """--motored on an engine file without inertia: the gap's place and the exponent, the
+    wheel learned from the record's 25 revolutions, and the output still without inertia."""
+    spec = _true_spec(ONE, ONE_TRUE)
+    t = np.arange(0.0, 1.0, 1e-6)
+    lin = math.radians(-200.0) + 157.08 * t
+    theta = lin - 0.02 * np.sin(lin / 2)  # rad, 0 = firing TDC of cylinder 1
+    ts, volts = pickup_voltage(PickupModel(kind="conditioned", gap_end_deg=GAP_END), t, theta, fs=100e3, seed=2)
+    th_s = np.interp(ts, t, theta)
+    phi = np.mod(th_s + 2 * math.pi, 4 * math.pi) - 2 * math.pi
+    vb = cylinder_volume(-math.pi, spec)
+    p = np.where(np.abs(phi) <= math.pi, 1e5 * (vb / cylinder_volume(phi, spec)) ** 1.33, 1e5)
+    raw = tmp_path / "motored.csv"
+    with open(raw, "w") as fh:
+        fh.write("time,pickup,p_cyl\n")
+        np.savetxt(fh, np.column_stack([ts, volts, p]), delimiter=",", fmt="%.8g")
+    eng = tmp_path / "one.toml"
+    eng.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in ONE.items()) + "\n")
+    out = tmp_path / "motored_id.json"
+    assert main(["identify", str(raw), "--engine", str(eng), "--motored", "--pressure", "p_cyl", "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert "total_inertia" not in doc and "flywheel_inertia" not in doc and "no inertia yet" in printed
+    wheel = doc["identified"]["wheel"]
+    assert wheel["gap_end_deg"] == pytest.approx(GAP_END, abs=0.5)
+    assert doc["identified"]["motored"]["polytropic_exponent"] == pytest.approx(1.33, abs=0.05)
+    assert len(wheel["tooth_offsets_deg"]) == 60 and "one record" in wheel["learned"]
+    assert "rms residual" in printed and "used:" in printed

@@ -223,6 +223,11 @@ def _learn_wheel(t, wheel, tdc_deg, pieces: bool, file: str, channel: str):
         cal = learn_tooth_offsets(records, wheel, tdc_deg, file=file, channel=channel)
     except VsensorError as e:
         return None, f"not learned: {e}"
+    if pieces:
+        cal.quality.append({"flag": "one_recording",
+                            "detail": f"the {len(records)} pieces are of one run-down: the engine's motion "
+                                      "beside each order is judged within it; records at other working "
+                                      "points (vsensor calibrate) make the teeth surer"})
     return cal, how
 
 
@@ -444,6 +449,8 @@ def _print_identified(report: dict, out: Path) -> None:
                   f"{r['kappa_sensitivity']['inertia_kg_m2_per_kappa'] * 0.01:+.3g} kg m^2; {r['sigma']}")
         print("  used: " + "; ".join(f"{k} {v}" for k, v in r["used"].items()))
         print("  written: " + "; ".join(f"{k} {v}" for k, v in r["written"].items()))
+    if report.get("wheel_not_learned"):
+        print(report["wheel_not_learned"])
     w = report.get("wheel")
     if w:
         if w.get("tooth_offsets_deg") is not None and w.get("learned"):
@@ -453,8 +460,6 @@ def _print_identified(report: dict, out: Path) -> None:
                   f"{rms:.3f} deg, orders not identified {w['unidentified_orders']}")
             for q in w.get("quality", []):
                 print("  quality: " + (f"{q['flag']}: {q['detail']}" if isinstance(q, dict) else str(q)))
-        elif w.get("learned_how"):
-            print(f"wheel {w['teeth']}-{w['missing']}: tooth offsets {w['learned_how']}")
         if w.get("gap_end_deg") is not None:
             print(f"  gap end {w['gap_end_deg']:.3f} deg ({w.get('gap_end_from', 'identified')})")
 
@@ -524,6 +529,7 @@ def cmd_identify(args) -> int:
                               file=rec.source, channel=crank.name)
     # the wheel's tooth errors, learned from the record's own edges
     cal = None
+    not_learned = "not learned (--no-learn-wheel)" if args.no_learn_wheel else None
     if not args.no_learn_wheel:
         t_learn = edges[seg] if seg is not None else edges
         cal, how = _learn_wheel(t_learn, wheel, layout.tdc_deg, seg is not None, rec.source, crank.name)
@@ -533,9 +539,8 @@ def cmd_identify(args) -> int:
                 "sigma_deg": [round(float(x), 6) for x in cal.sigma_deg],
                 "unidentified_orders": [int(o) for o in cal.unidentified_orders],
                 "quality": [dict(q) for q in cal.quality], "learned": how, "source": str(rec.source)})
-            wheel_out.pop("learned_how", None)
         else:
-            wheel_out["learned_how"] = how
+            not_learned = how
     if "tooth_offsets_deg" in wheel_out:
         offsets = wheel_out["tooth_offsets_deg"]
         offsets_from = (f"learned from this record ({wheel_out['learned']})" if cal is not None
@@ -568,6 +573,8 @@ def cmd_identify(args) -> int:
                                             "compression losses of the engine off)")
         ident["rundown"] = res
         report["rundown"] = res
+    if not_learned is not None:
+        report["wheel_not_learned"] = f"wheel {wheel.positions_per_rev}-{wheel.missing}: tooth offsets {not_learned}"
     if len(wheel_out) > 2:
         wheel_out["note"] = ("gap_end_deg: crank angle of the first edge after the gap (cylinder 1 firing "
                              "TDC = 0), mod 360, used by vsensor import; tooth_offsets_deg: each tooth's angle "
