@@ -51,6 +51,8 @@ _BUILTIN_CHOICES = "combustion|rts|kalman|inverse"
 
 __all__ = [
     "parse_cylinders",
+    "inputs_text",
+    "assumed_line",
     "cmd_estimate",
     "cmd_score",
     "register",
@@ -158,11 +160,13 @@ def cmd_estimate(args) -> int:
                             progress=not args.quiet, debias=args.debias, crankshaft=args.crankshaft,
                             reference_cylinder=ref, engine=engine,
                             transducers=False if args.no_transducers else None)
+    registry.with_engine_defaults(result, engine)  # the given engine file's defaulted fields
     a = result.assumptions
     quality = list(result.quality)
     meta = {"method": result.method, "wheel": a["wheel"],
             "engine_file": str(args.engine) if args.engine else None,
             "assumed_channels": a["channels"],
+            "inputs_used": a.get("inputs_used") or {}, "assumed": a.get("assumed") or [],
             "engine_defaults": bench.meta.get("engine_defaults") or {},
             "source": str(src), "source_sha256": _sha256(src),
             "setpoint": {"speed_rpm": bench.rpm, "load_frac": bench.load},
@@ -178,13 +182,21 @@ def cmd_estimate(args) -> int:
         print(f"wrote {out}: method {result.method}, wheel {a['wheel']}"
               + (f", others {meta['others']}" if "others" in meta else "")
               + (f", reference cylinder {a['reference_cylinder']}" if a.get("reference_cylinder") else ""))
-        for ch, text in a["channels"].items():
-            print(f"assumed ({ch} not recorded): {text}")
+        print(inputs_text(a.get("inputs_used") or {}))
+        if not a.get("assumed"):  # an estimator that does not describe its assumptions
+            for ch, text in a["channels"].items():
+                print(f"assumed ({ch} not recorded): {text}")
+        for entry in a.get("assumed") or []:
+            print(assumed_line(entry))
         for w in bench.warnings:
             print(f"warning: {w}")
         for q in quality:
-            print(f"quality: {q['flag']}: {q['detail']}")
+            if q.get("flag") != "uncertain":
+                print(f"quality: {q['flag']}: {q['detail']}")
         print(combustion_table(result.summary))
+        for q in quality:
+            if q.get("flag") == "uncertain":
+                print(f"warning: {q['detail']}")
         if result.calibration:
             cal = result.calibration
             ident = cal["identified_from_this_recording"]
@@ -267,6 +279,57 @@ def combustion_table(summary: dict) -> str:
                      f"{_pm(s.get('ca90_deg'), None, 1.0, '{:.1f}'):>6s} "
                      f"{_pm(s.get('burn_duration_deg'), None, 1.0, '{:.1f}'):>10s}  {wt}")
     return "\n".join(lines)
+
+
+def inputs_text(inputs: dict) -> str:
+    """The ``inputs used`` lines of ``vsensor estimate``: one per input of
+    ``BenchEstimate.assumptions["inputs_used"]``.
+
+    Parameters
+    ----------
+    inputs : dict
+        Input → ``{"used", "source", "detail", ...}``
+        (:func:`vsensor.estimators.registry.describe_inputs`).
+
+    Returns
+    -------
+    str
+        ``"inputs used:"`` and one indented line per input (what it is, whether it was used,
+        where it came from); empty for no inputs.
+    """
+    if not inputs:
+        return ""
+    lines = ["inputs used:"]
+    for name, d in inputs.items():
+        state = "used" if d.get("used") else "not used"
+        text = f"  {name}: {state}, {d.get('source', '')}"
+        if d.get("detail") and d.get("detail") != d.get("source"):
+            text += f" — {d['detail']}"
+        if name == "crank_wheel" and d.get("phase_from"):
+            text += f"; 720 deg phase from {d['phase_from']}"
+        lines.append(text)
+    return "\n".join(lines)
+
+
+def assumed_line(entry: dict) -> str:
+    """One printed line of an assumed value
+    (:func:`vsensor.estimators.registry.assumed_entry`).
+
+    Parameters
+    ----------
+    entry : dict
+        ``{"what", "value", "source"}`` (value as text with its unit).
+
+    Returns
+    -------
+    str
+        ``"assumed (CHANNEL not recorded): …"`` for a substituted channel, else
+        ``"assumed: WHAT = VALUE (SOURCE)"``.
+    """
+    src = str(entry.get("source", ""))
+    if src.startswith("assumed ("):
+        return src
+    return f"assumed: {entry.get('what')} = {entry.get('value')} ({src})"
 
 
 def _no_nan(obj):

@@ -36,7 +36,15 @@ from vsensor.estimators.combustion import (
     traces_on_engine_grid,
 )
 from vsensor.estimators.pressure import PressureEstimate, estimate_from_separation
-from vsensor.estimators.registry import BenchEstimate, EstimatorInfo, Needs, summarize
+from vsensor.estimators.registry import (
+    BenchEstimate,
+    EstimatorInfo,
+    Needs,
+    assumed_entry,
+    describe_inputs,
+    summarize,
+    uncertainty_flags,
+)
 from vsensor.estimators.separation import (
     SeparationOptions,
     require_reference_transducer,
@@ -47,7 +55,7 @@ from vsensor.estimators.separation import (
     separate_cylinder_dynamic,
 )
 from vsensor.signals.cad import crank_torque
-from vsensor.signals.channels import bench_cycle_channels, default_reference_cylinder
+from vsensor.signals.channels import bench_cycle_channels, crank_only, default_reference_cylinder
 from vsensor.spec import EngineSpec, engine_with_load
 
 __all__ = [
@@ -112,6 +120,17 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     spec, load_assumed = engine_with_load(engine)
     opt = options.fit_options or FitOptions()
     opt = dataclasses.replace(opt, use_transducers=bool(options.transducers) and opt.use_transducers)
+    extra_assumed = []
+    if not (opt.use_transducers and bench.pressure):  # crank only: the one place the pressures leave
+        bench = crank_only(bench, spec)
+        if "brake_torque" in bench.meta["assumed_channels"] and opt.use_balance:
+            # no dynamometer and no transducer: the load is unknown, so the IMEP / brake-torque
+            # balance would only pull the IMEP to an assumed torque (0 N m: an unloaded engine)
+            opt = dataclasses.replace(opt, use_balance=False)
+            extra_assumed.append(assumed_entry("torque balance", "left out", "",
+                                               "no brake torque and no transducer: the load is unknown, the "
+                                               "IMEP / brake-torque balance is left out of the fit (the 0 N m "
+                                               "substitute is not used)"))
     meas = measure(bench, n_harm=opt.n_harm, wheel=context.wheel)
     fit = fit_working_point(meas, spec, opt)
     grid = meas.grid_deg
@@ -148,12 +167,32 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         "fit": {"nfev": fit.nfev, "time_s": fit.time_s, "residual_rms": fit.residual_rms, "n_harmonics": opt.n_harm,
                 "wheel": meas.wheel, "n_cycles": meas.n_cycles},
     }
+    st = opt.settings
+    extra_assumed += [
+        assumed_entry("inlet valve closing", float(st.ivc_deg), "deg own angle",
+                      "assumed data-sheet value (PressureSettings; c_ivc absorbs its error)"),
+        assumed_entry("blow-down decay after exhaust opening", float(st.blowdown_deg), "deg",
+                      "assumed (PressureSettings)"),
+        assumed_entry("loss-torque prior", float(fit.loss_torque_nominal), "N m",
+                      f"the engine's friction and auxiliary models at {meas.rpm:.0f} RPM and {meas.oil_degC:.4g} "
+                      f"degC, 1-sigma {opt.sigma_loss:g} N m (FitOptions)"),
+        assumed_entry("Wiebe and thermodynamic priors (mean, 1-sigma)",
+                      {"shape": list(opt.prior_m), "duration_deg": list(opt.prior_dur),
+                       "gamma_c": list(opt.prior_gamma_c), "gamma_e": list(opt.prior_gamma_e),
+                       "c_ivc": list(opt.prior_c_ivc), "dp_pump_bar": list(opt.prior_dp_pump)}, "",
+                      "assumed (FitOptions)")]
+    inputs, assumed = describe_inputs(bench, spec, meas.wheel if context.wheel is None else context.wheel,
+                                      transducers=fit.transducers, engine_source=context.engine_source,
+                                      load_side=calib["load_side"], assumed=extra_assumed)
+    if not opt.use_balance:
+        inputs["brake_torque"]["used"] = False
     assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}), "wheel": context.wheel,
-                   "phase_from": None, "others": "combustion model (all cylinders fitted)",
-                   "reference_cylinder": None}
+                   "phase_from": inputs["crank_wheel"]["phase_from"], "others": "combustion model (all cylinders fitted)",
+                   "reference_cylinder": None, "inputs_used": inputs, "assumed": assumed}
+    quality = list(meas.quality) + uncertainty_flags(summ, fit.residual_rms)
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
                          assumptions=assumptions, combustion=fit, calibration=calib, measurement=meas,
-                         quality=list(meas.quality), options=options)
+                         quality=quality, options=options)
 
 
 def _combustion_meta(result) -> dict:
@@ -206,9 +245,19 @@ def run_thesis_chain(bench, engine: EngineSpec, options: SeparationOptions, cont
         ests[c] = estimate_from_separation(seps[c], method=method, impl=options.impl)
         summ[c] = summarize(ests[c], spec, c)
     used_ref = reference if others_name(others) == "measured" else None
+    name = others_name(others)
+    extra = [assumed_entry("the other cylinders' pressures", name, "",
+                           f"cylinder {used_ref}'s transducer shifted to their firing (the thesis, Eq. 5.3)"
+                           if name == "measured" else "given explicitly" if name == "explicit" else
+                           f"assumed: the {name} pressure (transducer-free)")]
+    inputs, assumed = describe_inputs(bench, spec, context.wheel if context.wheel is not None else getattr(cad, "wheel", None),
+                                      transducers=(used_ref,) if used_ref is not None else (),
+                                      engine_source=context.engine_source, assumed=extra)
+    if getattr(cad, "phase_from", None):
+        inputs["crank_wheel"]["phase_from"] = cad.phase_from
     assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}),
                    "wheel": getattr(cad, "wheel", None), "phase_from": getattr(cad, "phase_from", "") or None,
-                   "others": others_name(others), "reference_cylinder": used_ref}
+                   "others": name, "reference_cylinder": used_ref, "inputs_used": inputs, "assumed": assumed}
     return BenchEstimate(cad=cad, channels=ch, separations=seps, estimates=ests, summary=summ, grid_deg=grid,
                          assumptions=assumptions, quality=list(getattr(cad, "quality", []) or []),
                          options=dataclasses.replace(options, others=others, reference_cylinder=used_ref))

@@ -22,6 +22,7 @@ where the engine's load side is described or assumed) and the thesis's chain ``"
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Callable
@@ -48,6 +49,14 @@ __all__ = [
     "check_needs",
     "estimate",
     "options_meta",
+    "describe_inputs",
+    "engine_defaults_assumed",
+    "assumed_entry",
+    "with_engine_defaults",
+    "UNCERTAIN_IMEP_REL",
+    "UNCERTAIN_PMAX_REL",
+    "UNCERTAIN_RESIDUAL_FACTOR",
+    "uncertainty_flags",
 ]
 
 #: The wheel kinds of a bench recording (:func:`vsensor.signals.cad.crank_torque`).
@@ -188,9 +197,11 @@ class BenchEstimate:
     grid_deg : ndarray, shape (N,)
         The 0–720° crank-angle grid [deg] of every trace.
     assumptions : dict
-        What replaced each channel the bench lacks ({channel: assumption},
-        :func:`vsensor.signals.channels.complete_channels`), plus the choices made for the
-        caller: ``wheel``, ``phase_from``, ``others``, ``reference_cylinder``.
+        ``channels``: what replaced each channel the bench lacks ({channel: assumption},
+        :func:`vsensor.signals.channels.complete_channels`); the choices made for the
+        caller: ``wheel``, ``phase_from``, ``others``, ``reference_cylinder``;
+        ``inputs_used`` and ``assumed``: every input the estimate used and every value it
+        assumed, with its source (:func:`describe_inputs`).
     combustion : vsensor.estimators.combustion.CombustionFit or None
         The model-based fit (``method="combustion"``).
     calibration : dict
@@ -200,7 +211,9 @@ class BenchEstimate:
         estimator, :mod:`vsensor.estimators.cyclefit`, builds on it).
     quality : list of dict
         The sensor faults the signal chain repaired (quality flags ``{"flag", "detail",
-        "count"}``, :func:`vsensor.signals.wheel.repair_edges`); empty for a clean record.
+        "count"}``, :func:`vsensor.signals.wheel.repair_edges`) and the cylinders whose
+        result is too uncertain to trust (``"uncertain"``, :func:`uncertainty_flags`);
+        empty for a clean record.
     method : str or None
         The registered estimator that made this result (set by :func:`estimate`).
     options : dataclass instance or None
@@ -518,3 +531,315 @@ def options_meta(result: BenchEstimate) -> dict:
     if opts is None or not dataclasses.is_dataclass(opts):
         return {}
     return {f.name: _json_option(getattr(opts, f.name)) for f in dataclasses.fields(opts)}
+
+
+# ----------------------------------------------------------------------------- inputs and assumptions
+#: Channel → unit of the value :func:`describe_inputs` reports for its substitute.
+_CHANNEL_UNITS = {"intake_pressure": "Pa", "exhaust_pressure": "Pa", "oil_temp_degC": "degC",
+                  "brake_torque": "N m", "coolant_temp_degC": ""}
+
+
+def _sensors(bench) -> dict:
+    s = (getattr(bench, "meta", None) or {}).get("sensors")
+    return s if isinstance(s, dict) else {}
+
+
+def _json_value(v):
+    """A JSON-ready copy of a spec value: floats, lists and dicts of them."""
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {k: _json_value(x) for k, x in dataclasses.asdict(v).items()}
+    if isinstance(v, dict):
+        return {str(k): _json_value(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_json_value(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v if v is None or isinstance(v, str) else str(v)
+
+
+def _spec_value(spec: EngineSpec, dotted: str):
+    obj = spec
+    for part in dotted.split("."):
+        if isinstance(obj, dict):
+            obj = obj.get(part)
+        else:
+            obj = getattr(obj, part, None)
+        if obj is None:
+            return None
+    return _json_value(obj)
+
+
+#: Unit → the key of an ``assumed`` entry's number (book, "Units in key names").
+_VALUE_KEYS = {"Pa": "value_pa", "N m": "value_nm", "deg": "value_deg", "SI": "value_si"}
+
+
+def assumed_entry(what: str, value, unit: str, source: str) -> dict:
+    """One entry of an ``assumed`` list.
+
+    Parameters
+    ----------
+    what : str
+        What was assumed.
+    value : float, str, dict, list or None
+        The value used, in ``unit``.
+    unit : str
+        Its unit (``"Pa"``, ``"N m"``, ``"deg"``, ``"degC"``, ``"SI"`` …; ``""`` for text).
+    source : str
+        Where the value came from (the rule, the default, the file).
+
+    Returns
+    -------
+    dict
+        ``{"what", "value": the value as text with its unit, "source"}`` and, for a
+        number in Pa, N m, deg or SI units, the number itself under ``value_pa``,
+        ``value_nm``, ``value_deg`` or ``value_si``.
+    """
+    if isinstance(value, float):
+        text = f"{value:.6g} {unit}".strip()
+    elif isinstance(value, (dict, list)):
+        text = json.dumps(_json_value(value))
+    else:
+        text = "n/a" if value is None else str(value)
+    out = {"what": what, "value": text, "source": source}
+    key = _VALUE_KEYS.get(unit.split()[0] if unit.startswith("deg") and unit != "degC" else unit)
+    if key is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+        out[key] = float(value)
+    return out
+
+
+def engine_defaults_assumed(defaulted: dict, spec: EngineSpec, source: str = "the engine file") -> list:
+    """The fields an engine file left out, as entries of an ``assumed`` list.
+
+    Parameters
+    ----------
+    defaulted : dict
+        Field (``friction.crank`` for a sub-field) → how it was filled in
+        (:attr:`vsensor.io.engine.EngineFile.defaulted`, a bench's
+        ``meta["engine_defaults"]``).
+    spec : EngineSpec
+        The engine used (SI units): the value each field got.
+    source : str
+        The engine file named in the entries.
+
+    Returns
+    -------
+    list of dict
+        :func:`assumed_entry` per field: ``what`` ``"engine.FIELD"``, the value used (SI
+        units), ``source`` ``"defaulted by SOURCE: RULE"``.
+    """
+    return [assumed_entry(f"engine.{k}", _spec_value(spec, k), "SI", f"defaulted by {source}: {rule}")
+            for k, rule in sorted((defaulted or {}).items())]
+
+
+def _wheel_kind_of(bench, wheel) -> str:
+    if wheel is None:
+        return "optical" if len(bench.optical_edge_times) >= 2 else "inductive"
+    return _wheel_kind(wheel)
+
+
+def _phase_of(bench, kind: str) -> tuple[str, bool]:
+    """How the wheel's 720° phase is fixed (the order of
+    :func:`vsensor.signals.cad.inductive_phase`) and whether that is an assumption."""
+    if kind == "optical":
+        return "the optical disk's first-edge angle (optical_first_edge_deg, recorded)", False
+    if len(bench.cam_pulse_times):
+        return "cam pulses", False
+    ind = _sensors(bench).get("inductive") or {}
+    if ind.get("first_edge_deg") is not None:
+        return f"first_edge_deg ({ind.get('phase_from', 'given')}, set at import)", False
+    return "speed (compression dip)", True
+
+
+def describe_inputs(bench, spec: EngineSpec, wheel, transducers=(), engine_source: str = "bench file (nominal)",
+                    load_side: str | None = None, assumed=()) -> tuple[dict, list]:
+    """Every input an estimate used and every value it assumed, with its source.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording as the estimator used it (its missing channels completed,
+        :func:`vsensor.signals.channels.complete_channels`, or crank only,
+        :func:`vsensor.signals.channels.crank_only`).
+    spec : EngineSpec
+        The engine used (SI units).
+    wheel : str or vsensor.signals.wheel.Wheel or None
+        The crank-angle wheel used (None: the bench's default).
+    transducers : iterable of int
+        The cylinders whose recorded pressures the estimate used (1-based).
+    engine_source : str
+        Where the engine description came from.
+    load_side : str or None
+        The load side used and where it came from (None: the estimator has no load-side
+        model).
+    assumed : iterable of dict
+        The estimator's own assumed values (:func:`assumed_entry`).
+
+    Returns
+    -------
+    inputs_used : dict
+        Per input (``crank_wheel``, ``cam``, ``intake_pressure``, ``exhaust_pressure``,
+        ``brake_torque``, ``oil_temp_degC``, ``coolant_temp_degC``, ``transducers``,
+        ``engine``, ``load_side``): ``used`` (bool), ``source`` (``"recorded"``,
+        ``"assumed"``, ``"not recorded"`` …), ``detail`` (str) and, for the wheel, its
+        ``kind``, ``name``, ``edges``, learned ``tooth_offsets`` (number of positions and
+        RMS [deg]) and ``phase_from``; for the transducers the ``cylinders`` used and
+        ``recorded``.
+    assumed : list of dict
+        :func:`assumed_entry` per assumed value (``what``, ``value`` as text with its
+        unit, ``source``, the number under a unit-named key): each substituted channel, the 720° phase where the
+        speed fixed it, the load side, the engine file's defaulted fields
+        (``meta["engine_defaults"]``) and the estimator's own.
+    """
+    kind = _wheel_kind_of(bench, wheel)
+    sens = _sensors(bench)
+    edges = len(bench.optical_edge_times if kind == "optical" else bench.inductive_edge_times)
+    offs = getattr(wheel, "tooth_offsets_deg", None)
+    off_src = "the given wheel"
+    if offs is None and kind == "inductive" and not hasattr(wheel, "tooth_offsets_deg"):
+        offs = (sens.get("inductive") or {}).get("tooth_offsets_deg")
+        off_src = "learned (meta.sensors.inductive.tooth_offsets_deg)"
+    tooth = None if offs is None else {"positions": len(offs), "rms_deg": float(np.sqrt(np.mean(np.square(offs)))),
+                                       "source": off_src}
+    phase, phase_assumed = _phase_of(bench, kind)
+    name = getattr(wheel, "name", None) or (
+        "optical" if kind == "optical" else
+        f"inductive {(sens.get('inductive') or {}).get('teeth', 60)}-{(sens.get('inductive') or {}).get('missing', 2)}")
+    inputs = {"crank_wheel": {"used": True, "source": "recorded", "kind": kind, "name": str(name), "edges": int(edges),
+                              "tooth_offsets": tooth, "phase_from": phase,
+                              "detail": f"{name}: {edges} edges" + ("" if tooth is None else
+                                                                    f", learned tooth offsets ({off_src})")}}
+    n_cam = int(len(bench.cam_pulse_times))
+    cam_used = kind == "inductive" and n_cam > 0
+    inputs["cam"] = {"used": cam_used, "source": "recorded" if n_cam else "not recorded", "pulses": n_cam,
+                     "detail": ("phases the inductive wheel over 720 deg" if cam_used else
+                                "recorded, not needed by the optical disk" if n_cam else "not recorded")}
+    subst = dict((bench.meta or {}).get("assumed_channels") or {})
+    for ch in ("intake_pressure", "exhaust_pressure", "brake_torque", "oil_temp_degC", "coolant_temp_degC"):
+        if ch == "coolant_temp_degC":
+            rec = np.asarray(bench.coolant_temp_degC).size > 0
+            inputs[ch] = {"used": False, "source": "recorded" if rec else "not recorded",
+                          "detail": "not used by the estimators"}
+        elif ch in subst:
+            inputs[ch] = {"used": True, "source": "assumed", "detail": subst[ch]}
+        else:
+            inputs[ch] = {"used": True, "source": "recorded", "detail": "recorded"}
+    crank_only = (bench.meta or {}).get("crank_only") or {}
+    recorded = sorted({int(c) for c in bench.pressure} | set(crank_only.get("removed_cylinders") or []))
+    used = sorted(int(c) for c in transducers)
+    inputs["transducers"] = {"used": bool(used), "cylinders": used, "recorded": recorded,
+                             "source": "recorded" if recorded else "not recorded",
+                             "detail": (f"cylinders {used} used" if used else
+                                        f"recorded cylinders {recorded} not used (crank-angle sensor only)"
+                                        if recorded else "no cylinder-pressure transducer recorded")
+                             + (f"; removed: {crank_only['removed_phase']}" if crank_only.get("removed_phase") else "")}
+    inputs["engine"] = {"used": True, "source": engine_source, "detail": f"{spec.name} ({engine_source})"}
+    if load_side is not None:
+        inputs["load_side"] = {"used": True, "source": "assumed" if "assumed" in load_side else "engine description",
+                               "detail": load_side}
+    out = []
+    for ch, text in subst.items():
+        arr = np.asarray(getattr(bench, ch, np.empty(0)), float)
+        out.append(assumed_entry(ch, float(np.mean(arr)) if arr.size else None, _CHANNEL_UNITS.get(ch, ""),
+                                 f"assumed ({ch} not recorded): {text}"))
+    if phase_assumed:
+        out.append(assumed_entry("firing revolution (720 deg phase)", phase, "",
+                                 "assumed: no cam pulse and no first-edge angle; the speed's compression dip"))
+    if load_side is not None and "assumed" in load_side:
+        out.append(assumed_entry("load side", load_side.split(": ", 1)[-1], "", load_side))
+    out += engine_defaults_assumed((bench.meta or {}).get("engine_defaults") or {}, spec,
+                                   "the engine file of the import")
+    out += [dict(a) for a in assumed]
+    return inputs, out
+
+
+def with_engine_defaults(result: BenchEstimate, engine_file) -> BenchEstimate:
+    """A result's inputs and assumptions with an engine file's defaulted fields (the
+    engine given to the estimate in place of the bench file's).
+
+    Parameters
+    ----------
+    result : BenchEstimate
+        A result of :func:`estimate` (modified in place and returned).
+    engine_file : vsensor.io.engine.EngineFile or None
+        The engine file used (its ``spec``, ``defaulted`` and ``source``); None: no change.
+
+    Returns
+    -------
+    BenchEstimate
+        ``result``: ``assumptions["assumed"]``'s entries of the import's engine file
+        replaced by the given file's, ``assumptions["inputs_used"]["engine"]`` naming it.
+    """
+    if engine_file is None:
+        return result
+    a = result.assumptions
+    kept = [x for x in a.get("assumed", []) if not str(x.get("source", "")).startswith("defaulted by ")]
+    a["assumed"] = kept + engine_defaults_assumed(engine_file.defaulted, engine_file.spec,
+                                                  f"the engine file {engine_file.source}")
+    if "inputs_used" in a:
+        a["inputs_used"]["engine"] = {"used": True, "source": f"the engine file {engine_file.source}",
+                                      "detail": f"{engine_file.spec.name} (the engine file {engine_file.source})"}
+    return result
+
+
+# ----------------------------------------------------------------------------- honest uncertainty
+#: A cylinder's net IMEP is not trustworthy when its 1-σ exceeds this fraction [-] of its
+#: magnitude.
+UNCERTAIN_IMEP_REL = 0.20
+#: … nor its peak pressure when its 1-σ exceeds this fraction [-] of it.
+UNCERTAIN_PMAX_REL = 0.15
+#: The combustion fit's residuals are each divided by their 1-σ, so a model that explains
+#: the data to its stated noise has a weighted RMS residual of about 1 (the noise floor).
+#: Over the test cell's grid (800–2000 RPM, 10–100 % load, with and without transducers)
+#: it lies between 0.36 and 2.5, the model error growing with speed; beyond this factor
+#: [-] the misfit variance is 16 times the noise model's and the data hold something the
+#: model does not (a misfire, a wrong engine or load side, a fault).
+UNCERTAIN_RESIDUAL_FACTOR = 4.0
+
+
+def uncertainty_flags(summary: dict, residual_rms: float | None = None, noise_floor: float = 1.0) -> list:
+    """``"uncertain"`` quality flags of the cylinders whose result is not trustworthy.
+
+    A cylinder is flagged when the 1-σ of its net IMEP exceeds :data:`UNCERTAIN_IMEP_REL`
+    of its magnitude, of its peak pressure :data:`UNCERTAIN_PMAX_REL`, or (every
+    cylinder) when the fit's weighted RMS residual exceeds
+    :data:`UNCERTAIN_RESIDUAL_FACTOR` times its noise floor.
+
+    Parameters
+    ----------
+    summary : dict[int, dict]
+        Per cylinder ``imep_pa`` [Pa], ``p_max_pa`` [Pa] and ``sigma`` (their 1-σ [Pa];
+        a summary without ``sigma`` is never flagged).
+    residual_rms : float or None
+        The fit's RMS of the residuals divided by their 1-σ [-] (None: not known).
+    noise_floor : float
+        That RMS [-] for a model explaining the data to its stated noise.
+
+    Returns
+    -------
+    list of dict
+        ``{"flag": "uncertain", "cylinder": c, "detail": "cylinder c: IMEP ± s bar on v
+        bar — not trustworthy", "count": 1}`` per flagged cylinder.
+    """
+    out = []
+    bad_fit = residual_rms is not None and math.isfinite(residual_rms) and \
+        residual_rms > UNCERTAIN_RESIDUAL_FACTOR * noise_floor
+    for c, s in summary.items():
+        sg = s.get("sigma") or {}
+        why = []
+        v, e = s.get("imep_pa"), sg.get("imep_pa", sg.get("imep_net_pa"))
+        if v is not None and e is not None and math.isfinite(v) and math.isfinite(e) and e > UNCERTAIN_IMEP_REL * abs(v):
+            why.append(f"IMEP ± {e / 1e5:.2f} bar on {v / 1e5:.2f} bar")
+        v, e = s.get("p_max_pa"), sg.get("p_max_pa")
+        if v is not None and e is not None and math.isfinite(v) and math.isfinite(e) and e > UNCERTAIN_PMAX_REL * abs(v):
+            why.append(f"p_max ± {e / 1e5:.1f} bar on {v / 1e5:.1f} bar")
+        if bad_fit and sg:
+            why.append(f"fit residual {residual_rms:.2f} is {residual_rms / noise_floor:.1f}x its noise floor "
+                       f"(limit {UNCERTAIN_RESIDUAL_FACTOR:g}x)")
+        if why:
+            out.append({"flag": "uncertain", "cylinder": int(c),
+                        "detail": f"cylinder {int(c)}: {'; '.join(why)} — not trustworthy", "count": 1})
+    return out

@@ -14,6 +14,11 @@ missing channel replaced by a documented assumption (:data:`SUBSTITUTES`) and
 ``meta["assumed_channels"]`` saying which assumption replaced what; every consumer
 (separation, pressure pipeline, torque comparison) calls it and copies that record into
 its result.
+
+Crank only: :func:`crank_only` is the bench as the crank-angle sensor alone sees it — no
+cylinder pressure, no transducer metadata, no phase an import took from a cylinder
+pressure, and every substitute re-made without them (the brake torque is then not derived
+from a measured IMEP). The combustion estimator runs on it whenever no transducer is fitted.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ __all__ = [
     "cycle_channels",
     "SUBSTITUTES",
     "complete_channels",
+    "crank_only",
+    "PRESSURE_PHASES",
     "default_reference_cylinder",
 ]
 
@@ -305,3 +312,69 @@ def complete_channels(bench, spec: EngineSpec | None = None):
         notes["brake_torque"] = SUBSTITUTES["brake_torque"].format(T=T, why=why)
     meta["assumed_channels"] = notes
     return dataclasses.replace(bench, meta=meta, **changes)
+
+
+#: ``meta.sensors.inductive.phase_from`` values of an import that fixed the inductive
+#: wheel's 720° phase with a cylinder pressure (:mod:`vsensor.io.raw`).
+PRESSURE_PHASES = ("pressure",)
+
+
+def crank_only(bench, spec: EngineSpec | None = None):
+    """The bench as the crank-angle sensor alone sees it: every recorded cylinder pressure
+    and everything taken from one removed, the missing channels completed again.
+
+    * ``pressure`` emptied, ``meta.sensors.pressure`` (the transducers' metadata, with the
+      pegging reference of the import) removed;
+    * an inductive wheel's first-edge angle that an import took from a cylinder pressure
+      (``meta.sensors.inductive.phase_from`` in :data:`PRESSURE_PHASES`) removed: the
+      720° phase then comes from the cam pulses or the speed's compression dip
+      (:func:`vsensor.signals.cad.inductive_phase`);
+    * every channel :func:`complete_channels` had substituted (``meta["assumed_channels"]``)
+      emptied again and substituted anew, now without the cylinder pressures (a missing
+      brake torque is then 0 N m, an unloaded engine, instead of the torque balance of a
+      measured IMEP).
+
+    ``meta["crank_only"]`` records what was removed. Applied to a bench without cylinder
+    pressures it gives the same channels as :func:`complete_channels`, so a bench and the
+    same bench with its pressure channels removed give the same crank-only bench.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording, completed or not (never modified).
+    spec : vsensor.spec.EngineSpec, optional
+        Engine (friction and auxiliary models, crankcase pressure [Pa]); default
+        ``bench.spec``.
+
+    Returns
+    -------
+    vsensor.io.bench.BenchData
+        A copy: no cylinder pressure, every missing channel substituted (intake and exhaust
+        pressure [Pa] per sample, oil temperature [°C] and brake torque [N m] per cycle)
+        and ``meta["crank_only"]`` = ``{"removed_cylinders": [...], "removed_phase": str or
+        None}``.
+    """
+    spec = spec or bench.spec
+    meta = copy.deepcopy(bench.meta)
+    sensors = meta.get("sensors") if isinstance(meta.get("sensors"), dict) else {}
+    sensors.pop("pressure", None)
+    removed_phase = None
+    ind = sensors.get("inductive")
+    if isinstance(ind, dict) and str(ind.get("phase_from", "")) in PRESSURE_PHASES \
+            and ind.get("first_edge_deg") is not None:
+        ind.pop("first_edge_deg")
+        removed_phase = (f"the inductive wheel's first-edge angle phased at import from a cylinder "
+                         f"pressure ({ind['phase_from']})")
+    empty = {}
+    assumed = meta.pop("assumed_channels", None)
+    if isinstance(assumed, dict):  # substitutes made with the pressures: made anew without them
+        for k in assumed:
+            if k != "coolant_temp_degC":
+                empty[k] = np.empty(0)
+    meta["crank_only"] = {"removed_cylinders": sorted(int(c) for c in bench.pressure),
+                          "removed_phase": removed_phase}
+    out = dataclasses.replace(bench, meta=meta, pressure={}, **empty)
+    done = complete_channels(out, spec)
+    if "assumed_channels" not in done.meta:
+        done.meta["assumed_channels"] = {}
+    return done
