@@ -160,7 +160,7 @@ def cmd_estimate(args) -> int:
                             progress=not args.quiet, debias=args.debias, crankshaft=args.crankshaft,
                             reference_cylinder=ref, engine=engine,
                             transducers=False if args.no_transducers else None)
-    registry.with_engine_defaults(result, engine)  # the given engine file's defaulted fields
+    registry.with_engine_defaults(result, engine, bench)  # the given engine file's defaulted fields
     a = result.assumptions
     quality = list(result.quality)
     meta = {"method": result.method, "wheel": a["wheel"],

@@ -60,6 +60,7 @@ from vsensor.spec import EngineSpec, engine_with_load
 
 __all__ = [
     "CombustionOptions",
+    "NO_BALANCE",
     "run_combustion",
     "run_thesis_chain",
     "COMBUSTION",
@@ -88,6 +89,11 @@ class CombustionOptions:
     fit_options: FitOptions | None = None
 
 
+#: What replaces a missing brake torque when no transducer is fitted either.
+NO_BALANCE = ("not used: no brake torque and no cylinder-pressure transducer, so the load is unknown and the "
+              "IMEP / brake-torque balance is left out of the combustion fit")
+
+
 def _finite_or_none(v):
     v = float(v)
     return v if math.isfinite(v) else None
@@ -95,6 +101,13 @@ def _finite_or_none(v):
 
 def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, context) -> BenchEstimate:
     """The combustion estimator on one recording (registry protocol).
+
+    Without transducers (``options.transducers`` False, or none recorded) the fit runs on
+    :func:`vsensor.signals.channels.crank_only` of the bench: no recorded cylinder pressure
+    enters anywhere (no pegged trace, no brake torque or phase derived from one), so the
+    bench and the same bench with its pressure channels removed give the same estimate.
+    With neither a brake torque nor a transducer the load is unknown and the IMEP /
+    brake-torque balance is left out of the fit (:data:`NO_BALANCE`).
 
     Parameters
     ----------
@@ -114,8 +127,11 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         Every requested cylinder's pressure [Pa] with 1-σ on the fit's grid [deg], the
         summary (net and gross IMEP [Pa], peak pressure [Pa] and location [deg], CA10/50/90
         [deg], burn duration [deg], apparent heat release [J], their 1-σ, the Wiebe
-        parameters), ``combustion`` the fit, ``measurement`` its inputs and ``calibration``
-        what this recording identified.
+        parameters), ``combustion`` the fit, ``measurement`` its inputs, ``calibration``
+        what this recording identified, ``assumptions`` every input used and value assumed
+        (:func:`vsensor.estimators.registry.describe_inputs`) and ``quality`` the sensor
+        repairs and the too uncertain cylinders
+        (:func:`vsensor.estimators.registry.uncertainty_flags`).
     """
     spec, load_assumed = engine_with_load(engine)
     opt = options.fit_options or FitOptions()
@@ -127,10 +143,8 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
             # no dynamometer and no transducer: the load is unknown, so the IMEP / brake-torque
             # balance would only pull the IMEP to an assumed torque (0 N m: an unloaded engine)
             opt = dataclasses.replace(opt, use_balance=False)
-            extra_assumed.append(assumed_entry("torque balance", "left out", "",
-                                               "no brake torque and no transducer: the load is unknown, the "
-                                               "IMEP / brake-torque balance is left out of the fit (the 0 N m "
-                                               "substitute is not used)"))
+            bench.meta["assumed_channels"]["brake_torque"] = NO_BALANCE
+            extra_assumed.append(assumed_entry("torque balance", "left out", "", NO_BALANCE))
     meas = measure(bench, n_harm=opt.n_harm, wheel=context.wheel)
     fit = fit_working_point(meas, spec, opt)
     grid = meas.grid_deg

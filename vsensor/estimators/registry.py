@@ -756,7 +756,7 @@ def describe_inputs(bench, spec: EngineSpec, wheel, transducers=(), engine_sourc
     return inputs, out
 
 
-def with_engine_defaults(result: BenchEstimate, engine_file) -> BenchEstimate:
+def with_engine_defaults(result: BenchEstimate, engine_file, bench=None) -> BenchEstimate:
     """A result's inputs and assumptions with an engine file's defaulted fields (the
     engine given to the estimate in place of the bench file's).
 
@@ -765,13 +765,17 @@ def with_engine_defaults(result: BenchEstimate, engine_file) -> BenchEstimate:
     result : BenchEstimate
         A result of :func:`estimate` (modified in place and returned).
     engine_file : vsensor.io.engine.EngineFile or None
-        The engine file used (its ``spec``, ``defaulted`` and ``source``); None: no change.
+        The engine file used (its ``spec``, ``defaulted``, ``source`` and learned wheel);
+        None: no change.
+    bench : vsensor.io.bench.BenchData, optional
+        The recording as loaded: learned tooth offsets it lacks came from the engine file.
 
     Returns
     -------
     BenchEstimate
         ``result``: ``assumptions["assumed"]``'s entries of the import's engine file
-        replaced by the given file's, ``assumptions["inputs_used"]["engine"]`` naming it.
+        replaced by the given file's, ``assumptions["inputs_used"]["engine"]`` naming it
+        (and the wheel's tooth offsets, where it learned them).
     """
     if engine_file is None:
         return result
@@ -779,6 +783,12 @@ def with_engine_defaults(result: BenchEstimate, engine_file) -> BenchEstimate:
     kept = [x for x in a.get("assumed", []) if not str(x.get("source", "")).startswith("defaulted by ")]
     a["assumed"] = kept + engine_defaults_assumed(engine_file.defaulted, engine_file.spec,
                                                   f"the engine file {engine_file.source}")
+    wheel = (((engine_file.data or {}).get("identified") or {}).get("wheel") or {}) \
+        if isinstance((engine_file.data or {}).get("identified"), dict) else {}
+    tooth = ((a.get("inputs_used") or {}).get("crank_wheel") or {}).get("tooth_offsets")
+    own = (_sensors(bench).get("inductive") or {}).get("tooth_offsets_deg") if bench is not None else None
+    if tooth is not None and isinstance(wheel, dict) and wheel.get("tooth_offsets_deg") is not None and own is None:
+        tooth["source"] = f"learned: the engine file {engine_file.source} (identified.wheel)"
     if "inputs_used" in a:
         a["inputs_used"]["engine"] = {"used": True, "source": f"the engine file {engine_file.source}",
                                       "detail": f"{engine_file.spec.name} (the engine file {engine_file.source})"}

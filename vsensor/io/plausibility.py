@@ -2,7 +2,7 @@
 "Data", section "Plausibility checks").
 
 The loader's format checks (:mod:`vsensor.io.bench`) make sure a file *can* be read; the
-checks here ask whether its values *can be right* for a heavy-duty engine on a test bench:
+checks here ask whether its values *can be right* for the engine the file describes:
 
 * **errors** (:class:`~vsensor.errors.DataError`) — the data cannot be right: pressures in
   bar or MPa instead of Pa, a dead or inverted transducer, a time base off by orders of
@@ -10,6 +10,15 @@ checks here ask whether its values *can be right* for a heavy-duty engine on a t
   outside any engine, a brake torque no engine of this displacement makes;
 * **warnings** (strings ``"<channel>: <problem>"``) — suspicious but possible: shown by
   ``vsensor check`` and recorded in an estimate's metadata (``warnings``).
+
+Every range scales with the engine (:func:`engine_limits`): geometry as ratios (stroke to
+bore, connecting rod to crank radius), masses with the bore cubed, inertias with the
+engine's size (:func:`reference_inertia`), speeds by the mean piston speed, pressures and
+mean effective pressures by the engine type (:func:`engine_type`: spark or compression
+ignition, told by the compression ratio) and the compression peak. A 0.2 l single-cylinder
+gasoline engine, a 2 l four-cylinder diesel and a 13 l heavy-duty diesel all pass without
+warnings; a compression ratio of 10⁶, a 10 m bore, a 600 bar peak or an IMEP of −37 bar
+do not.
 
 :func:`check_bench` runs all of them on the validated arrays of a bench file;
 :func:`require_processable` adds what the signal chain needs beyond a readable file
@@ -23,13 +32,20 @@ import math
 
 import numpy as np
 
-from vsensor.errors import DataError
+from vsensor.analysis import imep as net_imep
+from vsensor.conventions import cycle_average
+from vsensor.errors import DataError, VsensorError
 from vsensor.signals.wheel import Wheel, edge_angles_from_times, repair_edges
 from vsensor.spec import EngineSpec
 
 __all__ = [
     "LIMITS",
     "MIN_CYCLES",
+    "SI_MAX_COMPRESSION_RATIO",
+    "engine_type",
+    "reference_inertia",
+    "engine_limits",
+    "check_imep",
     "check_bench",
     "check_spec",
     "require_processable",
@@ -40,45 +56,146 @@ __all__ = [
 #: are dropped (filter and spline edge effects), so at least one is left with 3.
 MIN_CYCLES = 3
 
+#: Compression ratios [-] up to this are taken as a spark-ignition engine, above it as a
+#: compression-ignition one (gasoline 8 … 14, diesel 14.5 … 23); the engine description
+#: states no fuel.
+SI_MAX_COMPRESSION_RATIO = 14.5
 
-#: Ranges of the plausibility checks: name -> (error_low, warn_low, warn_high, error_high).
-#: Outside the error range a value cannot be right; outside the warning range it is
-#: suspicious for a heavy-duty diesel.
+#: The relative ranges of the plausibility checks: name -> (error_low, warn_low, warn_high,
+#: error_high) of a quantity made dimensionless by the engine's size (the comment says by
+#: what); :func:`engine_limits` turns them into absolute ranges for one engine. Outside the
+#: error range a value cannot be right; outside the warning range it is unusual for that
+#: engine.
 LIMITS = {
-    "compression_ratio": (5.0, 12.0, 25.0, 40.0),  # -
-    "bore": (0.02, 0.08, 0.20, 1.0),  # m
-    "stroke": (0.02, 0.08, 0.25, 1.5),  # m
-    "conrod_length": (0.04, 0.12, 0.50, 3.0),  # m
-    "m_piston": (0.05, 0.5, 20.0, 500.0),  # kg
-    "m_rod": (0.05, 0.5, 20.0, 500.0),  # kg
-    "crankshaft_inertia": (1e-3, 0.05, 5.0, 500.0),  # kg m^2
-    "damper_inertia": (1e-4, 1e-3, 2.0, 100.0),  # kg m^2
-    "front_inertia": (1e-4, 1e-3, 2.0, 100.0),  # kg m^2
-    "flywheel_inertia": (1e-2, 0.2, 20.0, 1000.0),  # kg m^2
-    "rpm": (20.0, 300.0, 3500.0, 10000.0),  # setpoint and measured speed, RPM
+    "compression_ratio": (2.0, 6.0, 25.0, 40.0),  # -
+    "bore": (0.01, 0.025, 1.0, 1.2),  # m: the size itself
+    "stroke_to_bore": (0.2, 0.5, 4.5, 8.0),  # stroke / bore
+    "rod_to_crank": (1.2, 2.2, 6.0, 12.0),  # conrod_length / (stroke / 2)
+    "mass_density": (30.0, 300.0, 5000.0, 50000.0),  # m_piston, m_rod / bore^3 [kg/m^3]
+    "crankshaft_inertia": (1e-4, 0.05, 50.0, 1e4),  # / reference_inertia
+    "damper_inertia": (1e-6, 1e-3, 50.0, 1e4),  # / reference_inertia
+    "front_inertia": (1e-6, 1e-3, 50.0, 1e4),  # / reference_inertia
+    "flywheel_inertia": (1e-3, 0.3, 500.0, 1e5),  # / reference_inertia
+    "piston_speed": (0.1, 1.5, 25.0, 40.0),  # mean piston speed 2 S n / 60 [m/s] (setpoint, measured)
     "load": (0.0, 0.0, 1.05, 1.5),  # fraction of full load
-    "peak_pressure_pa": (5e5, 20e5, 300e5, 600e5),  # cylinder pressure peak, Pa
-    "manifold_pa": (2e4, 5e4, 6e5, 2e6),  # mean manifold pressure, Pa
-    "bmep_pa": (-15e5, -5e5, 35e5, 60e5),  # brake torque as brake mean effective pressure, Pa
+    "pressure_swing": (0.1, 0.25, None, 600.0),  # peak - min: low x 1 bar x CR^1.3 (compression peak); high [bar]
+    "manifold_pa": (None, None, 6e5, 2e6),  # mean manifold pressure [Pa]; low by engine type
+    "mep_pa": (-15e5, -5e5, None, None),  # brake and indicated mean effective pressure [Pa]; high by type
     "temp_degC": (-60.0, -30.0, 150.0, 250.0),  # oil and coolant, degC
 }
 
+#: What depends on the engine type: peak-pressure swing warned above [Pa], manifold
+#: pressure error and warning low [Pa], mean effective pressure warned and refused above
+#: [Pa] (a turbocharged gasoline engine reaches 30 bar BMEP and 150 bar peak; a
+#: heavy-duty diesel 35 bar and 250 bar; a throttled gasoline engine idles at 0.2–0.3 bar).
+TYPE_LIMITS = {
+    "spark-ignition": {"swing_warn_pa": 200e5, "manifold_pa": (5e3, 1.5e4), "mep_pa": (30e5, 45e5)},
+    "compression-ignition": {"swing_warn_pa": 300e5, "manifold_pa": (2e4, 5e4), "mep_pa": (35e5, 60e5)},
+}
 
-def _rng(value, name, label, file, channel, warnings, unit=""):
-    lo_e, lo_w, hi_w, hi_e = LIMITS[name]
+
+def engine_type(spec: EngineSpec) -> str:
+    """Spark or compression ignition, by the compression ratio
+    (:data:`SI_MAX_COMPRESSION_RATIO`).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (compression ratio [-]).
+
+    Returns
+    -------
+    str
+        ``"spark-ignition"`` or ``"compression-ignition"``.
+    """
+    return "spark-ignition" if spec.compression_ratio <= SI_MAX_COMPRESSION_RATIO else "compression-ignition"
+
+
+def reference_inertia(spec: EngineSpec) -> float:
+    """The inertia [kg m²] whose kinetic energy at a mean piston speed of 10 m/s equals the
+    indicated work of one cycle at 10 bar IMEP: ``2 V_D · 1e6 Pa / ω²`` with
+    ``ω = π · 10 m/s / S``. A running engine's parts are of this order (the DC13's
+    flywheel 3.3 of it, a single cylinder's about 50: it needs a heavier flywheel).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (displacement [m³], stroke [m]).
+
+    Returns
+    -------
+    float
+        The reference inertia [kg m²].
+    """
+    omega = math.pi * 10.0 / spec.stroke
+    return 2.0 * spec.displacement * 1e6 / omega**2
+
+
+def _scaled(lo_e, lo_w, hi_w, hi_e, f):
+    return tuple(None if v is None else v * f for v in (lo_e, lo_w, hi_w, hi_e))
+
+
+def engine_limits(spec: EngineSpec) -> dict:
+    """The absolute ranges of the plausibility checks for one engine (:data:`LIMITS` scaled
+    by its size and type).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (SI units).
+
+    Returns
+    -------
+    dict
+        Name -> ``(error_low, warn_low, warn_high, error_high)`` in the quantity's own unit:
+        ``compression_ratio`` [-], ``bore``, ``stroke``, ``conrod_length`` [m], ``m_piston``,
+        ``m_rod`` [kg], the four inertias [kg m²], ``rpm`` [RPM], ``load`` [-],
+        ``peak_pressure_pa`` (the swing of a cylinder pressure) [Pa], ``manifold_pa`` [Pa],
+        ``bmep_pa`` and ``imep_pa`` [Pa], ``temp_degC`` [°C].
+    """
+    kind = engine_type(spec)
+    t = TYPE_LIMITS[kind]
+    b, s = float(spec.bore), float(spec.stroke)
+    j_ref = reference_inertia(spec)
+    out = {"compression_ratio": LIMITS["compression_ratio"], "bore": LIMITS["bore"],
+           "stroke": _scaled(*LIMITS["stroke_to_bore"], b),
+           "conrod_length": _scaled(*LIMITS["rod_to_crank"], s / 2.0),
+           "m_piston": _scaled(*LIMITS["mass_density"], b**3), "m_rod": _scaled(*LIMITS["mass_density"], b**3),
+           "rpm": _scaled(*LIMITS["piston_speed"], 60.0 / (2.0 * s)),
+           "load": LIMITS["load"], "temp_degC": LIMITS["temp_degC"]}
+    for k in ("crankshaft_inertia", "damper_inertia", "front_inertia", "flywheel_inertia"):
+        out[k] = _scaled(*LIMITS[k], j_ref)
+    peak = 1e5 * max(float(spec.compression_ratio), 1.0) ** 1.3  # compression peak from 1 bar
+    lo_e, lo_w, _, hi_e = LIMITS["pressure_swing"]
+    out["peak_pressure_pa"] = (lo_e * peak, lo_w * peak, t["swing_warn_pa"], hi_e * 1e5)
+    out["manifold_pa"] = (t["manifold_pa"][0], t["manifold_pa"][1], LIMITS["manifold_pa"][2], LIMITS["manifold_pa"][3])
+    mep = (LIMITS["mep_pa"][0], LIMITS["mep_pa"][1], t["mep_pa"][0], t["mep_pa"][1])
+    out["bmep_pa"] = out["imep_pa"] = mep
+    return out
+
+
+def _what(spec: EngineSpec) -> str:
+    """The engine named in a warning: ``a 0.196 l/cylinder, 68 mm bore spark-ignition engine``."""
+    return (f"a {spec.displacement_per_cylinder * 1e3:.3g} l/cylinder, {spec.bore * 1e3:.0f} mm bore "
+            f"{engine_type(spec)} engine")
+
+
+def _rng(value, name, label, file, channel, warnings, unit="", limits=None, spec=None):
+    lo_e, lo_w, hi_w, hi_e = (limits or LIMITS)[name]
     u = f" {unit}" if unit else ""
     if not (lo_e <= value <= hi_e):
         raise DataError(file, channel, f"{label} {value:.6g}{u} cannot be right "
-                                       f"(plausible {lo_e:g} .. {hi_e:g}{u})")
+                                       f"(plausible {lo_e:.3g} .. {hi_e:.3g}{u})")
     if not (lo_w <= value <= hi_w):
-        warnings.append(f"{channel}: {label} {value:.6g}{u} is unusual for a heavy-duty diesel "
-                        f"(typical {lo_w:g} .. {hi_w:g}{u})")
+        what = _what(spec) if spec is not None else "this engine"
+        warnings.append(f"{channel}: {label} {value:.6g}{u} is unusual for {what} "
+                        f"(typical {lo_w:.3g} .. {hi_w:.3g}{u})")
 
 
 # ----------------------------------------------------------------------------- engine
 def check_spec(spec, file="<spec>", channel="meta") -> list[str]:
     """Ranges of an :class:`~vsensor.spec.EngineSpec`: errors outside any engine, warnings
-    outside a heavy-duty diesel (:data:`LIMITS`).
+    outside what is usual for an engine of its size and type (:func:`engine_limits`).
 
     Parameters
     ----------
@@ -93,16 +210,75 @@ def check_spec(spec, file="<spec>", channel="meta") -> list[str]:
         The warnings.
     """
     warnings: list[str] = []
-    for name in ("compression_ratio", "bore", "stroke", "conrod_length", "m_piston", "m_rod",
-                 "crankshaft_inertia", "damper_inertia", "front_inertia", "flywheel_inertia"):
-        value = float(getattr(spec, name))
-        lo_e, lo_w, hi_w, hi_e = LIMITS[name]
-        if not (lo_e <= value <= hi_e):
-            raise DataError(file, channel, f"'engine.{name}' = {value:.6g} cannot be right "
-                                           f"(plausible {lo_e:g} .. {hi_e:g})")
-        if not (lo_w <= value <= hi_w):
-            warnings.append(f"meta: 'engine.{name}' = {value:.6g} is unusual for a heavy-duty "
-                            f"diesel (typical {lo_w:g} .. {hi_w:g})")
+    units = {"compression_ratio": "", "bore": "m", "stroke": "m", "conrod_length": "m", "m_piston": "kg",
+             "m_rod": "kg", "crankshaft_inertia": "kg m^2", "damper_inertia": "kg m^2", "front_inertia": "kg m^2",
+             "flywheel_inertia": "kg m^2"}
+    # the size first: every other range scales with the bore and the stroke
+    for name in ("compression_ratio", "bore"):
+        _spec_range(spec, name, LIMITS[name], units[name], file, channel, warnings)
+    if not (0.01 <= float(spec.stroke) <= 3.0):
+        raise DataError(file, channel, f"'engine.stroke' = {float(spec.stroke):.6g} m cannot be right "
+                                       "(plausible 0.01 .. 3 m)")
+    lim = engine_limits(spec)
+    for name in ("stroke", "conrod_length", "m_piston", "m_rod", "crankshaft_inertia", "damper_inertia",
+                 "front_inertia", "flywheel_inertia"):
+        _spec_range(spec, name, lim[name], units[name], file, channel, warnings)
+    return warnings
+
+
+def _spec_range(spec, name, limits, unit, file, channel, warnings) -> None:
+    value = float(getattr(spec, name))
+    lo_e, lo_w, hi_w, hi_e = limits
+    u = f" {unit}" if unit else ""
+    if not (lo_e <= value <= hi_e):
+        raise DataError(file, channel, f"'engine.{name}' = {value:.6g}{u} cannot be right "
+                                       f"(plausible {lo_e:.3g} .. {hi_e:.3g}{u})")
+    if not (lo_w <= value <= hi_w):
+        warnings.append(f"meta: 'engine.{name}' = {value:.6g}{u} is unusual for {_what(spec)} "
+                        f"(typical {lo_w:.3g} .. {hi_w:.3g}{u})")
+
+
+def check_imep(imep_pa, spec: EngineSpec, where: str, file="<estimate>", warnings=None, refuse: bool = True) -> list:
+    """A net IMEP against what an engine of this type can make (:func:`engine_limits`,
+    ``imep_pa``).
+
+    Parameters
+    ----------
+    imep_pa : float
+        The net indicated mean effective pressure [Pa].
+    spec : EngineSpec
+        The engine (its type by the compression ratio).
+    where : str
+        What the value is (the channel, or ``"cylinder 3"``), named in the message.
+    file : str
+        Named in an error.
+    warnings : list of str, optional
+        Appended to (and returned); default a new list.
+    refuse : bool
+        Raise for a value no engine makes; False: warn about it instead.
+
+    Returns
+    -------
+    list of str
+        The warnings.
+
+    Raises
+    ------
+    DataError
+        ``refuse`` and an IMEP outside any engine of this type.
+    """
+    warnings = [] if warnings is None else warnings
+    lo_e, lo_w, hi_w, hi_e = engine_limits(spec)["imep_pa"]
+    v = float(imep_pa)
+    if not math.isfinite(v) or not (lo_e <= v <= hi_e):
+        msg = (f"net IMEP {v / 1e5:.4g} bar cannot be right for {_what(spec)} "
+               f"(plausible {lo_e / 1e5:.3g} .. {hi_e / 1e5:.3g} bar)")
+        if refuse:
+            raise DataError(file, where, msg)
+        warnings.append(f"{where}: {msg}")
+    elif not (lo_w <= v <= hi_w):
+        warnings.append(f"{where}: net IMEP {v / 1e5:.4g} bar is unusual for {_what(spec)} "
+                        f"(typical {lo_w / 1e5:.3g} .. {hi_w / 1e5:.3g} bar)")
     return warnings
 
 
@@ -171,7 +347,8 @@ def check_bench(arrays: dict, meta: dict, file) -> list[str]:
     warnings += check_spec(spec, file)
     rpm = float(meta["setpoint"]["rpm"])
     load = float(meta["setpoint"]["load"])
-    _rng(rpm, "rpm", "speed setpoint", file, "meta", warnings, "RPM")
+    lim = engine_limits(spec)
+    _rng(rpm, "rpm", "speed setpoint", file, "meta", warnings, "RPM", lim, spec)
     lo_e, lo_w, hi_w, hi_e = LIMITS["load"]
     if load > hi_e:
         raise DataError(file, "meta", f"'setpoint.load' = {load:g} cannot be right: it is a "
@@ -191,7 +368,7 @@ def check_bench(arrays: dict, meta: dict, file) -> list[str]:
             wheel_t, wheel_ch, wheel_epr = arrays["inductive_edge_times"], "inductive_edge_times", float(teeth - missing)
     if wheel_t.size >= 2:
         _check_time_base(wheel_t, wheel_ch, wheel_epr, rpm, opt if wheel_ch == "optical_edge_times"
-                         else _sensor(meta, "inductive"), file, warnings)
+                         else _sensor(meta, "inductive"), file, warnings, spec)
     grid = arrays["pressure_angle_deg"]
     first = float(arrays["optical_first_edge_deg"])
     if t.size >= 2:
@@ -214,7 +391,7 @@ def check_bench(arrays: dict, meta: dict, file) -> list[str]:
     return _check_channels(arrays, grid, spec, file, warnings)
 
 
-def _check_time_base(t, channel, epr, rpm, sensor, file, warnings) -> None:
+def _check_time_base(t, channel, epr, rpm, sensor, file, warnings, spec) -> None:
     """The wheel's edges against the speed setpoint, stationarity and the counter clock."""
     measured = _measured_rpm(t, epr)
     ratio = measured / rpm
@@ -229,7 +406,7 @@ def _check_time_base(t, channel, epr, rpm, sensor, file, warnings) -> None:
     if abs(ratio - 1.0) > 0.05:
         warnings.append(f"{channel}: measured mean speed {measured:.1f} RPM is "
                         f"{(ratio - 1) * 100:+.1f} % off the setpoint {rpm:g} RPM")
-    _rng(measured, "rpm", "measured speed", file, channel, warnings, "RPM")
+    _rng(measured, "rpm", "measured speed", file, channel, warnings, "RPM", engine_limits(spec), spec)
     # stationarity: mean speed of the first and last tenth of the record
     n10 = max(2, t.size // 10)
     r0 = _measured_rpm(t[:n10], epr)
@@ -257,34 +434,37 @@ def _check_optical_cover(t, epr, first, grid, file) -> None:
 
 def _check_channels(arrays, grid, spec, file, warnings) -> list[str]:
     """Pressures, per-cycle channels and temperatures (each only if recorded)."""
+    lim = engine_limits(spec)
     # pressures: units, dead or inverted transducers
     for key in sorted(k for k in arrays if k.startswith("pressure_cyl")):
-        _check_cylinder_pressure(arrays[key], key, grid, spec, file, warnings)
+        _check_cylinder_pressure(arrays[key], key, grid, spec, file, warnings, lim)
     for key in ("intake_pressure", "exhaust_pressure"):
         p = arrays[key]
         if p.size == 0:
             continue
         mean = float(np.mean(p))
-        lo_e, lo_w, hi_w, hi_e = LIMITS["manifold_pa"]
+        lo_e, lo_w, hi_w, hi_e = lim["manifold_pa"]
         if mean < lo_e or mean > hi_e:
             unit = " (in bar or MPa instead of Pa?)" if abs(mean) < 100 else ""
             raise DataError(file, key, f"mean {mean:.6g} Pa cannot be a manifold pressure{unit}")
         if not (lo_w <= mean <= hi_w):
-            warnings.append(f"{key}: mean {mean:.6g} Pa is unusual for a manifold pressure")
+            warnings.append(f"{key}: mean {mean:.6g} Pa is unusual for a manifold pressure of {_what(spec)} "
+                            f"(typical {lo_w:.3g} .. {hi_w:.3g} Pa)")
 
     # per-cycle channels against physics
     bt = arrays["brake_torque"]
     vd = spec.displacement
     bmep = bt * 4.0 * math.pi / vd
     i = int(np.argmax(np.abs(bmep))) if bmep.size else 0
-    lo_e, lo_w, hi_w, hi_e = LIMITS["bmep_pa"]
+    lo_e, lo_w, hi_w, hi_e = lim["bmep_pa"]
     if bmep.size and not (lo_e <= bmep[i] <= hi_e):
         raise DataError(file, "brake_torque", f"{bt[i]:.6g} N m (cycle {i}) cannot be right for "
                         f"{vd * 1e3:.3g} l displacement (brake mean effective pressure "
                         f"{bmep[i] / 1e5:.4g} bar)")
     if bmep.size and not (lo_w <= bmep[i] <= hi_w):
         warnings.append(f"brake_torque: {bt[i]:.6g} N m is a brake mean effective pressure of "
-                        f"{bmep[i] / 1e5:.3g} bar")
+                        f"{bmep[i] / 1e5:.3g} bar, unusual for {_what(spec)} (typical {lo_w / 1e5:.3g} .. "
+                        f"{hi_w / 1e5:.3g} bar)")
     for key in ("oil_temp_degC", "coolant_temp_degC"):
         v = arrays[key]
         if v.size == 0:
@@ -299,8 +479,11 @@ def _check_channels(arrays, grid, spec, file, warnings) -> list[str]:
     return warnings
 
 
-def _check_cylinder_pressure(p, key, grid, spec, file, warnings) -> None:
-    lo_e, lo_w, hi_w, hi_e = LIMITS["peak_pressure_pa"]
+def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim) -> None:
+    """One cylinder's pressure: units, a dead or inverted transducer, its swing against the
+    engine's compression peak and type, its net IMEP (:func:`check_imep`) and the offset
+    drift."""
+    lo_e, lo_w, hi_w, hi_e = lim["peak_pressure_pa"]
     pmax = float(np.max(p))
     pmin = float(np.min(p))
     swing = pmax - pmin
@@ -317,12 +500,21 @@ def _check_cylinder_pressure(p, key, grid, spec, file, warnings) -> None:
     if swing > hi_e:
         raise DataError(file, key, f"swings {swing:.6g} Pa: beyond any engine's peak pressure")
     if not (lo_w <= swing <= hi_w):
-        warnings.append(f"{key}: swing {swing / 1e5:.4g} bar is unusual for a cylinder pressure")
-    # offset drift: the pressure at the start of compression (own angle -180 deg) per cycle
+        warnings.append(f"{key}: swing {swing / 1e5:.4g} bar is unusual for a cylinder pressure of "
+                        f"{_what(spec)} (typical {lo_w / 1e5:.3g} .. {hi_w / 1e5:.3g} bar)")
     n = p.size
     step = (grid[-1] - grid[0]) / (n - 1) if n > 1 else 0.1
     cyl = int(key[len("pressure_cyl"):])
     tdc = spec.tdc_deg[cyl - 1] if 1 <= cyl <= spec.n_cyl else 0.0
+    # net IMEP of the cycle average (a constant transducer offset does not change it)
+    try:
+        g = np.arange(0.0, 720.0, 0.5)
+        mean, _ = cycle_average(p, grid, g)
+    except VsensorError:  # fewer cycles than the average needs: require_processable says so
+        mean = None
+    if mean is not None and np.all(np.isfinite(mean)):
+        check_imep(float(net_imep(mean, g, spec, tdc_deg=tdc)), spec, key, file, warnings)
+    # offset drift: the pressure at the start of compression (own angle -180 deg) per cycle
     k = np.arange(math.ceil((grid[0] - tdc + 180.0) / 720.0), 10**6)
     ang = tdc - 180.0 + 720.0 * k
     ang = ang[ang <= grid[-1]]
