@@ -327,7 +327,7 @@ def assumed_line(entry: dict) -> str:
         ``"assumed: WHAT = VALUE (SOURCE)"``.
     """
     src = str(entry.get("source", ""))
-    if src.startswith("assumed ("):
+    if src.startswith(f"assumed ({entry.get('what')} not recorded)"):
         return src
     return f"assumed: {entry.get('what')} = {entry.get('value')} ({src})"
 

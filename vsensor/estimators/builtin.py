@@ -173,7 +173,7 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         "identified_from_this_recording": {
             "loss_torque_nm": fit.loss_torque, "loss_torque_nominal_nm": fit.loss_torque_nominal,
             **{k: float(v) for k, v in zip(GLOBAL_NAMES, fit.glob)}},
-        "inputs": ("flywheel speed harmonics, brake torque, manifold pressures"
+        "inputs": ("flywheel speed harmonics" + (", brake torque" if opt.use_balance else "") + ", manifold pressures"
                    + (f", measured cylinders {list(fit.transducers)} as known input" if fit.transducers else
                       "; no cylinder-pressure transducer used")),
         "mechanics": "not identified from one recording (stiffness and inertia need several working points: "

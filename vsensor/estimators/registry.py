@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -749,7 +750,9 @@ def describe_inputs(bench, spec: EngineSpec, wheel, transducers=(), engine_sourc
         out.append(assumed_entry("firing revolution (720 deg phase)", phase, "",
                                  "assumed: no cam pulse and no first-edge angle; the speed's compression dip"))
     if load_side is not None and "assumed" in load_side:
-        out.append(assumed_entry("load side", load_side.split(": ", 1)[-1], "", load_side))
+        m = re.fullmatch(r"assumed: (.*?) \((.*)\)", load_side)
+        out.append(assumed_entry("load side", m.group(1), "", f"assumed: {m.group(2)}") if m else
+                   assumed_entry("load side", load_side, "", "assumed"))
     out += engine_defaults_assumed((bench.meta or {}).get("engine_defaults") or {}, spec,
                                    "the engine file of the import")
     out += [dict(a) for a in assumed]
