@@ -113,7 +113,7 @@ def test_every_input_and_assumption_is_named(bench):
     whats = {a["what"]: a for a in res.assumptions["assumed"]}
     assert whats["intake_pressure"]["value_pa"] == pytest.approx(1e5)
     assert "intake_pressure not recorded" in whats["intake_pressure"]["source"]
-    assert "DC13" in whats["load side"]["source"]
+    assert "DC13" in whats["load side"]["value"] and whats["load side"]["source"].startswith("assumed")
     assert {"inlet valve closing", "loss-torque prior"} <= set(whats)
     json.dumps(res.assumptions["inputs_used"]), json.dumps(res.assumptions["assumed"])  # JSON-ready
     # the thesis chain says it too
