@@ -315,8 +315,10 @@ def complete_channels(bench, spec: EngineSpec | None = None):
 
 
 #: ``meta.sensors.inductive.phase_from`` values of an import that fixed the inductive
-#: wheel's 720° phase with a cylinder pressure (:mod:`vsensor.io.raw`).
-PRESSURE_PHASES = ("pressure",)
+#: wheel's 720° phase with a cylinder pressure (:mod:`vsensor.io.raw`). A TDC reference
+#: found from a motored pressure peak (the wheel's ``gap_end_deg``) is an engine
+#: calibration and stays; the 720° phase taken with it is dropped.
+PRESSURE_PHASES = ("pressure", "motored pressure peak")
 
 
 def crank_only(bench, spec: EngineSpec | None = None):
