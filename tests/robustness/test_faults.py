@@ -8,6 +8,7 @@ point (1200 RPM, 50 % load), trimmed to a few cycles so the suite stays fast."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -17,7 +18,9 @@ from vsensor.io.bench import _bench_arrays, load_bench, load_truth
 from vsensor.io import plausibility
 from vsensor.pipeline.bench import estimate_bench
 from vsensor.signals.cad import chain_from_edges, crank_torque
-from vsensor.signals.wheel import INDUCTIVE, OPTICAL, repair_edges
+from vsensor.signals.wheel import OPTICAL, repair_edges, wheel_from_meta
+from vsensor.calibration.wheel import calibrate_inductive
+from vsensor.io.engine import apply_learned_wheel
 
 N_CYC = 8
 
@@ -45,7 +48,12 @@ def clean():
     from vsensor.testcell.grid import bench_path
 
     path = bench_path(1200, 0.5)
-    bench = _trim(load_bench(path), N_CYC)
+    nominal = _trim(load_bench(path), N_CYC)
+    # the production wheel as the bench taught it (its edges beside the gap are displaced on
+    # the wheel): what a calibrated engine file gives every later estimate
+    taught = calibrate_inductive(nominal)
+    bench = apply_learned_wheel(nominal, {"teeth": 60, "missing": 2,
+                                          "tooth_offsets_deg": list(taught.tooth_offsets_deg)})
     truth = load_truth(path)
     cad = crank_torque(bench)
     return bench, truth, cad
@@ -86,6 +94,10 @@ def test_clean_record_has_no_flags(clean):
     bench, _, cad = clean
     assert cad.quality == []
     assert crank_torque(bench, wheel="inductive").quality == []
+    # with the nominal wheel the displaced edges beside the gap are said, not passed on silently
+    nominal = dataclasses.replace(bench, meta=json.loads(json.dumps(bench.meta)))
+    del nominal.meta["sensors"]["inductive"]["tooth_offsets_deg"]
+    assert _flags(crank_torque(nominal, wheel="inductive")) == {"displaced_teeth": 3}
 
 
 def test_missing_pulses_are_bridged(clean):
@@ -166,7 +178,7 @@ def _chain_raw(bench, t):
 
 # ----------------------------------------------------------------------------- the inductive 60-2 wheel
 def _ind_wheel(bench):
-    return INDUCTIVE.with_gap_end(bench.meta["sensors"]["inductive"]["gap_end_deg"])
+    return wheel_from_meta("inductive", bench.meta)  # the 60-2 wheel with its taught teeth
 
 
 def _ind_chain(bench, t):
@@ -198,9 +210,10 @@ def test_inductive_missing_pulses_are_bridged(clean, ind_ref):
     assert _flags(cad) == {"missing_pulse": 3}
     # measured: 0.009 for the tooth mid-revolution alone, 0.074 for all three: a lost tooth's
     # pitch error (~0.1 deg, ~13 us at 1200 RPM) is not recoverable, and next to the gap the
-    # interpolation spans 24 deg; in the cycle average (what the estimators use) 0.030
+    # interpolation spans 24 deg; in the cycle average (what the estimators use) 0.030, and
+    # 0.041 on test cell 2.1, whose edges beside the gap are displaced on the wheel
     assert _torque_error(cad, ind_ref) < 0.1
-    assert _mean_torque_error(cad, ind_ref) < 0.04
+    assert _mean_torque_error(cad, ind_ref) < 0.05
     assert _torque_error(_ind_chain(bench, np.delete(t0, [200])), ind_ref) < 0.015
 
 

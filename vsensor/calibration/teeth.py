@@ -243,7 +243,7 @@ def learn_tooth_offsets(edge_records, wheel: Wheel, tdc_deg, max_physical_order:
     wsum = np.zeros(orders.size)
     records = []
     for i, raw in enumerate(edge_records):
-        t, steps, _ = repair_edges(raw, nominal, file=file, channel=channel)
+        t, steps, _ = repair_edges(raw, nominal, file=file, channel=channel, retime_displaced=False)
         ang = edge_angles_from_times(t, nominal, first_edge_deg=0.0, file=file, channel=channel, steps=steps)
         if ang[-1] - ang[0] < 8 * np.pi:
             raise DataError(file, channel, f"record {i}: {math.degrees(ang[-1] - ang[0]):.0f} deg of crank "

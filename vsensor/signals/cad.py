@@ -632,7 +632,7 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     a, b = a[keep], b[keep]
     u = np.diff(t)[keep] / (b - a)  # interval mean of dt/dθ [s/rad], exact
     m = np.arange(1, n_harm + 1)
-    if u.size < 3 * (2 * n_harm + drift_degree + 1):
+    if u.size < 2 * n_harm + drift_degree + 6:  # a few more intervals than unknowns
         raise VsensorError(f"{u.size} tooth intervals in {n_cycles} cycles: too few for {n_harm} harmonics")
     xa, xb = np.outer(a / 2, m), np.outer(b / 2, m)  # cycle phase m θ/2
     den = (b - a)[:, None] / 2 * m[None, :]

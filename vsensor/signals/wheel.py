@@ -456,7 +456,8 @@ def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
     return median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
 
 
-def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | None = None):
+def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | None = None,
+                 retime_displaced: bool = True):
     """Detect and repair sensor faults in one wheel's edge times, by the expected pitch.
 
     The faults repaired, each reported by a quality flag:
@@ -487,6 +488,10 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
         Named in error messages.
     channel : str, optional
         Named in error messages; default ``<wheel name>_edge_times``.
+    retime_displaced : bool
+        Re-time the edges beside the gap that the wheel's learned offsets do not explain
+        (``displaced_teeth``) by their mean shift; False keeps them as recorded (what the
+        wheel's self-calibration must see).
 
     Returns
     -------
@@ -537,7 +542,7 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
     if t.size < 3:
         raise DataError(file, channel, "too few distinct edge times")
     if wheel.missing:
-        t, steps = _repair_gapped(t, wheel, file, channel, quality)
+        t, steps = _repair_gapped(t, wheel, file, channel, quality, retime_displaced)
         return t, steps, quality
     # extra pulses: off-pitch intervals that together make one tooth interval
     t = _drop_spurious(t, (1,), file, channel, quality)
@@ -606,10 +611,13 @@ def _pitch_cost(r):
     return np.abs(r - np.maximum(1.0, np.round(r)))
 
 
-def _drop_spurious(t, allowed, file, channel, quality, max_rounds: int = 10):
+def _drop_spurious(t, allowed, file, channel, quality, max_rounds: int = 10, tooth_in_gap=()):
     """Drop spurious edges: the edge between two intervals that are each off a whole
-    number of pitches and together make ``allowed`` pitches (one tooth; on a wheel with a
-    gap also the gap). Several spurious edges in one interval are merged shortest-first.
+    number of pitches and together make one of the ``allowed`` interval sizes [pitches] (one
+    tooth; on a wheel with a gap also the gap as the wheel shows it). Several spurious edges
+    in one interval are merged shortest-first. An edge inside the gap where a missing tooth
+    would be (``tooth_in_gap``: pitches from the edge before the gap) is not taken as
+    spurious: it is left for the missing-tooth check (another wheel than the metadata says).
     An interval shorter than half a pitch that is left is refused (:class:`DataError`)."""
     n_extra = 0
     for _ in range(max_rounds):
@@ -619,9 +627,14 @@ def _drop_spurious(t, allowed, file, channel, quality, max_rounds: int = 10):
         r = dt / _running_median(dt)
         c = _pitch_cost(r)
         merged = r[:-1] + r[1:]
-        mc = _pitch_cost(merged)
-        ok_k = np.isin(np.round(merged), allowed)
+        mc = np.min(np.abs(merged[:, None] - np.asarray(allowed, float)[None, :]), axis=1)
+        ok_k = mc < 0.5
         cand = np.flatnonzero((c[:-1] + c[1:] > 0.4) & (mc < 0.2) & ok_k)
+        if len(tooth_in_gap) and cand.size:  # an edge at a missing tooth's place is no spurious pulse
+            gap_size = max(allowed)
+            at_tooth = [i for i in cand if abs(merged[i] - gap_size) < 0.2
+                        and min(abs(r[i] - p) for p in tooth_in_gap) < 0.1]
+            cand = np.setdiff1d(cand, at_tooth)
         if cand.size == 0:  # several spurious edges in one interval: merge the shortest first
             short = np.flatnonzero(r < 0.35)
             if short.size == 0:
@@ -650,54 +663,111 @@ def _drop_spurious(t, allowed, file, channel, quality, max_rounds: int = 10):
     return t
 
 
-def _unless_displaced_teeth(r, off, k, wheel: Wheel, quality):
-    """Off-pitch intervals that repeat every revolution at the same place (their median
-    over the revolutions more than 0.15 pitch off a whole number, all within 0.3 pitch of
-    each other) are the wheel's own geometry, a displaced tooth (typically beside the
-    gap), not a sensor fault, as long as they are few (at most a tenth of the intervals of a
-    revolution; more means another wheel than the metadata says): they are accepted (rounded
-    to whole pitches) and reported as a quality flag ``displaced_teeth``; the tooth angles are then learned by
-    :func:`vsensor.calibration.teeth.learn_tooth_offsets`. A systematic interval longer than
-    two pitches is the gap (``missing + 1`` pitches, ``k`` set in place), the others whole
-    pitches. Returns the remaining faults."""
-    per = wheel.edges_per_rev
-    cand = off | ((r > 2.0) & (k != wheel.missing + 1))  # also a gap stretched past its whole pitches
-    idx = np.flatnonzero(cand)
-    if idx.size == 0 or r.size < 2 * per:
+#: Intervals beside the gap (relative to the gap interval) where a displaced tooth is
+#: looked for: the two before it, the gap itself and the two after it.
+DISPLACED_NEAR_GAP = (-2, -1, 0, 1, 2)
+
+
+def _unless_displaced_teeth(r, off, k, wheel: Wheel, quality, shifts=None):
+    """Off-pitch intervals beside the gap that repeat at every gap with the same size are the
+    wheel's own geometry — its edges beside the gap displaced (the flux of a tooth next to
+    the missing ones is lopsided), up to about half a pitch — not sensor faults.
+
+    The gap intervals (longer than two pitches) anchor the search, so a lost or extra edge
+    elsewhere does not hide the pattern: at each place of :data:`DISPLACED_NEAR_GAP`
+    relative to the gap, intervals whose median over the gaps is more than 0.15 pitch off a
+    whole number, with at least 80 % of them within 0.15 pitch of that median, are taken as
+    displaced teeth. They are rounded to whole pitches (the gap to ``missing + 1``, ``k``
+    set in place) and reported as a quality flag ``displaced_teeth``, unless the wheel's
+    learned tooth offsets (:mod:`vsensor.calibration.teeth`) already explain them within
+    0.1 pitch. Where they do not, the displaced edges are found from the pattern (the
+    running sum of the intervals' deviations across the gap) and their shift [pitch] is
+    put in ``shifts`` ({edge index: shift}) for the caller to re-time them. Returns the
+    remaining faults (``off`` without the displaced teeth)."""
+    gaps = np.flatnonzero(r > 2.0)
+    if gaps.size < 2:
         return off
     systematic = np.zeros_like(off)
-    for p in np.unique(idx % per):
-        same = np.arange(p, r.size, per)
-        med = float(np.median(r[same]))
-        if same.size >= 2 and abs(med - max(1.0, round(med))) > 0.15 and np.ptp(r[same]) < 0.3:
-            systematic[same] = True
-    pos = sorted({int(i % per) for i in np.flatnonzero(systematic)})
-    if len(pos) > max(2, per // 10):  # most of the wheel off its pitch: another wheel, not displaced teeth
+    found = []
+    per = wheel.edges_per_rev
+    anchors = np.concatenate([[gaps[0] - per], gaps, [gaps[-1] + per]])  # and the record's ends
+    for j in DISPLACED_NEAR_GAP:
+        idx = anchors + j
+        idx = idx[(idx >= 0) & (idx < r.size)]
+        idx = idx[r[idx] < 2.0] if j != 0 else idx[r[idx] > 2.0]  # the gap where it is one
+        if idx.size < 2:
+            continue
+        med = float(np.median(r[idx]))
+        whole = wheel.missing + 1 if j == 0 else max(1.0, round(med))
+        near = np.abs(r[idx] - med) < 0.15
+        if abs(med - whole) > 0.15 and near.mean() >= 0.8:
+            systematic[idx[near]] = True
+            k[idx[near]] = whole
+            found.append((j, med - whole))
+    if not found:
         return off
-    if systematic.any():
-        k[systematic] = np.where(r[systematic] > 2.0, wheel.missing + 1, np.maximum(1.0, np.round(r[systematic])))
-        sizes = ", ".join(f"{np.median(r[systematic & (np.arange(r.size) % per == p)]):.2f}" for p in pos)
-        quality.append({"flag": "displaced_teeth", "count": len(pos),
-                        "detail": f"{len(pos)} interval(s) per revolution consistently off the pitch "
-                                  f"({sizes} pitches): teeth displaced on the wheel, taken as whole "
-                                  "pitches; learn their angles (vsensor.calibration.teeth)"})
+    expected = _learned_interval_deviations(wheel)
+    explained = expected is not None and all(abs(d - expected.get(j, 0.0)) < 0.1 for j, d in found)
+    if not explained and shifts is not None:
+        dev = dict(found)
+        x = 0.0
+        for j in DISPLACED_NEAR_GAP[:-1]:  # the edge after interval j, beside each gap
+            x += dev.get(j, 0.0)
+            if abs(x) > 0.1:
+                for g in gaps:
+                    e = g + j + 1
+                    if 0 < e < r.size:
+                        shifts[int(e)] = x
+    if not explained:
+        sizes = ", ".join(f"{'gap' if j == 0 else f'{j:+d}'}: {d:+.2f}" for j, d in found)
+        quality.append({"flag": "displaced_teeth", "count": len(found),
+                        "detail": f"intervals beside the gap consistently off the whole pitches ({sizes} "
+                                  "pitch): the wheel's edges there are displaced; taken as whole pitches"
+                                  + ("" if expected is None else ", and not as the wheel's learned offsets say")
+                                  + ("; the displaced edges re-timed by their mean shift" if shifts is not None else "")
+                                  + "; learn the wheel (vsensor.calibration.teeth, vsensor calibrate) for every tooth"})
     return off & ~systematic
 
 
-def _repair_gapped(t, wheel: Wheel, file, channel, quality):
+def _learned_interval_deviations(wheel: Wheel) -> dict | None:
+    """{place relative to the gap: the interval's deviation from whole pitches [pitch]} that
+    the wheel's learned tooth offsets predict (:data:`DISPLACED_NEAR_GAP`), or None."""
+    if wheel.tooth_offsets_deg is None:
+        return None
+    o = np.asarray(wheel.tooth_offsets_deg, float) / wheel.pitch_deg
+    e = wheel.edges_per_rev  # present positions 0 … e−1; the gap runs from e−1 to 0
+    pos = {j: (j - 1, j) if j > 0 else (e - 1 + j, e + j) for j in (-2, -1, 1, 2)}
+    out = {j: float(o[b] - o[a]) for j, (a, b) in pos.items()}
+    out[0] = float(o[0] - o[e - 1])
+    return out
+
+
+def _repair_gapped(t, wheel: Wheel, file, channel, quality, retime_displaced: bool = True):
     """Extra and lost edges of a wheel with a gap (:func:`repair_edges`): returns the edge
     times without the spurious ones and the pitches each interval spans."""
     gap = wheel.missing + 1
-    t = _drop_spurious(t, (1, gap), file, channel, quality)
+    # the gap as this wheel shows it (its edges beside the gap may be displaced on the wheel)
+    r0 = np.diff(t) / _running_median(np.diff(t))
+    seen = r0[(r0 > 2.0) & (np.abs(r0 - gap) < 0.75)]
+    before = 0.0 if wheel.tooth_offsets_deg is None else wheel.tooth_offsets_deg[wheel.edges_per_rev - 1] / wheel.pitch_deg
+    tooth_in_gap = [j - before for j in range(1, wheel.missing + 1)]  # where its missing teeth would be
+    t = _drop_spurious(t, (1, float(np.median(seen)) if seen.size >= 2 else gap), file, channel, quality,
+                       tooth_in_gap=tooth_in_gap)
     dt = np.diff(t)
     r = dt / _running_median(dt)
     k = np.maximum(1.0, np.round(r))
     off = np.abs(r - k) >= 0.3 * np.sqrt(k)
-    off = _unless_displaced_teeth(r, off, k, wheel, quality)
+    shifts: dict = {}
+    off = _unless_displaced_teeth(r, off, k, wheel, quality, shifts if retime_displaced else None)
     if off.any():
         i = int(np.flatnonzero(off)[0])
         raise DataError(file, channel, f"interval after edge {i} is {r[i]:.2f} pitches: neither "
                                        "one tooth, the gap nor a whole number of lost teeth")
+    if shifts:  # edges displaced on the wheel, read early or late: back to where their tooth is
+        per_pitch = _running_median(dt)
+        idx = np.fromiter(shifts, int)
+        t = t.copy()
+        t[idx] -= np.fromiter(shifts.values(), float) * per_pitch[np.minimum(idx, per_pitch.size - 1)]
     steps = k
     phase = gap_phase(steps, wheel, file, channel)
     n = wheel.positions_per_rev
