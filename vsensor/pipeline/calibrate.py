@@ -35,7 +35,7 @@ from vsensor.estimators.combustion import FitOptions, measure
 from vsensor.io.engine import EngineFile, apply_learned_wheel, load_engine
 from vsensor.signals.cad import default_wheel
 
-__all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "calibrate_engine"]
+__all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "calibrate_engine", "spread_points"]
 
 
 @dataclass
@@ -277,3 +277,34 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         raise VsensorError("the mechanical calibration did not converge to finite factors")
     return EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
                              sources=sources, time_s=dt, wheel_reference=reference)
+
+
+def spread_points(setpoints, n: int = 4) -> list:
+    """A few working points spread over the map, to calibrate on (the rest held out).
+
+    The points are ordered by speed and ``n`` of them taken at evenly spaced ranks; at each
+    the load alternates between the highest and the lowest load of that speed, so that the
+    calibration sees both ends of speed and load.
+
+    Parameters
+    ----------
+    setpoints : sequence of (float, float)
+        (speed [RPM], load [-]) of every available working point.
+    n : int
+        How many to choose.
+
+    Returns
+    -------
+    list of (float, float)
+        The chosen setpoints, at most ``len(setpoints)``.
+    """
+    pts = sorted({(float(r), float(l)) for r, l in setpoints})
+    speeds = sorted({r for r, _ in pts})
+    if len(pts) <= n:
+        return pts
+    ranks = np.unique(np.round(np.linspace(0, len(speeds) - 1, n)).astype(int))
+    out = []
+    for i, k in enumerate(ranks):
+        loads = sorted(l for r, l in pts if r == speeds[k])
+        out.append((speeds[k], loads[-1] if i % 2 == 0 else loads[0]))
+    return out
