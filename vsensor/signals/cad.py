@@ -634,19 +634,26 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     m = np.arange(1, n_harm + 1)
     if u.size < 2 * n_harm + drift_degree + 6:  # a few more intervals than unknowns
         raise VsensorError(f"{u.size} tooth intervals in {n_cycles} cycles: too few for {n_harm} harmonics")
-    xa, xb = np.outer(a / 2, m), np.outer(b / 2, m)  # cycle phase m θ/2
+    # e^{j m θ/2} at every edge once (powers by cumulative products), shared by the
+    # intervals on either side of it
+    e_idx = np.flatnonzero(keep)
+    zk = np.exp(0.5j * ang[np.r_[e_idx, e_idx[-1] + 1]])
+    zm = np.cumprod(np.repeat(zk[:, None], n_harm, axis=1), axis=1)
+    za, zb = zm[:-1], zm[1:]
     den = (b - a)[:, None] / 2 * m[None, :]
-    cos_mean = (np.sin(xb) - np.sin(xa)) / den
-    sin_mean = -(np.cos(xb) - np.cos(xa)) / den
+    cos_mean = (zb.imag - za.imag) / den
+    sin_mean = -(zb.real - za.real) / den
     z = (0.5 * (a + b) - 0.5 * (lo + hi)) / (0.5 * (hi - lo))  # −1 … 1 over the cycles used
     drift = np.polynomial.legendre.legvander(z, drift_degree)  # column 0: the mean
     A = np.hstack([drift, cos_mean, sin_mean])
     scale = np.sqrt(np.sum(A * A, axis=0))
     An = A / scale
-    coef, *_ = np.linalg.lstsq(An, u, rcond=None)
+    gram = An.T @ An  # normal equations: the columns are few, the intervals many
+    g_inv = np.linalg.pinv(gram)
+    coef = g_inv @ (An.T @ u)
     res = u - An @ coef
     s2 = float(res @ res) / max(1, u.size - A.shape[1])
-    cov_diag = s2 * np.diag(np.linalg.pinv(An.T @ An)) / scale ** 2
+    cov_diag = s2 * np.diag(g_inv) / scale ** 2
     coef = coef / scale
     d = drift_degree + 1
     grid = np.radians(np.arange(0.0, 720.0 - 1e-9, step_deg))
