@@ -617,7 +617,8 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     sigma : ndarray, shape (n_harm + 1,)
         1-σ of each harmonic's complex value [rad/s], from the least-squares covariance
         scaled by the residual: the timing noise and the cycle-to-cycle variation about the
-        mean cycle (residuals taken as independent, so a lower bound).
+        mean cycle, the residuals taken as independent (for edge jitter, whose interval noise
+        is anti-correlated, conservative at low orders).
 
     Raises
     ------
