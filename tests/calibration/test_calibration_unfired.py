@@ -21,6 +21,8 @@ speed estimate's noise; its 1-σ enters J's). A κ assumed 0.06 low (true 1.36) 
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,10 +30,12 @@ import pytest
 from vsensor.calibration.rundown import CylinderGeometry
 from vsensor.calibration.unfired import ATMOSPHERE, identify_unfired, unfired_gas_torque
 from vsensor.errors import DataError, VsensorError
-from vsensor.models.kinematics import cylinder_angles, cylinder_volume
-from vsensor.models.torques import gas_torque, inertia, inertia_derivative_factor
-from vsensor.signals.wheel import Wheel, edge_angles
+from vsensor.models.torques import gas_torque, inertia
+from vsensor.signals.wheel import Wheel
 from vsensor.spec import dc13
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from builders import simulate_rundown, unfired_pressures  # noqa: E402
 
 W602 = Wheel("60-2", 60, 2, 0.0)
 KAPPA = 1.30
@@ -51,44 +55,13 @@ def one_cylinder():
 
 def pressures(theta, spec, p_im=ATMOSPHERE, kappa=KAPPA):
     """Unfired cylinder pressures [Pa], shape (n_cyl, N): polytrope between the BDCs."""
-    phi = np.mod(cylinder_angles(theta, spec) + 2 * math.pi, 4 * math.pi) - 2 * math.pi
-    vb = cylinder_volume(-math.pi, spec)
-    return np.where(np.abs(phi) <= math.pi, p_im * (vb / cylinder_volume(phi, spec)) ** kappa, p_im)
+    return unfired_pressures(theta, spec, p_im, kappa)
 
 
 def simulate(spec, coef, rpm0, rpm_end, kappa=KAPPA, step_deg=0.5, theta0_deg=-37.0, quant=1e-6):
-    """Run-down by RK4 in angle, dt/dθ = 1/ω, dω/dθ = (T_gas − f ω² − T_f)/(J(θ) ω).
-
-    Returns the 60−2 edge times [s] (from 0.5 s, quantised to ``quant``) and angles [rad]."""
-    h = math.radians(step_deg)
-    grid = np.radians(np.arange(0.0, 720.0, 0.5 * step_deg))
-    tg = gas_torque(pressures(grid, spec, kappa=kappa), grid, spec).tolist()
-    fj = inertia_derivative_factor(grid, spec).tolist()
-    jj = inertia(grid, spec).tolist()
-    n = len(tg)
-    i0 = int(round(np.mod(theta0_deg, 720.0) / (0.5 * step_deg)))
-    a, b, c = coef
-
-    def f(wv, k):
-        k %= n
-        return (tg[k] - fj[k] * wv * wv - (a + b * wv + c * wv * wv)) / (jj[k] * wv)
-
-    w, w_end = rpm0 * math.pi / 30, rpm_end * math.pi / 30
-    t, ts, i = 0.0, [0.0], 0
-    while w > w_end:
-        k = i0 + 2 * i
-        k1 = f(w, k)
-        k2 = f(w + 0.5 * h * k1, k + 1)
-        k3 = f(w + 0.5 * h * k2, k + 1)
-        k4 = f(w + h * k3, k + 2)
-        t += h / 6 * (1 / w + 2 / (w + 0.5 * h * k1) + 2 / (w + 0.5 * h * k2) + 1 / (w + h * k3))
-        w += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        ts.append(t)
-        i += 1
-    th_deg = theta0_deg + step_deg * np.arange(len(ts))
-    ang = edge_angles(W602, theta0_deg, th_deg[-1])
-    te = np.interp(ang, th_deg, np.asarray(ts)) + 0.5
-    return np.round(te / quant) * quant, np.radians(ang)
+    """An engine-off run-down (:func:`builders.simulate_rundown`): 60−2 edge times [s] and angles [rad]."""
+    return simulate_rundown(spec, coef, rpm0, rpm_end, W602, kappa=kappa, p_im=ATMOSPHERE, step_deg=step_deg,
+                            theta0_deg=theta0_deg, quant=quant)
 
 
 @pytest.fixture(scope="module")

@@ -24,16 +24,20 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from vsensor.cli import main
 from vsensor.io.engine import learned_wheel, load_engine
-from vsensor.models.kinematics import cylinder_angles, cylinder_volume
-from vsensor.models.torques import gas_torque, inertia, inertia_derivative_factor
-from vsensor.signals.wheel import Wheel, edge_angles
+from vsensor.models.kinematics import cylinder_volume
+from vsensor.signals.wheel import Wheel
 from vsensor.testcell.pickup import PickupModel, pickup_voltage, tooth_times
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from builders import simulate_rundown  # noqa: E402
 
 GAP_END = 57.0  # deg: crank angle of the first edge after the gap (cylinder 1 firing TDC = 0)
 W602 = Wheel("60-2", 60, 2, GAP_END)
@@ -55,50 +59,10 @@ def _true_spec(fields, inertias):
     return load_engine({**fields, **inertias}).spec
 
 
-def pressures(theta, spec):
-    """Unfired cylinder pressures [Pa], shape (n_cyl, N): polytrope between the BDCs."""
-    phi = np.mod(cylinder_angles(theta, spec) + 2 * math.pi, 4 * math.pi) - 2 * math.pi
-    vb = cylinder_volume(-math.pi, spec)
-    return np.where(np.abs(phi) <= math.pi, P_IM * (vb / cylinder_volume(phi, spec)) ** KAPPA, P_IM)
-
-
-def simulate(spec, coef, rpm0, rpm_end, step_deg=0.5, theta0_deg=-37.0, quant=1e-6, tooth_offsets=None):
-    """Run-down by RK4 in angle, dt/dθ = 1/ω, dω/dθ = (T_gas − f ω² − T_f)/(J(θ) ω).
-
-    Returns the 60−2 edge times [s] from 0.5 s, quantised to ``quant`` [s]; a tooth with
-    an offset [deg] passes the pickup when the shaft is that much further on."""
-    h = math.radians(step_deg)
-    grid = np.radians(np.arange(0.0, 720.0, 0.5 * step_deg))
-    tg = gas_torque(pressures(grid, spec), grid, spec).tolist()
-    fj = inertia_derivative_factor(grid, spec).tolist()
-    jj = inertia(grid, spec).tolist()
-    n = len(tg)
-    i0 = int(round(np.mod(theta0_deg, 720.0) / (0.5 * step_deg)))
-    a, b, c = coef
-
-    def f(wv, k):
-        k %= n
-        return (tg[k] - fj[k] * wv * wv - (a + b * wv + c * wv * wv)) / (jj[k] * wv)
-
-    w, w_end = rpm0 * math.pi / 30, rpm_end * math.pi / 30
-    t, ts, i = 0.0, [0.0], 0
-    while w > w_end:
-        k = i0 + 2 * i
-        k1 = f(w, k)
-        k2 = f(w + 0.5 * h * k1, k + 1)
-        k3 = f(w + 0.5 * h * k2, k + 1)
-        k4 = f(w + h * k3, k + 2)
-        t += h / 6 * (1 / w + 2 / (w + 0.5 * h * k1) + 2 / (w + 0.5 * h * k2) + 1 / (w + h * k3))
-        w += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        ts.append(t)
-        i += 1
-    th_deg = theta0_deg + step_deg * np.arange(len(ts))
-    ang = edge_angles(W602, theta0_deg + 1.0, th_deg[-1] - 1.0)
-    if tooth_offsets is not None:
-        slot = np.mod(np.round((ang - GAP_END) / W602.pitch_deg), 60).astype(int)
-        ang = ang + np.asarray(tooth_offsets)[slot]
-    te = np.interp(ang, th_deg, np.asarray(ts)) + 0.5
-    return np.round(te / quant) * quant
+def simulate(spec, coef, rpm0, rpm_end, tooth_offsets=None):
+    """An engine-off run-down (:func:`builders.simulate_rundown`): the 60−2 edge times [s]."""
+    return simulate_rundown(spec, coef, rpm0, rpm_end, W602, kappa=KAPPA, p_im=P_IM, tooth_offsets=tooth_offsets,
+                            margin_deg=1.0)[0]
 
 
 def _write(d, name, fields, edges):
