@@ -15,9 +15,13 @@ into what the rest of vsensor uses:
    * ``kind="pulse"`` (conditioned pulse train): a pulse is detected between the
      ``rel_high`` and ``rel_low`` fractions of the envelope (above the baseline), and its
      edge is where the pulse crosses *half its own height* (``edge="rising"`` by default),
-     linearly interpolated between samples. A pulse of 1/4 the others' height (the tooth
-     after the gap on a conditioned pickup) is found and timed like the rest: a mid-level
-     fixed threshold would miss it and the tooth count would drift by one per revolution.
+     linearly interpolated between samples. A pulse of a tenth of the others' height (the
+     tooth after the gap on a conditioned pickup: 11 % on a no-load recording) is found and
+     timed like the rest: a fixed threshold above it would miss it and the tooth count
+     would drift by one per revolution. So by default the threshold is **found from the
+     signal** (:func:`pulse_threshold`): half the weakest pulse class that recurs
+     regularly, never below the noise floor (6 σ of the baseline noise); an explicit
+     ``rel_high`` overrides it. The threshold used is reported on :class:`PulseEdges`.
 
 2. :func:`decode_wheel` — the gap of an N−M wheel (through
    :func:`vsensor.signals.wheel.detect_gaps`), tooth slots, revolutions and an unwrapped angle.
@@ -47,8 +51,10 @@ from vsensor.signals.wheel import Wheel, detect_gaps
 __all__ = [
     "DEFAULT_LOSS_ANGLE_DEG",
     "PulseEdges",
+    "PulseThreshold",
     "WheelDecode",
     "detect_edges",
+    "pulse_threshold",
     "decode_wheel",
     "phase_from_cam",
     "phase_from_pressure",
@@ -92,6 +98,20 @@ class PulseEdges:
         The file the signal came from (for error messages).
     channel : str
         The signal's channel name (for error messages).
+    threshold : float
+        The detection threshold used [-], a fraction of the local envelope: ``rel_high``
+        (``pulse``) or the arming level ``rel_hysteresis`` (``bipolar``); NaN for given
+        edge times.
+    threshold_low : float
+        The reset (hysteresis) threshold [-] of a pulse, a fraction of the envelope (NaN
+        for ``bipolar``).
+    floor_v : float
+        Absolute lower bound [V] of the threshold above the baseline.
+    noise_v : float
+        Baseline noise [V rms] estimated from the signal (NaN where not estimated).
+    threshold_from : str
+        How the threshold was chosen (``"given"``, ``"default"`` or the automatic choice
+        in words).
     """
 
     times: np.ndarray
@@ -101,6 +121,11 @@ class PulseEdges:
     edge: str
     file: str = "signal"
     channel: str = "pickup"
+    threshold: float = float("nan")
+    threshold_low: float = float("nan")
+    floor_v: float = float("nan")
+    noise_v: float = float("nan")
+    threshold_from: str = ""
 
 
 def _envelope(t, a, tau):
@@ -124,8 +149,186 @@ def _schmitt(above, below):
     return state.astype(bool)
 
 
-def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: float = 0.15,
-                 rel_low: float = 0.08, rel_hysteresis: float = 0.2, envelope_tau: float = 0.02,
+#: Pulse threshold (``rel_high``) of the fixed-threshold decoder before the threshold was
+#: found from the signal [-]; its reset level was ``FIXED_REL_LOW`` [-]. The ratio of the
+#: two is kept as the hysteresis of every threshold.
+FIXED_REL_HIGH = 0.15
+FIXED_REL_LOW = 0.08
+_HYSTERESIS = FIXED_REL_LOW / FIXED_REL_HIGH
+
+#: The automatic threshold's noise floor: this many standard deviations [-] of the
+#: baseline noise above the low level (Gaussian noise exceeds 6 σ once in 10⁹ samples).
+NOISE_SIGMAS = 6.0
+
+_Z01, _Z10 = -2.3263478740, -1.2815515655  # standard normal 1st and 10th percentiles
+
+
+@dataclass(frozen=True)
+class PulseThreshold:
+    """The threshold :func:`pulse_threshold` found in a conditioned pulse train.
+
+    Attributes
+    ----------
+    rel_high, rel_low : float
+        Detection and reset thresholds [-] as fractions of the local envelope.
+    floor_v : float
+        Noise floor [V] above the baseline: no threshold goes below it.
+    noise_v : float
+        Baseline noise [V rms].
+    weak_class : float
+        Lowest normalised peak height [-] (pulse maximum over the envelope) of the weakest
+        regularly recurring pulse class.
+    period : int
+        That class recurs every ``period`` pulses [-] (1: it is the bulk of the pulses).
+    classes : tuple of (float, int, int)
+        Every class of peak heights found above the floor: (median normalised height [-],
+        pulses [-], recurrence period [-], 0 if irregular), weakest first.
+    how : str
+        The choice in words.
+    """
+
+    rel_high: float
+    rel_low: float
+    floor_v: float
+    noise_v: float
+    weak_class: float
+    period: int
+    classes: tuple
+    how: str
+
+
+def _noise_sigma(v) -> float:
+    """Baseline noise [V rms] from the lower tail of the samples (1st–10th percentile
+    spread): pulses only ever lie above the baseline, so the lower tail is the baseline's
+    noise alone. Exact for pure Gaussian noise; 1.16 times too large with half the
+    samples at the low level, 1.43 times with a quarter (conservative: the default
+    baseline already needs a quarter of the samples low)."""
+    q01, q10 = np.percentile(v, [1.0, 10.0])
+    return float(max(q10 - q01, 0.0) / (_Z10 - _Z01))
+
+
+def _rise_fall(state):
+    """Indices of the rising and falling transitions of a Schmitt state, paired: each
+    rise has its fall after it (a pulse still high at the record's end is dropped)."""
+    d = np.diff(state.astype(np.int8))
+    rise = np.flatnonzero(d == 1) + 1
+    fall = np.flatnonzero(d == -1) + 1
+    if rise.size == 0 or fall.size == 0:
+        return rise[:0], fall[:0]
+    fall = fall[fall > rise[0]]
+    return rise[: fall.size], fall
+
+
+def _period(idx, n_total: int) -> int:
+    """Recurrence period [-] (in pulses) of a class at pulse indices ``idx``: 1 for the
+    bulk of the pulses, P when (nearly) every spacing is a multiple of one P ≥ 2, 0 when
+    irregular or too few to tell (one pulse)."""
+    if idx.size >= 0.5 * n_total:
+        return 1
+    if idx.size < 2:
+        return 0
+    d = np.diff(idx)
+    p = int(np.min(d)) if d.size < 3 else int(np.median(d))
+    if p < 2:
+        return 0
+    tol = max(1, int(round(0.02 * p)))
+    r = np.mod(d, p)
+    ok = (np.minimum(r, p - r) <= tol) & (d >= p - tol)
+    return p if ok.mean() >= 0.75 else 0
+
+
+def pulse_threshold(t, s, env=None, floor_v: float | None = None, noise_sigmas: float = NOISE_SIGMAS,
+                    envelope_tau: float = 0.02, file: str = "signal",
+                    channel: str = "pickup") -> PulseThreshold:
+    """The detection threshold of a conditioned pulse train, found from the signal.
+
+    1. Noise: the baseline noise σ [V] from the signal's lower tail (:func:`_noise_sigma`);
+       the noise floor is ``noise_sigmas``·σ above the low level (and at least
+       ``floor_v``).
+    2. Every excursion above the floor (with hysteresis, reset at half of it) is a
+       candidate pulse; its normalised peak is its maximum over the envelope [-].
+    3. The normalised peaks are split into classes where the sorted heights jump by more
+       than 30 %; a class is *consistent* if it is the bulk of the pulses or recurs at a
+       fixed pulse count (e.g. every 58 pulses: the weak tooth after the gap of a 60−2
+       wheel; a spacing that is a multiple of it — a pulse lost in between — counts too).
+    4. ``rel_high`` is half the lowest peak of the weakest consistent class, and
+       ``rel_low`` = ``rel_high``·8/15 (the hysteresis of the former fixed 0.15/0.08). In
+       the detector the threshold never drops below the floor.
+
+    Parameters
+    ----------
+    t : array_like, shape (S,)
+        Sample times [s], strictly increasing.
+    s : array_like, shape (S,)
+        Voltage above the baseline [V] (the baseline is any level at or near the low one:
+        the floor is measured from the low level's own noise).
+    env : array_like, shape (S,), optional
+        Envelope [V] of ``max(s, 0)`` (default computed with ``envelope_tau``).
+    floor_v : float, optional
+        Lower bound [V] of the floor (e.g. 2 % of the pulse height).
+    noise_sigmas : float
+        Noise floor in standard deviations of the baseline noise [-].
+    envelope_tau : float
+        Envelope time constant [s] when ``env`` is not given.
+    file, channel : str
+        Named in error messages.
+
+    Returns
+    -------
+    PulseThreshold
+        Thresholds [-] (fractions of the envelope), the floor [V], the noise [V rms] and
+        the classes of peak heights.
+
+    Raises
+    ------
+    DataError
+        No threshold separates pulses from the noise: fewer than 3 excursions above the
+        noise floor, or no class of them that recurs regularly.
+    """
+    t = np.asarray(t, float)
+    s = np.asarray(s, float)
+    if env is None:
+        env = _envelope(t, np.maximum(s, 0.0), envelope_tau)
+    env = np.asarray(env, float)
+    sig = _noise_sigma(s)
+    # from the low level's lower tail (1st percentile, about 2.3 sigma below it) up
+    noise_floor = float(np.percentile(s, 1.0)) + (-_Z01 + noise_sigmas) * sig
+    floor = max(noise_floor, 0.0 if floor_v is None else float(floor_v))
+    tell = (f"the noise floor {floor:.3g} V above the baseline ({noise_sigmas:g} sigma of the "
+            f"baseline noise, sigma {sig:.3g} V; highest sample {float(np.max(s)):.3g} V above it)")
+    hint = "give the threshold (rel_high=, --pickup-threshold FRACTION) if this is a pulse signal"
+    if not floor > 0:
+        raise DataError(file, channel, f"no noise floor: the signal is flat at its low level; {hint}")
+    rise, fall = _rise_fall(_schmitt(s > floor, s < 0.5 * floor))
+    if rise.size < 3:
+        raise DataError(file, channel, f"no pulses stand out of the noise: {rise.size} excursion(s) above "
+                                       f"{tell}; {hint}")
+    ratio = np.where(env > 0, s / np.where(env > 0, env, 1.0), 0.0)
+    r = np.maximum.reduceat(ratio, rise)[: rise.size]  # [rise_k, rise_k+1): the pulse's maximum
+    order = np.argsort(r)
+    rs = r[order]
+    cut = np.flatnonzero(rs[1:] > 1.3 * rs[:-1]) + 1
+    classes, weak, period = [], None, 0
+    for members in np.split(order, cut):
+        idx = np.sort(members)
+        p = _period(idx, r.size)
+        classes.append((float(np.median(r[idx])), int(idx.size), int(p)))
+        if weak is None and p > 0:
+            weak, period = float(np.min(r[idx])), p
+    if weak is None:
+        raise DataError(file, channel, f"no pulse class recurs regularly among the {rise.size} excursions "
+                                       f"above {tell} (peak classes {[round(c[0], 3) for c in classes]}); "
+                                       f"{hint}")
+    rel_high = 0.5 * weak
+    every = "the bulk of the pulses" if period == 1 else f"one pulse in {period}"
+    how = (f"automatic: half the weakest regular pulse class ({weak:.3g} of the envelope, {every}), "
+           f"never below {tell}")
+    return PulseThreshold(rel_high, _HYSTERESIS * rel_high, float(floor), sig, weak, int(period),
+                          tuple(classes), how)
+
+
+def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: float | None = None,
+                 rel_low: float | None = None, rel_hysteresis: float = 0.2, envelope_tau: float = 0.02,
                  floor_v: float | None = None, baseline_v: float | None = None,
                  file: str = "signal", channel: str = "pickup") -> PulseEdges:
     """Tooth edge times of a sampled pickup voltage.
@@ -141,9 +344,14 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
     edge : {"rising", "falling"}, optional
         Which flank is the edge; default ``"rising"`` for pulses (half own height),
         ``"falling"`` (zero crossing at the tooth centre) for bipolar signals.
-    rel_high, rel_low : float
-        Pulse detection thresholds as fractions of the local envelope [-] (the pulse must
-        exceed ``rel_high``, and drop below ``rel_low`` before the next one counts).
+    rel_high : float, optional
+        Pulse detection threshold as a fraction of the local envelope [-], 0 < rel_high
+        < 1: the pulse must exceed it. Default **found from the signal**
+        (:func:`pulse_threshold`: half the weakest regularly recurring pulse class, never
+        below 6 σ of the baseline noise); given, it is used as it is (above ``floor_v``).
+    rel_low : float, optional
+        Reset threshold [-]: the signal must drop below it before the next pulse counts;
+        default ``rel_high``·8/15 (0.08 for 0.15).
     rel_hysteresis : float
         Bipolar arming level ±``rel_hysteresis``·envelope [-].
     envelope_tau : float
@@ -152,7 +360,8 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
         time the amplitude takes to change (a run-down's speed halves in about a second).
     floor_v : float, optional
         Absolute lower bound [V] of the thresholds (default 2 % of the signal's 99.9th
-        percentile height): noise below it never triggers.
+        percentile height, and with the automatic pulse threshold at least the noise
+        floor): noise below it never triggers.
     baseline_v : float, optional
         Baseline [V]; default the 25th percentile (pulse: the low level) or the median
         (bipolar).
@@ -162,12 +371,15 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
     Returns
     -------
     PulseEdges
-        Edge times [s], each edge's amplitude [V] and the baseline [V] subtracted.
+        Edge times [s], each edge's amplitude [V], the baseline [V] subtracted and the
+        threshold used (``threshold``, ``threshold_low`` [-], ``floor_v`` [V],
+        ``noise_v`` [V rms], ``threshold_from``).
 
     Raises
     ------
     DataError
-        Bad arrays, a flat signal, or fewer than 3 edges.
+        Bad arrays, a flat signal, no threshold that separates pulses from the noise
+        (automatic pulse threshold), or fewer than 3 edges.
     """
     t = np.asarray(t, dtype=float)
     v = np.asarray(v, dtype=float)
@@ -176,6 +388,10 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
     edge = edge or ("rising" if kind == "pulse" else "falling")
     if edge not in ("rising", "falling"):
         raise ValueError(f"edge must be 'rising' or 'falling', got {edge!r}")
+    if rel_high is not None and not 0.0 < rel_high < 1.0:
+        raise ValueError(f"rel_high must be a fraction of the envelope in (0, 1), got {rel_high!r}")
+    if rel_low is not None and not (0.0 < rel_low and (rel_high is None or rel_low < rel_high)):
+        raise ValueError(f"rel_low must be in (0, rel_high), got {rel_low!r}")
     if t.ndim != 1 or v.shape != t.shape:
         raise DataError(file, channel, f"time and voltage must be 1-D of equal length, got "
                                        f"{t.shape} and {v.shape}")
@@ -197,15 +413,26 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
         raise DataError(file, channel, f"flat signal (range {spread:.3g} V): no tooth edges")
     floor = 0.02 * top if floor_v is None else float(floor_v)
     env = _envelope(t, a, envelope_tau)
+    noise = float("nan")
     if kind == "pulse":
+        if rel_high is None:
+            th = pulse_threshold(t, s, env, floor_v=floor, file=file, channel=channel)
+            rel_high, floor, noise, how = th.rel_high, th.floor_v, th.noise_v, th.how
+            rel_low = th.rel_low if rel_low is None else min(rel_low, 0.99 * rel_high)
+        else:
+            how = "given"
+            rel_low = _HYSTERESIS * rel_high if rel_low is None else rel_low
         times, amp = _pulse_edges(t, s, env, rel_high, rel_low, floor, edge)
+        thr, thr_low = float(rel_high), float(rel_low)
     else:
         times, amp = _bipolar_edges(t, s, env, rel_hysteresis, floor, edge)
+        thr, thr_low, how = float(rel_hysteresis), float("nan"), "given"
     if times.size < 3:
         raise DataError(file, channel, f"only {times.size} tooth edges found in {t.size} samples "
                                        f"(range {spread:.3g} V): not a pickup signal, or the "
                                        "thresholds do not fit it")
-    return PulseEdges(times, amp, baseline_v, kind, edge, str(file), channel)
+    return PulseEdges(times, amp, baseline_v, kind, edge, str(file), channel, thr, thr_low,
+                      float(floor), noise, how)
 
 
 def _interp_cross(t, s, j, level):
@@ -219,14 +446,7 @@ def _interp_cross(t, s, j, level):
 def _pulse_edges(t, s, env, rel_high, rel_low, floor, edge):
     hi = np.maximum(rel_high * env, floor)
     lo = np.maximum(rel_low * env, 0.5 * floor)
-    state = _schmitt(s > hi, s < lo)
-    d = np.diff(state.astype(np.int8))
-    rise = np.flatnonzero(d == 1) + 1
-    fall = np.flatnonzero(d == -1) + 1
-    if rise.size == 0 or fall.size == 0:
-        return np.empty(0), np.empty(0)
-    fall = fall[fall > rise[0]]
-    rise = rise[: fall.size]
+    rise, fall = _rise_fall(_schmitt(s > hi, s < lo))
     if rise.size == 0:
         return np.empty(0), np.empty(0)
     peaks = np.maximum.reduceat(s, rise)[: rise.size] if rise.size else np.empty(0)
