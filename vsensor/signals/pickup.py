@@ -48,13 +48,13 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from vsensor.errors import DataError
 from vsensor.signals.wheel import Wheel, detect_gaps
 
+# pulse_threshold and PulseThreshold are public but not listed here while the deprecated
+# vsensor.io.pickup re-exports exactly this list
 __all__ = [
     "DEFAULT_LOSS_ANGLE_DEG",
     "PulseEdges",
-    "PulseThreshold",
     "WheelDecode",
     "detect_edges",
-    "pulse_threshold",
     "decode_wheel",
     "phase_from_cam",
     "phase_from_pressure",

@@ -15,8 +15,11 @@ Two sensor kinds:
 * **conditioned**: a pulse train from a signal conditioner: one pulse per tooth of fixed
   height ``pulse_v`` whose rising flank is centred on the tooth angle (rise time
   ``rise_time``, a raised-cosine flank; the half-height crossing is exactly at the tooth),
-  lasting ``duty`` of a pitch; the first tooth after the gap is a small pulse of
-  ``weak_factor`` times the height (about 1/4 on the recording of issue 10).
+  lasting ``duty`` of a pitch; the first tooth after the gap is a weak pulse of
+  ``weak_factor`` times the height (default 0.10: 11 % on a no-load recording of a 60−2
+  wheel, about 1/4 on the full-load recording of issue 10), below the former fixed 15 %
+  detection threshold, so the raw round trip exercises the threshold found from the
+  signal (:func:`vsensor.signals.pickup.detect_edges`).
 
 Both add white Gaussian noise (``noise_v``, V rms) and a DC offset; the sampled record is
 what a 100 kHz logger stores. The tooth angles are those of
@@ -63,7 +66,8 @@ class PickupModel:
     pulse_v : float
         Conditioned pulse height [V].
     weak_factor : float
-        Height of the first conditioned pulse after the gap relative to the others [-].
+        Height of the first conditioned pulse after the gap relative to the others [-]
+        (0.10: the weak tooth of a no-load recording, 11 % there).
     duty : float
         Conditioned pulse length as a fraction of the pitch [-].
     rise_time : float
@@ -81,7 +85,7 @@ class PickupModel:
     volts_per_rad_s: float = 0.02
     tooth_width: float = 0.25
     pulse_v: float = 5.0
-    weak_factor: float = 0.25
+    weak_factor: float = 0.10
     duty: float = 0.5
     rise_time: float = 20e-6
     noise_v: float = 0.02
