@@ -9,7 +9,9 @@ existing file without ``--force``) with the user's engine file (JSON or TOML,
   of time [s], the sampled crank pickup voltage and optionally pressure transducer
   voltages and a cam sensor: edges, gap, firing revolution, TDC (a given gap position or
   a motored pressure peak), pressure scaled (``--gain``, ``--offset``), pegged and put
-  on the 0.1° crank grid (:func:`vsensor.io.raw.import_raw`);
+  on the 0.1° crank grid (:func:`vsensor.io.raw.import_raw`); the pickup's detection
+  threshold is found from the signal unless ``--pickup-threshold FRACTION`` gives it (also
+  for ``identify``);
 * ``edges`` — a CSV of tooth edge times (:func:`vsensor.io.tabular.read_edge_times`), the
   firing revolution from a cam column or the engine's speed;
 * ``mdf`` — an ASAM MDF4 file through ``asammdf`` with a channel map (``--map``,
@@ -44,6 +46,7 @@ fit the library refuses exits with status 2 and the library's message.
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -62,7 +65,7 @@ from vsensor.cli.testcell import parse_load
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import as_npz_path, load_bench, save_bench, summary
 from vsensor.io.engine import engine_from_dict, load_engine, read_mapping, save_engine_file
-from vsensor.io.raw import PhaseOptions, PressureOptions, parse_wheel
+from vsensor.io.raw import PhaseOptions, PickupOptions, PressureOptions, parse_wheel
 from vsensor.io.readers import READERS, detect_format, read, read_recording
 from vsensor.io.recording import Recording
 from vsensor.signals.pickup import (
@@ -123,13 +126,16 @@ def cmd_import(args) -> int:
                  phase=PhaseOptions(tdc_from=args.tdc_from, gap_end_deg=args.gap_end_deg,
                                     loss_angle_deg=args.loss_angle_deg, phase_from=args.phase_from,
                                     cam_pulse_deg=args.cam_pulse_deg),
-                 pressure=PressureOptions(gain=args.gain, offset=args.offset, p_ref=args.p_ref), **opts)
+                 pressure=PressureOptions(gain=args.gain, offset=args.offset, p_ref=args.p_ref),
+                 pickup_threshold=getattr(args, "pickup_threshold", None), **opts)
     p = save_bench(bench, out, overwrite=args.force)
     if not args.quiet:
         print(f"wrote {p}")
         print(summary(load_bench(p)))
         how = bench.meta["import"]["how"]
         print(f"  TDC: {how.get('tdc')}; firing revolution: {how.get('phase')}")
+        if how.get("pickup"):
+            print(f"  pickup: {how['pickup']}")
         for a in how.get("assumed", []):
             print(f"  assumed: {a}")
         if ef.defaulted:
@@ -501,8 +507,9 @@ def cmd_identify(args) -> int:
     if rec.pickup is None:
         edges = np.asarray(crank.values, float)
     else:
-        edges = detect_edges(crank.time, crank.values, kind=rec.pickup_kind, file=rec.source,
-                             channel=crank.name).times
+        pick = PickupOptions(kind=rec.pickup_kind, channel=crank.name,
+                             threshold=getattr(args, "pickup_threshold", None))
+        edges = detect_edges(crank.time, crank.values, file=rec.source, **pick.edge_options()).times
     new = dict(data)
     ident = dict(new.get("identified") or {})
     old_wheel = _file_wheel(ident, wheel)
@@ -602,6 +609,17 @@ def cmd_identify(args) -> int:
 
 
 # ----------------------------------------------------------------------------- parser
+def _fraction(text: str) -> float:
+    """``--pickup-threshold``: a number strictly between 0 and 1 [-]."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < x < 1.0:
+        raise argparse.ArgumentTypeError(f"{text}: give a fraction of the envelope between 0 and 1, e.g. 0.05")
+    return x
+
+
 def _recording_args(p) -> None:
     p.add_argument("file", help="recording: raw text columns, tooth-edge CSV or MDF4 (.mf4)")
     p.add_argument("--engine", required=True, help="engine file (JSON or TOML, see vsensor.io.engine)")
@@ -613,6 +631,10 @@ def _recording_args(p) -> None:
     p.add_argument("--pickup-col", default="pickup", help="raw: pickup voltage column (default pickup)")
     p.add_argument("--pickup-kind", choices=("pulse", "bipolar"), default="pulse",
                    help="pulse: conditioned pulse train (default); bipolar: raw inductive coil voltage")
+    p.add_argument("--pickup-threshold", type=_fraction, default=None, metavar="FRACTION",
+                   help="pickup detection threshold as a fraction of the signal's envelope (0-1; pulse: "
+                        "the high threshold, bipolar: the arming level); default found from the signal "
+                        "(half the weakest regular pulse class, above the noise)")
     p.add_argument("--edge-col", default=None, help="edges: column of the edge times")
     p.add_argument("--pressure", action="append", metavar="COL[:CYL]",
                    help="raw: pressure transducer column and its cylinder (default 1); repeatable")

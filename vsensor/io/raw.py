@@ -61,10 +61,35 @@ class PickupOptions:
         :func:`~vsensor.signals.pickup.detect_edges`).
     channel : str
         The pickup's channel name, for messages.
+    threshold : float, optional
+        Detection threshold [-] as a fraction of the signal's envelope, 0 < threshold < 1:
+        a pulse's ``rel_high`` (``pulse``) or the arming level ``rel_hysteresis``
+        (``bipolar``). Default None: a pulse train's threshold is found from the signal
+        (half its weakest regular pulse class, above the noise), a bipolar signal's is 0.2.
     """
 
     kind: str = "pulse"
     channel: str = "pickup"
+    threshold: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.threshold is not None and not 0.0 < float(self.threshold) < 1.0:
+            raise VsensorError(f"pickup threshold must be a fraction of the envelope between 0 and 1, "
+                               f"got {self.threshold!r}")
+
+    def edge_options(self) -> dict:
+        """The keywords of :func:`~vsensor.signals.pickup.detect_edges` these options set.
+
+        Returns
+        -------
+        dict
+            ``kind``, ``channel`` and, given a threshold [-], ``rel_high`` (pulse) or
+            ``rel_hysteresis`` (bipolar).
+        """
+        out = {"kind": self.kind, "channel": self.channel}
+        if self.threshold is not None:
+            out["rel_high" if self.kind == "pulse" else "rel_hysteresis"] = float(self.threshold)
+        return out
 
 
 @dataclass(frozen=True)
@@ -184,7 +209,8 @@ def decode_raw(t, pickup_v, wheel: Wheel, pressure_v=None, pressure_t=None, cam_
         Cam sensor samples: times [s] (default ``t``) and voltage [V] (a pulse train; its
         rising edges are the pulses).
     pickup : PickupOptions
-        The pickup's kind and channel name.
+        The pickup's kind, channel name and detection threshold [-] (default found from
+        the signal; the one used is in ``how["pickup"]``).
     phase : PhaseOptions
         TDC and firing revolution.
     pressure : PressureOptions
@@ -205,7 +231,10 @@ def decode_raw(t, pickup_v, wheel: Wheel, pressure_v=None, pressure_t=None, cam_
     gain, offset, tdc_deg_of, p_ref = pressure.gain, pressure.offset, pressure.tdc_deg_of, pressure.p_ref
     peg_window_deg, step_deg = pressure.peg_window_deg, pressure.step_deg
     how: dict = {"assumed": []}
-    edges = detect_edges(t, pickup_v, kind=pickup_kind, file=file, channel=pickup_channel)
+    edges = detect_edges(t, pickup_v, file=file, **pickup.edge_options())
+    how["pickup"] = (f"threshold {edges.threshold:.3g} of the envelope: "
+                     + ("given" if pickup.threshold is not None else edges.threshold_from))
+    how["pickup_threshold"] = float(edges.threshold)
     tdc_of = dict(tdc_deg_of or {1: 0.0})
     pres_t = np.asarray(t if pressure_t is None else pressure_t, float)
     pressures = {}
@@ -294,7 +323,7 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
                phase_from: str = "auto", cam_t=None, cam_v=None, cam_pulse_deg: float | None = None,
                p_ref: float = 1e5, peg_window_deg=(-200.0, -160.0), step_deg: float = 0.1,
                file: str = "signal", pickup_channel: str = "pickup",
-               cam_channel: str = "cam") -> RawImport:
+               cam_channel: str = "cam", pickup_threshold: float | None = None) -> RawImport:
     """Decode a raw recording: pickup voltage, optional pressure voltages and cam.
 
     Parameters
@@ -339,6 +368,9 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
         Crank grid step [deg].
     file, pickup_channel, cam_channel : str
         Named in error messages.
+    pickup_threshold : float, optional
+        Pickup detection threshold [-], a fraction of the envelope (``PickupOptions.threshold``);
+        default found from the signal.
 
     Returns
     -------
@@ -351,7 +383,7 @@ def import_raw(t, pickup_v, wheel: Wheel, pickup_kind: str = "pulse", pressure_v
     """
     return decode_raw(
         t, pickup_v, wheel, pressure_v=pressure_v, pressure_t=pressure_t, cam_t=cam_t, cam_v=cam_v,
-        pickup=PickupOptions(kind=pickup_kind, channel=pickup_channel),
+        pickup=PickupOptions(kind=pickup_kind, channel=pickup_channel, threshold=pickup_threshold),
         phase=PhaseOptions(tdc_from=tdc_from, gap_end_deg=gap_end_deg, loss_angle_deg=loss_angle_deg,
                            phase_from=phase_from, cam_pulse_deg=cam_pulse_deg, cam_channel=cam_channel),
         pressure=PressureOptions(gain=gain, offset=offset, tdc_deg_of=tdc_deg_of, p_ref=p_ref,
@@ -447,7 +479,8 @@ def _identified_gap(ef: EngineFile) -> float | None:
 
 
 def decode_recording(rec: Recording, engine, phase: PhaseOptions = PhaseOptions(),
-                     pressure: PressureOptions = PressureOptions()) -> RawImport:
+                     pressure: PressureOptions = PressureOptions(),
+                     pickup_threshold: float | None = None) -> RawImport:
     """Decode a recording's channels with its engine: the raw step of an import.
 
     A sampled pickup voltage goes through :func:`decode_raw` (with the pressures and the
@@ -466,6 +499,9 @@ def decode_recording(rec: Recording, engine, phase: PhaseOptions = PhaseOptions(
         TDC and firing revolution (``tdc_from`` also accepts ``"motored-peak"``).
     pressure : PressureOptions
         Scaling, pegging and crank grid; ``tdc_deg_of`` defaults to the engine's TDCs.
+    pickup_threshold : float, optional
+        Pickup detection threshold [-], a fraction of the envelope
+        (:class:`PickupOptions` ``threshold``); default found from the signal.
 
     Returns
     -------
@@ -519,7 +555,7 @@ def decode_recording(rec: Recording, engine, phase: PhaseOptions = PhaseOptions(
         pickup.time, pickup.values, wheel,
         pressure_v={c: ch.values for c, ch in pres.items()} or None, pressure_t=pressure_t,
         cam_t=None if cam is None else cam.time, cam_v=None if cam is None else cam.values,
-        pickup=PickupOptions(kind=rec.pickup_kind, channel=pickup.name),
+        pickup=PickupOptions(kind=rec.pickup_kind, channel=pickup.name, threshold=pickup_threshold),
         phase=dataclasses.replace(phase, tdc_from=tdc_from, gap_end_deg=gap),
         pressure=dataclasses.replace(pressure, tdc_deg_of=pressure.tdc_deg_of or tdc_of),
         file=rec.source)

@@ -461,7 +461,7 @@ _PRESSURE = {f.name for f in dataclasses.fields(PressureOptions)}
 def read(path, format: str | None = None, engine=None, wheel: str | Wheel | None = None,
          load: float = 0.0, rpm: float | None = None, ambient: float | None = None,
          phase: PhaseOptions | None = None, pressure: PressureOptions | None = None,
-         **options) -> BenchData:
+         pickup_threshold: float | None = None, **options) -> BenchData:
     """Read a recording file into bench data: the library's entry point for own recordings.
 
     Parameters
@@ -485,6 +485,9 @@ def read(path, format: str | None = None, engine=None, wheel: str | Wheel | None
         TDC and firing revolution (:class:`vsensor.io.raw.PhaseOptions`).
     pressure : PressureOptions, optional
         Pressure scaling, pegging and grid (:class:`vsensor.io.raw.PressureOptions`).
+    pickup_threshold : float, optional
+        Pickup detection threshold [-], a fraction of the envelope (0–1; ``--pickup-threshold``);
+        default found from the signal (:func:`vsensor.signals.pickup.detect_edges`).
     **options
         The reader's options (``pressure_cols``, ``time_col``, ``edge_col``, ``map`` …: see
         each reader's ``read``), and any field of ``PhaseOptions`` or ``PressureOptions``
@@ -510,8 +513,8 @@ def read(path, format: str | None = None, engine=None, wheel: str | Wheel | None
     pr = {k: options.pop(k) for k in list(options) if k in _PRESSURE}
     rec = read_recording(path, format, wheel=wheel, **options)
     if rec.bench is not None:
-        if ph or pr or phase or pressure:
-            raise VsensorError(f"{path}: a bench file is decoded already: no phase or pressure options")
+        if ph or pr or phase or pressure or pickup_threshold is not None:
+            raise VsensorError(f"{path}: a bench file is decoded already: no phase, pressure or pickup options")
         b = rec.bench
         return b if ef is None else dataclasses.replace(b, meta={**b.meta, "engine": ef.spec.to_dict()})
     if ef is None:
@@ -519,7 +522,7 @@ def read(path, format: str | None = None, engine=None, wheel: str | Wheel | None
                            "a dict or an EngineSpec)")
     phase = dataclasses.replace(phase or PhaseOptions(), **ph)
     pressure = dataclasses.replace(pressure or PressureOptions(), **pr)
-    raw = decode_recording(rec, ef, phase, pressure)
+    raw = decode_recording(rec, ef, phase, pressure, pickup_threshold=pickup_threshold)
     bench = build_bench(raw, ef.spec, load=load, rpm=rpm, source=Path(path).name,
                         engine_file=str(engine) if isinstance(engine, (str, Path)) else ef.source,
                         engine_defaults=ef.defaulted)
