@@ -9,7 +9,9 @@ load), with the speed minimum at θ ≡ 0 (mod 720°), like a firing TDC.
 Tolerances (measured at 100 kHz sampling, 0.02 V rms noise, seed 1): inductive 300 RPM
 max 0.09°, rms 0.023°; 1500 RPM max 0.015°; 6000 RPM max 0.006°; conditioned pulse train
 (with the quarter-height tooth) max 0.002° at 300 RPM, 0.042° (1.2 µs: the 20 µs flank
-sampled every 10 µs) at 6000 RPM. Asserted with margin below.
+sampled every 10 µs) at 6000 RPM. Asserted with margin below. The test cell's default
+conditioned pickup has the weak tooth at 10 % (under the former fixed 15 % threshold): the
+decodes from it use the threshold found from the signal (tests/signals/test_pickup_threshold.py).
 """
 
 from __future__ import annotations
@@ -94,7 +96,9 @@ def test_decode_revolutions_slots_and_angles_against_the_truth():
     t, th, w0 = motion(1500, 0.4)
     ts, v = pickup_voltage(m, t, th, FS, seed=2)
     true, ang = tooth_times(m, t, th)
-    dec = decode_wheel(detect_edges(ts, v).times, W602, reference_deg=ang[0])
+    e = detect_edges(ts, v)
+    assert e.threshold < m.weak_factor < 0.15 and e.threshold_from.startswith("automatic")  # 10 % tooth kept
+    dec = decode_wheel(e.times, W602, reference_deg=ang[0])
     assert np.allclose(np.degrees(dec.angle), ang, atol=1e-9)
     assert np.all(dec.slot[dec.gaps + 1] == 0)
     assert dec.revolution[dec.gaps[0] + 1] == 0 and dec.revolution.max() == dec.gaps.size - 1

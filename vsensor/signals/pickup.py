@@ -250,10 +250,13 @@ def pulse_threshold(t, s, env=None, floor_v: float | None = None, noise_sigmas: 
     3. The normalised peaks are split into classes where the sorted heights jump by more
        than 30 %; a class is *consistent* if it is the bulk of the pulses or recurs at a
        fixed pulse count (e.g. every 58 pulses: the weak tooth after the gap of a 60−2
-       wheel; a spacing that is a multiple of it — a pulse lost in between — counts too).
-    4. ``rel_high`` is half the lowest peak of the weakest consistent class, and
-       ``rel_low`` = ``rel_high``·8/15 (the hysteresis of the former fixed 0.15/0.08). In
-       the detector the threshold never drops below the floor.
+       wheel; a spacing that is a multiple of it — a pulse lost in between — counts too),
+       counted among the pulses at least as high as the class.
+    4. ``rel_high`` is half the lowest peak of the weakest consistent class — or, when
+       irregular excursions (glitches) reach above that, the geometric mean of their
+       highest peak and the class's lowest (between the two classes) — and ``rel_low`` =
+       ``rel_high``·8/15 (the hysteresis of the former fixed 0.15/0.08). In the detector
+       the threshold never drops below the floor.
 
     Parameters
     ----------
@@ -308,21 +311,27 @@ def pulse_threshold(t, s, env=None, floor_v: float | None = None, noise_sigmas: 
     order = np.argsort(r)
     rs = r[order]
     cut = np.flatnonzero(rs[1:] > 1.3 * rs[:-1]) + 1
-    classes, weak, period = [], None, 0
+    classes, weak, period, below = [], None, 0, 0.0
     for members in np.split(order, cut):
+        # counted among the pulses at least this high (weaker excursions fall under the threshold)
+        keep = r >= np.min(r[members])
+        pos = np.cumsum(keep) - 1
         idx = np.sort(members)
-        p = _period(idx, r.size)
+        p = _period(pos[idx], int(keep.sum()))
         classes.append((float(np.median(r[idx])), int(idx.size), int(p)))
         if weak is None and p > 0:
             weak, period = float(np.min(r[idx])), p
+        elif weak is None:
+            below = float(np.max(r[idx]))  # irregular excursions under the weakest class
     if weak is None:
         raise DataError(file, channel, f"no pulse class recurs regularly among the {rise.size} excursions "
                                        f"above {tell} (peak classes {[round(c[0], 3) for c in classes]}); "
                                        f"{hint}")
-    rel_high = 0.5 * weak
+    rel_high = max(0.5 * weak, math.sqrt(below * weak))
     every = "the bulk of the pulses" if period == 1 else f"one pulse in {period}"
-    how = (f"automatic: half the weakest regular pulse class ({weak:.3g} of the envelope, {every}), "
-           f"never below {tell}")
+    how = (f"automatic: half the weakest regular pulse class ({weak:.3g} of the envelope, {every})"
+           + (f", above irregular excursions up to {below:.3g}" if rel_high > 0.5 * weak else "")
+           + f", never below {tell}")
     return PulseThreshold(rel_high, _HYSTERESIS * rel_high, float(floor), sig, weak, int(period),
                           tuple(classes), how)
 
