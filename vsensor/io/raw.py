@@ -225,7 +225,7 @@ def decode_raw(t, pickup_v, wheel: Wheel, pressure_v=None, pressure_t=None, cam_
         pulse times [s] and, given pressure channels, the pegged pressures [Pa] on the
         crank grid [deg].
     """
-    pickup_kind, pickup_channel = pickup.kind, pickup.channel
+    pickup_channel = pickup.channel
     tdc_from, gap_end_deg, loss_angle_deg = phase.tdc_from, phase.gap_end_deg, phase.loss_angle_deg
     phase_from, cam_pulse_deg, cam_channel = phase.phase_from, phase.cam_pulse_deg, phase.cam_channel
     gain, offset, tdc_deg_of, p_ref = pressure.gain, pressure.offset, pressure.tdc_deg_of, pressure.p_ref
