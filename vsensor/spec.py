@@ -452,8 +452,12 @@ def engine_with_load(spec: EngineSpec) -> tuple[EngineSpec, bool]:
     An engine description with a load side is used as it is (``assumed=False``). Without
     one (``spec.load is None``, as in the test cell's bench files), the DC13 preset engine
     gets the preset's assumed data-sheet load side :data:`DC13_LOAD`; any other engine is
-    returned unchanged, its shaft ending at the flywheel (no coupling or dynamometer
-    modelled, never a DC13 value), both with ``assumed=True``.
+    returned unchanged (never a DC13 value), both with ``assumed=True``. The combustion
+    estimator runs on such an engine with its shaft ending at the flywheel: the flywheel
+    is the last node of the engine's own n_cyl + 3 node chain, the brake torque [N m]
+    acts there as a constant, and no coupling or dynamometer dynamics are modelled, so
+    the speed harmonics near a real load side's coupling/driveline resonance are misread
+    (the result says so; describe the load side in the engine file to model it).
 
     Parameters
     ----------

@@ -4,9 +4,10 @@ model-based combustion fit and the thesis's chain.
 ``"combustion"`` (beyond the thesis)
     :mod:`vsensor.estimators.combustion`: every cylinder's Wiebe parameters and the
     engine-wide thermodynamic globals fitted jointly to the flywheel-speed harmonics through
-    the engine + load-side chain (the load side from :func:`vsensor.spec.engine_with_load`),
-    optionally with the recorded cylinders' pegged pressures. Options
-    :class:`CombustionOptions`. The default where the load side is described or assumed.
+    the engine + load-side chain (the load side from :func:`vsensor.spec.engine_with_load`;
+    an engine described without one, other than the DC13 preset, is modelled with its shaft
+    ending at the flywheel, :data:`NO_LOAD_SIDE`), optionally with the recorded cylinders'
+    pegged pressures. Options :class:`CombustionOptions`. The default on every engine.
 ``"rts"``, ``"kalman"``, ``"inverse"`` (the thesis, §5.3–5.5)
     T_CAD (Eq. 4.15) → cylinder separation (Eq. 5.3,
     :func:`vsensor.estimators.separation.separate_cylinder`) → pressure estimate of every
@@ -61,6 +62,7 @@ from vsensor.spec import EngineSpec, engine_with_load
 __all__ = [
     "CombustionOptions",
     "NO_BALANCE",
+    "NO_LOAD_SIDE",
     "run_combustion",
     "run_thesis_chain",
     "COMBUSTION",
@@ -89,6 +91,12 @@ class CombustionOptions:
     fit_options: FitOptions | None = None
 
 
+#: The load side of an engine described without one (not the DC13 preset, whose data sheet
+#: is assumed): what the combustion fit models instead and what that costs.
+NO_LOAD_SIDE = ("not described: the shaft ends at the flywheel; a load side's inertia and compliance are not "
+                "modelled, so harmonics near the coupling/driveline resonance are misread — describe the load "
+                "side or calibrate it")
+
 #: What replaces a missing brake torque when no transducer is fitted either.
 NO_BALANCE = ("not used: no brake torque and no cylinder-pressure transducer, so the load is unknown and the "
               "IMEP / brake-torque balance is left out of the combustion fit")
@@ -114,8 +122,10 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     bench : vsensor.io.bench.BenchData
         The recording, its missing channels completed.
     engine : EngineSpec
-        The engine description; without a load side the DC13 preset's assumed data sheet
-        is used (:func:`vsensor.spec.engine_with_load`, recorded in ``calibration``).
+        The engine description; without a load side the DC13 preset gets its assumed data
+        sheet (:func:`vsensor.spec.engine_with_load`) and any other engine is modelled with
+        its shaft ending at the flywheel (:data:`NO_LOAD_SIDE`), both recorded in
+        ``calibration["load_side"]`` and ``assumptions``.
     options : CombustionOptions
         The estimator's options.
     context : vsensor.estimators.registry.EstimateContext
@@ -169,7 +179,7 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         "engine": context.engine_source,
         "load_side": ("from the engine description" if not load_assumed else
                       "assumed: DC13 preset data sheet (the engine description has none)" if spec.load is not None
-                      else "not described: the shaft is modelled as ending at the flywheel"),
+                      else NO_LOAD_SIDE),
         "identified_from_this_recording": {
             "loss_torque_nm": fit.loss_torque, "loss_torque_nominal_nm": fit.loss_torque_nominal,
             **{k: float(v) for k, v in zip(GLOBAL_NAMES, fit.glob)}},
@@ -182,6 +192,8 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                 "wheel": meas.wheel, "n_cycles": meas.n_cycles},
     }
     st = opt.settings
+    if spec.load is None:
+        extra_assumed.append(assumed_entry("load side", "none: the shaft ends at the flywheel", "", NO_LOAD_SIDE))
     extra_assumed += [
         assumed_entry("inlet valve closing", float(st.ivc_deg), "deg own angle",
                       "assumed data-sheet value (PressureSettings; c_ivc absorbs its error)"),
@@ -200,6 +212,9 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                                       load_side=calib["load_side"], assumed=extra_assumed)
     if not opt.use_balance:
         inputs["brake_torque"]["used"] = False
+    if spec.load is None:  # no load side modelled: not taken from the engine description
+        inputs["load_side"]["used"] = False
+        inputs["load_side"]["source"] = "not described"
     assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}), "wheel": context.wheel,
                    "phase_from": inputs["crank_wheel"]["phase_from"], "others": "combustion model (all cylinders fitted)",
                    "reference_cylinder": None, "inputs_used": inputs, "assumed": assumed}
@@ -300,9 +315,9 @@ def _chain(method: str):
 #: The model-based fit of every cylinder to the flywheel-speed harmonics (beyond the thesis).
 COMBUSTION = EstimatorInfo(
     name="combustion", options_type=CombustionOptions, needs=Needs(), run=run_combustion,
-    summary="model-based joint fit of all cylinders to the flywheel harmonics (default where the engine's "
-            "load side is described, else rts)",
-    default_rank=0, default_needs=Needs(load_side=True), file_meta=_combustion_meta)
+    summary="model-based joint fit of all cylinders to the flywheel harmonics (the default; without a "
+            "described load side the shaft ends at the flywheel)",
+    default_rank=0, file_meta=_combustion_meta)
 #: Separation + Kalman filter and RTS smoother (the thesis).
 RTS = EstimatorInfo(name="rts", options_type=SeparationOptions, needs=Needs(), run=_chain("rts"),
                     summary="Kalman + RTS smoother (the thesis)", default_rank=10, file_meta=_chain_meta)

@@ -7,7 +7,8 @@ released energy per cylinder, four engine-wide thermodynamic parameters and the 
 torque) are fitted jointly with :func:`scipy.optimize.least_squares` so that the
 flywheel-speed harmonics they cause through the *linear* torsional model of the engine and
 its load side (:func:`flywheel_response`, the chain of
-:func:`vsensor.models.crankshaft.torsional_matrices` with ``with_load=True``) match the
+:func:`vsensor.models.crankshaft.torsional_matrices` with ``with_load=True``; on an engine
+described without a load side the engine's own chain, ending at the flywheel) match the
 measured harmonics at all engine orders m/2, m = 1..M (half orders included: they carry
 each cylinder's signature). Nothing here imports ``vsensor.testcell``; the combustion model
 is the estimator's own, simpler than the test cell's.
@@ -40,8 +41,14 @@ to the exhaust stroke's p_exh + dp (s'/r)².
 
     T_i = (p_i − p0) A_p s'(φ_i) − m_osc s'(φ_i) s''(φ_i) ω̄²
 
-*Torsional model*: thesis Eq. (2.26) extended by the load side (``spec.load``), 11 nodes. At
-a stationary working point harmonic m of the 720° cycle (f_m = m ω̄/4π) maps linearly::
+*Torsional model*: thesis Eq. (2.26) extended by the load side (``spec.load``), 11 nodes
+for the inline six. Without a load side (``spec.load`` None, an engine other than the DC13
+preset described without one) the chain is the engine's own n_cyl + 3 nodes
+(:class:`vsensor.models.crankshaft.TorsionalModel` with ``with_load=False``): it ends at the
+flywheel, where the brake torque acts as a constant (it moves no harmonic m ≥ 1), with no
+coupling or dynamometer dynamics; a real load side's inertia and compliance are then not
+modelled, so the harmonics near the coupling/driveline resonance are misread. At a
+stationary working point harmonic m of the 720° cycle (f_m = m ω̄/4π) maps linearly::
 
     ω̂_fw(m) = Σ_i G_i(j2πf_m) T̂_i(m),   G = e_fwᵀ (−ω² J + jω C + K)⁻¹ e_throw,i · jω
 
@@ -146,13 +153,21 @@ def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
     the engine + load-side chain (Eq. 2.26 with ``spec.load``), one complex solve per
     frequency (the impedance is symmetric: row ``fw`` of Z⁻¹ = Z⁻¹ e_fw).
 
+    Without a load side (``spec.load`` None) the chain is the engine's own n_cyl + 3 nodes
+    (:func:`vsensor.models.crankshaft.torsional_matrices` with ``with_load=False``) and the
+    flywheel node is its last one: the shaft ends at the flywheel, the brake torque acting
+    there is a constant (no harmonic at f > 0) and no coupling or dynamometer dynamics are
+    modelled. Its stiffness matrix is singular (the rigid rotation), but the impedance
+    −ω²J + jωC + K is regular for every f > 0, where the rigid mode gives
+    G_i ≈ 1 / (jω J_tot) well below the first elastic mode.
+
     Parameters
     ----------
     spec : EngineSpec
         The engine, with its load side if ``spec.load`` is set (else the shaft ends at the
         flywheel).
     f_hz : float or array_like
-        Frequencies f [Hz].
+        Frequencies f [Hz], all > 0 (at f = 0 the chain without a load side is singular).
 
     Returns
     -------
@@ -160,9 +175,12 @@ def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
         G_i(j2πf) [rad/s per N m] of every throw.
     """
     J, C, K = torsional_matrices(spec, with_load=spec.load is not None)
-    fw = spec.n_cyl + 2
+    fw = spec.n_cyl + 2  # the flywheel: the last node without a load side, else the load side follows
     throws = np.arange(2, 2 + spec.n_cyl)
-    w = 2.0 * math.pi * np.asarray(f_hz, float)
+    w = 2.0 * math.pi * np.atleast_1d(np.asarray(f_hz, float))
+    if np.any(w <= 0.0) and spec.load is None:
+        raise VsensorError("flywheel_response: without a load side the shaft's rigid rotation has no "
+                           "stiffness, so the response is defined for f > 0 only")
     n = J.shape[0]
     banded = all(np.all(np.triu(M, 2) == 0) and np.all(np.tril(M, -2) == 0) for M in (J, C, K))
     if banded:  # a chain: the tridiagonal impedance, solved for all frequencies at once
@@ -801,7 +819,9 @@ class Problem:
     """Residuals and Jacobian of one working point, parameter vector
     x = [(φ_s, Δφ, m, Q[kJ]) × n_cyl, (c_ivc, γ_c, γ_e, dp_pump), T_loss [N m]].
 
-    ``spec`` must describe the load side (:func:`engine_with_load`). Residuals are
+    ``spec`` is the engine with its load side (:func:`vsensor.spec.engine_with_load`) or,
+    described without one (``spec.load`` None), the engine whose shaft ends at the flywheel
+    (:func:`flywheel_response`). Residuals are
     dimensionless (each divided by its 1-σ); the parameter vector has
     ``4 n_cyl + 5`` entries in the units above (deg, deg, -, kJ; -, -, -, bar; N m).
 
@@ -810,22 +830,16 @@ class Problem:
     meas : Measurement
         The working point's measurement (:func:`measure`).
     spec : EngineSpec
-        The engine with its load side.
+        The engine with its load side, or without one (``spec.load`` None: the shaft ends
+        at the flywheel).
     opt : FitOptions
         Priors, harmonics and weights.
     loss_nominal : float, optional
         The loss-torque prior's centre [N m]; default :func:`nominal_loss_torque` at the
         measured speed and oil temperature.
-
-    Raises
-    ------
-    vsensor.errors.VsensorError
-        ``spec`` has no load side.
     """
 
     def __init__(self, meas: Measurement, spec: EngineSpec, opt: FitOptions, loss_nominal: float | None = None):
-        if spec.load is None:
-            raise VsensorError("the combustion estimator needs an engine with a load side (spec.load)")
         self.meas, self.spec, self.opt = meas, spec, opt
         self.n = spec.n_cyl
         self.grid = make_grid(spec, opt.settings)
@@ -863,8 +877,8 @@ class Problem:
         Parameters
         ----------
         spec : EngineSpec
-            The engine with its load side (inertias [kg m²], springs [N m/rad], dampers
-            [N m s/rad]).
+            The engine with its load side, or without one (the shaft ends at the flywheel)
+            (inertias [kg m²], springs [N m/rad], dampers [N m s/rad]).
         """
         self.spec = spec
         self.G = flywheel_response(spec, self.w / (2 * math.pi))
@@ -1167,7 +1181,9 @@ def fit_working_point(meas: Measurement, spec: EngineSpec, opt: FitOptions = Fit
         From :func:`measure`: speed harmonics [rad/s], manifold pressures [Pa], brake
         torque [N m].
     spec : EngineSpec
-        The engine with its load side (nominal or calibrated, :func:`engine_with_load`).
+        The engine with its load side (nominal or calibrated,
+        :func:`vsensor.spec.engine_with_load`), or without one (``spec.load`` None: the
+        shaft ends at the flywheel, :func:`flywheel_response`).
     opt : FitOptions
         Priors, harmonics, whether the measured cylinders enter as residuals.
     x0 : ndarray, optional

@@ -56,9 +56,12 @@ def default_method(spec: EngineSpec) -> str:
     Returns
     -------
     str
-        ``"combustion"`` (the most accurate on every engine set measured) where the engine's
-        load side is described (or is the DC13 preset's assumed data sheet); otherwise the
-        thesis's ``"rts"`` chain, which needs no load-side model.
+        ``"combustion"`` (the most accurate on every engine set measured) on every engine,
+        never a silent fall-back: with the load side described, with the DC13 preset's
+        assumed data sheet, or, on another engine described without one, with the shaft
+        ending at the flywheel (the consequence recorded in the result's
+        ``calibration["load_side"]`` and ``assumptions``). The thesis's chain (``"rts"``,
+        ``"kalman"``, ``"inverse"``) is run when asked for.
     """
     return registry.default_for(spec)
 
