@@ -81,11 +81,11 @@ def test_builtins_are_registered_with_their_options():
         registry.get("nope")
 
 
-def test_default_follows_the_load_side():
+def test_the_default_is_the_combustion_fit_on_every_engine():
     assert registry.default_for(dc13()) == "combustion"
     assert registry.default_for(dc13().without_load()) == "combustion"  # the preset's assumed data sheet
-    other = dc13().without_load().replace(flywheel_inertia=3.0)
-    assert registry.default_for(other) == "rts" == pbench.default_method(other)
+    other = dc13().without_load().replace(flywheel_inertia=3.0)  # no load side: never a fall-back to rts
+    assert registry.default_for(other) == "combustion" == pbench.default_method(other)
 
 
 def test_an_option_the_method_does_not_take_is_a_clear_error(small_file):

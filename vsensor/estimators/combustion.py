@@ -159,7 +159,8 @@ def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
     there is a constant (no harmonic at f > 0) and no coupling or dynamometer dynamics are
     modelled. Its stiffness matrix is singular (the rigid rotation), but the impedance
     −ω²J + jωC + K is regular for every f > 0, where the rigid mode gives
-    G_i ≈ 1 / (jω J_tot) well below the first elastic mode.
+    G_i ≈ 1 / (jω J_tot + Σ c_abs) well below the first elastic mode (J_tot [kg m²], the
+    bearings' absolute damping c_abs [N m s/rad]).
 
     Parameters
     ----------
