@@ -142,7 +142,8 @@ def test_import_check_estimate(recording, tmp_path, capsys, kind):
     out = capsys.readouterr().out
     assert "not recorded: optical_edge_times" in out and "auxiliaries: none" in out
     est = tmp_path / f"{kind}.est.npz"
-    assert main(["estimate", str(bench_path), "-o", str(est), "-q", "--debias"]) == 0
+    # the thesis's chain, asked for (the default is the combustion fit on every engine)
+    assert main(["estimate", str(bench_path), "-o", str(est), "-q", "--method", "rts", "--debias"]) == 0
     with np.load(est, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
     assert meta["wheel"] == "inductive"
@@ -177,7 +178,7 @@ def test_mdf4_import(recording, tmp_path, capsys):
                  "-o", str(bench_path), "--gap-end-deg", str(GAP_END), "--gain", "1e6", "-q"]) == 0
     assert main(["check", str(bench_path)]) == 0
     est = tmp_path / "mdf.est.npz"
-    assert main(["estimate", str(bench_path), "-o", str(est), "-q", "--reference-cylinder", "1"]) == 0
+    assert main(["estimate", str(bench_path), "-o", str(est), "-q", "--method", "rts", "--reference-cylinder", "1"]) == 0
     assert main(["estimate", str(bench_path), "-o", str(tmp_path / "x.npz"), "-q",
                  "--reference-cylinder", "6"]) == 2
     assert "reference-cylinder 6" in capsys.readouterr().err
