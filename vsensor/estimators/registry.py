@@ -15,7 +15,7 @@ reference, "Adding an estimator").
 
 The built-in estimators (:mod:`vsensor.estimators.builtin`) are registered when
 ``vsensor.estimators`` is imported: ``"combustion"`` (the model-based fit, the default
-where the engine's load side is described or assumed) and the thesis's chain ``"rts"``,
+on every engine) and the thesis's chain ``"rts"``,
 ``"kalman"``, ``"inverse"`` (cylinder separation Eq. 5.3 + pressure estimator, §5.3–5.5).
 """
 
@@ -384,9 +384,9 @@ def default_for(spec: EngineSpec) -> str:
     Returns
     -------
     str
-        ``"combustion"`` (the most accurate on every engine set measured) where the load
-        side is described or assumed; else ``"rts"`` (the thesis's chain, which needs no
-        load-side model).
+        The highest-ranked registered estimator whose needs the engine meets:
+        ``"combustion"`` (the most accurate on every engine set measured; without a load
+        side its shaft ends at the flywheel, stated in the result).
     """
     load = _has_load_side(spec)
     ranked = sorted((i for i in _REGISTRY.values() if i.default_rank is not None), key=lambda i: i.default_rank)

@@ -4,7 +4,7 @@
 :func:`estimate_bench` completes the bench's missing channels, picks the wheel, maps its
 keywords onto the chosen estimator's options dataclass and runs it through the registry
 (:mod:`vsensor.estimators.registry`): the model-based ``"combustion"`` fit (the default
-where the engine's load side is described or assumed) or the thesis's chain (T_CAD →
+on every engine; without a load side its shaft ends at the flywheel) or the thesis's chain (T_CAD →
 cylinder separation Eq. 5.3 → ``"rts"``, ``"kalman"`` or ``"inverse"``, §5.3–5.5). The
 result is one type, :class:`~vsensor.estimators.registry.BenchEstimate`, whose ``method`` says which estimator made it.
 
@@ -126,8 +126,8 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
         The engine description to use (e.g. a calibrated one, ``vsensor calibrate``);
         default the bench file's nominal engine. An engine file's learned wheel (its tooth
         offsets, :func:`vsensor.io.engine.with_learned_wheel`) is applied to the bench. Without a load side the combustion fit uses
-        the DC13 preset's assumed data sheet (:func:`vsensor.spec.engine_with_load`,
-        recorded in ``calibration``).
+        the DC13 preset's assumed data sheet for the DC13 and ends any other engine's shaft
+        at the flywheel (:func:`vsensor.spec.engine_with_load`, recorded in ``calibration``).
     transducers : bool, optional
         Combustion: fit the recorded cylinders' pegged pressures too (they identify the
         thermodynamic globals and the loss torque of this recording); default True.
