@@ -76,6 +76,7 @@ __all__ = [
     "crank_torque",
     "default_wheel",
     "inductive_phase",
+    "cycle_speed_harmonics",
 ]
 
 
