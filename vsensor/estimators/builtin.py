@@ -7,7 +7,11 @@ model-based combustion fit and the thesis's chain.
     the engine + load-side chain (the load side from :func:`vsensor.spec.engine_with_load`;
     an engine described without one, other than the DC13 preset, is modelled with its shaft
     ending at the flywheel, :data:`NO_LOAD_SIDE`), optionally with the recorded cylinders'
-    pegged pressures. Options :class:`CombustionOptions`. The default on every engine.
+    pegged pressures. Options :class:`CombustionOptions`. The default on every engine. With
+    the transducers used, a cylinder that has one is reported from its pegged,
+    cycle-averaged recording (:func:`recorded_cylinder`; the fit's own values kept under
+    ``summary[c]["fit"]``), or from the fit with a ``"recording_not_used"`` quality flag
+    saying why not.
 ``"rts"``, ``"kalman"``, ``"inverse"`` (the thesis, §5.3–5.5)
     T_CAD (Eq. 4.15) → cylinder separation (Eq. 5.3,
     :func:`vsensor.estimators.separation.separate_cylinder`) → pressure estimate of every
@@ -28,8 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
+from vsensor.analysis import combustion_metrics, peg
+from vsensor.conventions import PEGGING_WINDOW_DEG, cycle_average
+from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import (
     GLOBAL_NAMES,
+    METRIC_KEYS,
     PARAM_NAMES,
     FitOptions,
     fit_working_point,
@@ -56,13 +64,22 @@ from vsensor.estimators.separation import (
     separate_cylinder_dynamic,
 )
 from vsensor.signals.cad import crank_torque
-from vsensor.signals.channels import bench_cycle_channels, crank_only, default_reference_cylinder
+from vsensor.io.plausibility import check_imep
+from vsensor.signals.channels import (
+    bench_cycle_channels,
+    complete_channels,
+    crank_only,
+    default_reference_cylinder,
+)
 from vsensor.spec import EngineSpec, engine_with_load
 
 __all__ = [
     "CombustionOptions",
     "NO_BALANCE",
     "NO_LOAD_SIDE",
+    "MIN_RECORDING_CYCLES",
+    "RECORDING_SIGMA",
+    "recorded_cylinder",
     "run_combustion",
     "run_thesis_chain",
     "COMBUSTION",
@@ -85,10 +102,15 @@ class CombustionOptions:
         crank-angle sensor only.
     fit_options : vsensor.estimators.combustion.FitOptions or None
         The fit's settings and priors (units in its fields); None: the defaults.
+    from_recording : bool
+        With the transducers used, report a cylinder that has one from its pegged,
+        cycle-averaged recording [Pa] (:func:`recorded_cylinder`) instead of the fit; False:
+        every cylinder from the fit. Without transducers it has no effect.
     """
 
     transducers: bool = True
     fit_options: FitOptions | None = None
+    from_recording: bool = True
 
 
 #: The load side of an engine described without one (not the DC13 preset, whose data sheet
@@ -102,9 +124,126 @@ NO_BALANCE = ("not used: no brake torque and no cylinder-pressure transducer, so
               "IMEP / brake-torque balance is left out of the combustion fit")
 
 
+#: Averaged cycles [-] (the record's first and last dropped) a recording needs to stand
+#: for its cylinder: the 1-σ from the spread of n cycles is itself uncertain by
+#: 1/√(2(n−1)), 35 % at 5.
+MIN_RECORDING_CYCLES = 5
+
+#: What the 1-σ of a recorded cylinder's result is.
+RECORDING_SIGMA = ("the cycle-to-cycle spread (1-sigma) of the pegged recording divided by sqrt(cycles); "
+                   "the transducer's white noise is inside that spread, its calibration (gain) error is not "
+                   "stated by the recording and not included")
+
+
 def _finite_or_none(v):
     v = float(v)
     return v if math.isfinite(v) else None
+
+
+def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels=None):
+    """A cylinder's result from its own transducer: the pegged, cycle-averaged recording,
+    its 1-σ and its combustion metrics, or why the recording cannot stand for it.
+
+    The trace is the measured channel on the estimate grid (``channels.pressure``,
+    :func:`vsensor.signals.channels.bench_cycle_channels`: cycle-averaged, pegged to the
+    intake pressure). Its 1-σ per sample and that of every metric are the spread over the
+    cycles divided by √(cycles) (:data:`RECORDING_SIGMA`): each cycle is pegged the same
+    way to its own intake pressure, so their mean is the channel itself. The metrics are
+    :func:`vsensor.analysis.combustion_metrics` of the trace, as the fit's
+    (:data:`vsensor.estimators.combustion.METRIC_KEYS`).
+
+    The recording is refused (``why`` given) when the plausibility check warned about the
+    channel (``bench.warnings`` naming ``pressure_cyl{n}``), its net IMEP is unusual for the
+    engine (:func:`vsensor.io.plausibility.check_imep`), fewer than
+    :data:`MIN_RECORDING_CYCLES` cycles were averaged, or the grid holds no finite pressure
+    of it.
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (its missing manifold pressures are completed here if need be).
+    spec : EngineSpec
+        The engine (firing TDC [deg], geometry [m]).
+    cylinder : int
+        The cylinder (1-based).
+    grid_deg : array_like, shape (N,)
+        The estimate's 0–720° crank-angle grid [deg].
+    channels : vsensor.signals.channels.CycleChannels, optional
+        The cycle-averaged channels on ``grid_deg``; default
+        :func:`vsensor.signals.channels.bench_cycle_channels`.
+
+    Returns
+    -------
+    estimate : vsensor.estimators.pressure.PressureEstimate or None
+        Pressure [Pa] and 1-σ [Pa] on ``grid_deg`` (``method`` ``"recording"``; ``info``
+        ``n_cycles``, ``sigma_from``); None if refused.
+    metrics : dict or None
+        Every key of ``METRIC_KEYS`` (Pa, deg, J; NaN where the analysis finds none),
+        ``sigma`` (their 1-σ, same units, NaN where fewer than
+        :data:`MIN_RECORDING_CYCLES` cycles give one) and ``n_cycles`` [-]; None if refused.
+    why : str or None
+        Why the recording cannot be used (None: it is used).
+    """
+    c = int(cylinder)
+    key = f"pressure_cyl{c}"
+    grid = np.asarray(grid_deg, dtype=float)
+    raw = next((np.asarray(v, float) for k, v in bench.pressure.items() if int(k) == c), None)
+    if raw is None:
+        return None, None, f"{key}: not recorded"
+    warned = [w for w in (getattr(bench, "warnings", ()) or ()) if str(w).startswith(f"{key}:")]
+    if warned:
+        return None, None, f"the plausibility check warned about the channel ({'; '.join(warned)})"
+    if not (len(bench.intake_pressure) and len(bench.exhaust_pressure)):
+        bench = complete_channels(bench, spec)
+    ch = channels if channels is not None else bench_cycle_channels(bench, grid)
+    p = ch.pressure.get(c) if ch is not None else None
+    if p is None or np.shape(p) != grid.shape or not np.all(np.isfinite(p)):
+        return None, None, f"{key}: no finite pressure on the estimate grid"
+    tdc = spec.tdc_deg[c - 1]
+    a = np.asarray(bench.pressure_angle_deg, dtype=float)
+    try:
+        _, per = cycle_average(raw, a, grid)
+        _, per_int = cycle_average(np.asarray(bench.intake_pressure, float), a, grid)
+    except VsensorError as e:
+        return None, None, f"{key}: {e}"
+    n = int(per.shape[0])
+    if n < MIN_RECORDING_CYCLES:
+        return None, None, (f"{key}: {n} cycle(s) averaged, fewer than the {MIN_RECORDING_CYCLES} a recorded "
+                            "cylinder's 1-sigma needs")
+    unusual = check_imep(float(combustion_metrics(p, grid, spec, tdc_deg=tdc)["imep_net_pa"]), spec, key,
+                         refuse=False)
+    if unusual:
+        return None, None, f"its net IMEP is not plausible ({'; '.join(unusual)})"
+    cyc = peg(per, grid, per_int, tdc_deg=tdc, window_deg=PEGGING_WINDOW_DEG)  # each cycle pegged as the mean
+    sigma = np.std(cyc, axis=0, ddof=1) / math.sqrt(n)
+    met = combustion_metrics(p, grid, spec, tdc_deg=tdc)
+    per_met = []
+    for row in cyc:
+        try:
+            per_met.append(combustion_metrics(row, grid, spec, tdc_deg=tdc))
+        except VsensorError:
+            continue
+    sg = {}
+    for k in METRIC_KEYS:
+        v = np.array([m[k] for m in per_met], float)
+        v = v[np.isfinite(v)]
+        sg[k] = float(np.std(v, ddof=1) / math.sqrt(v.size)) if v.size >= MIN_RECORDING_CYCLES else float("nan")
+    est = PressureEstimate(grid, np.asarray(p, float).copy(), sigma, np.ones(grid.size, bool), "recording",
+                           {"cylinder": c, "n_cycles": n, "sigma_from": RECORDING_SIGMA})
+    return est, {**{k: float(met[k]) for k in METRIC_KEYS}, "sigma": sg, "n_cycles": n}, None
+
+
+def _summary_row(m: dict, sg: dict) -> dict:
+    """One cylinder's summary from its metrics ``m`` and their 1-σ ``sg`` (``METRIC_KEYS``:
+    Pa, deg, J): ``imep_pa`` [Pa] (net), ``p_max_pa`` [Pa], ``theta_max_deg`` [deg], the
+    combustion metrics (None where not finite) and ``sigma``."""
+    row = {"imep_pa": m["imep_net_pa"], "p_max_pa": m["p_max_pa"], "theta_max_deg": m["theta_max_deg"]}
+    for k in ("imep_net_pa", "imep_gross_pa", "ca10_deg", "ca50_deg", "ca90_deg", "burn_duration_deg",
+              "q_apparent_j"):
+        row[k] = _finite_or_none(m[k])
+    row["sigma"] = {k: _finite_or_none(sg[k]) if k in sg else None for k in m}
+    row["sigma"]["imep_pa"] = row["sigma"].get("imep_net_pa")
+    return row
 
 
 def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, context) -> BenchEstimate:
@@ -137,7 +276,14 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         Every requested cylinder's pressure [Pa] with 1-σ on the fit's grid [deg], the
         summary (net and gross IMEP [Pa], peak pressure [Pa] and location [deg], CA10/50/90
         [deg], burn duration [deg], apparent heat release [J], their 1-σ, the Wiebe
-        parameters), ``combustion`` the fit, ``measurement`` its inputs, ``calibration``
+        parameters, ``source`` ``"model fit"``). With the transducers used and
+        ``options.from_recording``, a cylinder that has one is its pegged, cycle-averaged
+        recording (:func:`recorded_cylinder`): pressure and 1-σ [Pa] from it, ``source``
+        ``"recording"``, ``n_cycles``, ``sigma_from``, the fit's own row under ``fit``
+        (Wiebe parameters there), an ``assumed`` entry and
+        ``inputs_used["transducers"]["reported_from_recording"]``; a recording that cannot
+        be used leaves the cylinder to the fit with ``recording_not_used`` (why) in its
+        row and a ``"recording_not_used"`` quality flag. ``combustion`` the fit (unchanged), ``measurement`` its inputs, ``calibration``
         what this recording identified, ``assumptions`` every input used and value assumed
         (:func:`vsensor.estimators.registry.describe_inputs`) and ``quality`` the sensor
         repairs and the too uncertain cylinders
@@ -160,21 +306,39 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     grid = meas.grid_deg
     p_eng, s_eng = traces_on_engine_grid(fit, spec, grid)
     ch = meas.channels if meas.channels is not None else bench_cycle_channels(bench, grid)
-    ests, summ = {}, {}
+    ests, summ, fit_rows = {}, {}, {}
     for c in context.cylinders:
         i = c - 1
         ests[c] = PressureEstimate(grid, p_eng[i], np.maximum(s_eng[i], 0.0), np.ones(grid.size, bool), "combustion",
                                    {"params": dict(zip(PARAM_NAMES, map(float, fit.params[i])))})
-        m, sg = fit.metrics[i], fit.sigma[i]
-        row = {"imep_pa": m["imep_net_pa"], "p_max_pa": m["p_max_pa"], "theta_max_deg": m["theta_max_deg"]}
-        for k in ("imep_net_pa", "imep_gross_pa", "ca10_deg", "ca50_deg", "ca90_deg", "burn_duration_deg",
-                  "q_apparent_j"):
-            row[k] = _finite_or_none(m[k])
-        row["sigma"] = {k: _finite_or_none(sg[k]) if k in sg else None for k in m}
-        row["sigma"]["imep_pa"] = row["sigma"].get("imep_net_pa")
+        row = _summary_row(fit.metrics[i], fit.sigma[i])
         row["wiebe"] = {k: float(v) for k, v in zip(PARAM_NAMES, fit.params[i])}
         row["wiebe_sigma"] = {k: _finite_or_none(v) for k, v in zip(PARAM_NAMES, fit.params_sigma[i])}
-        summ[c] = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in row.items()}
+        fit_rows[c] = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in row.items()}
+        summ[c] = {"source": "model fit", **fit_rows[c]}
+    # an instrumented cylinder is its own recording (the transducers used), the fit kept beside it
+    from_rec, not_used, rec_assumed = {}, [], []
+    if options.from_recording and fit.transducers:
+        for c in context.cylinders:
+            if not any(int(k) == c for k in bench.pressure):
+                continue
+            est, rm, why = recorded_cylinder(bench, spec, c, grid, ch)
+            if why is not None:
+                summ[c]["recording_not_used"] = why
+                not_used.append({"flag": "recording_not_used", "cylinder": int(c), "count": 1,
+                                 "detail": f"cylinder {c}: reported from the model fit, its recording not used: {why}"})
+                continue
+            ests[c] = est
+            row = _summary_row({k: rm[k] for k in METRIC_KEYS}, rm["sigma"])
+            summ[c] = {"source": "recording",
+                       **{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in row.items()},
+                       "n_cycles": rm["n_cycles"], "sigma_from": RECORDING_SIGMA, "fit": fit_rows[c]}
+            from_rec[c] = rm["n_cycles"]
+            rec_assumed.append(assumed_entry(
+                f"cylinder {c}'s result", "its pegged, cycle-averaged recording", "",
+                f"the transducer of cylinder {c} ({rm['n_cycles']} cycles averaged, pegged to the intake pressure "
+                f"over own angle {PEGGING_WINDOW_DEG[0]:g}..{PEGGING_WINDOW_DEG[1]:g} deg, assumed procedure); "
+                f"1-sigma: {RECORDING_SIGMA}; the model fit's values under summary[{c}]['fit']"))
     calib = {
         "engine": context.engine_source,
         "load_side": ("from the engine description" if not load_assumed else
@@ -210,6 +374,14 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     inputs, assumed = describe_inputs(bench, spec, meas.wheel if context.wheel is None else context.wheel,
                                       transducers=fit.transducers, engine_source=context.engine_source,
                                       load_side=calib["load_side"], assumed=extra_assumed)
+    assumed += rec_assumed
+    tr = inputs["transducers"]
+    tr["reported_from_recording"] = sorted(from_rec)
+    if from_rec:
+        tr["detail"] += f"; cylinders {sorted(from_rec)} reported from their pegged, cycle-averaged recording"
+    if not_used:
+        tr["detail"] += (f"; cylinders {[q['cylinder'] for q in not_used]} reported from the model fit "
+                         "(recording not usable: see quality)")
     if not opt.use_balance:
         inputs["brake_torque"]["used"] = False
     if spec.load is None:  # no load side modelled: not taken from the engine description
@@ -218,15 +390,21 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     assumptions = {"channels": dict(bench.meta.get("assumed_channels") or {}), "wheel": context.wheel,
                    "phase_from": inputs["crank_wheel"]["phase_from"], "others": "combustion model (all cylinders fitted)",
                    "reference_cylinder": None, "inputs_used": inputs, "assumed": assumed}
-    quality = list(meas.quality) + uncertainty_flags(summ, fit.residual_rms)
+    quality = list(meas.quality) + not_used
+    for c, row in summ.items():  # the fit's residual says nothing of a recorded cylinder
+        quality += uncertainty_flags({c: row}, fit.residual_rms if row["source"] == "model fit" else None)
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
                          assumptions=assumptions, combustion=fit, calibration=calib, measurement=meas,
                          quality=quality, options=options)
 
 
 def _combustion_meta(result) -> dict:
-    """The combustion method's estimate-file keys: ``transducers`` (bool)."""
-    return {"transducers": bool(result.options.transducers)}
+    """The combustion method's estimate-file keys: ``transducers`` (bool),
+    ``from_recording`` (bool) and ``reported_from_recording`` (the cylinders reported from
+    their own recording, 1-based)."""
+    rec = sorted(int(c) for c, s in result.summary.items() if s.get("source") == "recording")
+    return {"transducers": bool(result.options.transducers), "from_recording": bool(result.options.from_recording),
+            "reported_from_recording": rec}
 
 
 # ----------------------------------------------------------------------------- the thesis's chain
