@@ -64,6 +64,7 @@ def test_instrumented_cylinders_are_their_recording_and_keep_the_fit(long_bench,
         assert s["imep_pa"] == pytest.approx(imep(ch.pressure[c], grid, spec, tdc_deg=spec.tdc_deg[c - 1]), rel=1e-12)
         # the fit's own row is kept beside it, as the fit-only path reports it
         assert _row(fit_only.summary[c]) == json.dumps(s["fit"], sort_keys=True)
+        assert s["wiebe"] == s["fit"]["wiebe"] and s["wiebe_sigma"] == s["fit"]["wiebe_sigma"]  # a recording has none
         # 1-sigma: the spread of the cycles' IMEP (each pegged as the mean) / sqrt(cycles)
         a = np.asarray(long_bench.pressure_angle_deg, float)
         _, per = cycle_average(np.asarray(long_bench.pressure[c], float), a, grid)

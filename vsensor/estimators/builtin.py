@@ -64,7 +64,6 @@ from vsensor.estimators.separation import (
     separate_cylinder_dynamic,
 )
 from vsensor.signals.cad import crank_torque
-from vsensor.io.plausibility import check_imep
 from vsensor.signals.channels import (
     bench_cycle_channels,
     complete_channels,
@@ -152,11 +151,11 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
     :func:`vsensor.analysis.combustion_metrics` of the trace, as the fit's
     (:data:`vsensor.estimators.combustion.METRIC_KEYS`).
 
-    The recording is refused (``why`` given) when the plausibility check warned about the
-    channel (``bench.warnings`` naming ``pressure_cyl{n}``), its net IMEP is unusual for the
-    engine (:func:`vsensor.io.plausibility.check_imep`), fewer than
-    :data:`MIN_RECORDING_CYCLES` cycles were averaged, or the grid holds no finite pressure
-    of it.
+    The recording is refused (``why`` given) when the loader's plausibility check
+    (:mod:`vsensor.io.plausibility`: swing, net IMEP, offset drift) warned about the channel
+    (``bench.warnings`` naming ``pressure_cyl{n}``; a bench built in memory carries none),
+    fewer than :data:`MIN_RECORDING_CYCLES` cycles were averaged, or the grid holds no
+    finite pressure of it.
 
     Parameters
     ----------
@@ -210,10 +209,6 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
     if n < MIN_RECORDING_CYCLES:
         return None, None, (f"{key}: {n} cycle(s) averaged, fewer than the {MIN_RECORDING_CYCLES} a recorded "
                             "cylinder's 1-sigma needs")
-    unusual = check_imep(float(combustion_metrics(p, grid, spec, tdc_deg=tdc)["imep_net_pa"]), spec, key,
-                         refuse=False)
-    if unusual:
-        return None, None, f"its net IMEP is not plausible ({'; '.join(unusual)})"
     cyc = peg(per, grid, per_int, tdc_deg=tdc, window_deg=PEGGING_WINDOW_DEG)  # each cycle pegged as the mean
     sigma = np.std(cyc, axis=0, ddof=1) / math.sqrt(n)
     met = combustion_metrics(p, grid, spec, tdc_deg=tdc)
@@ -280,7 +275,8 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         ``options.from_recording``, a cylinder that has one is its pegged, cycle-averaged
         recording (:func:`recorded_cylinder`): pressure and 1-σ [Pa] from it, ``source``
         ``"recording"``, ``n_cycles``, ``sigma_from``, the fit's own row under ``fit``
-        (Wiebe parameters there), an ``assumed`` entry and
+        (``wiebe`` and ``wiebe_sigma`` stay the fit's: a recording has none), an
+        ``assumed`` entry and
         ``inputs_used["transducers"]["reported_from_recording"]``; a recording that cannot
         be used leaves the cylinder to the fit with ``recording_not_used`` (why) in its
         row and a ``"recording_not_used"`` quality flag. ``combustion`` the fit (unchanged), ``measurement`` its inputs, ``calibration``
@@ -332,7 +328,9 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
             row = _summary_row({k: rm[k] for k in METRIC_KEYS}, rm["sigma"])
             summ[c] = {"source": "recording",
                        **{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in row.items()},
-                       "n_cycles": rm["n_cycles"], "sigma_from": RECORDING_SIGMA, "fit": fit_rows[c]}
+                       "n_cycles": rm["n_cycles"], "sigma_from": RECORDING_SIGMA,
+                       # the fit's Wiebe parameters (a recording has none), under their documented keys
+                       "wiebe": fit_rows[c]["wiebe"], "wiebe_sigma": fit_rows[c]["wiebe_sigma"], "fit": fit_rows[c]}
             from_rec[c] = rm["n_cycles"]
             rec_assumed.append(assumed_entry(
                 f"cylinder {c}'s result", "its pegged, cycle-averaged recording", "",
