@@ -33,9 +33,15 @@ trapezoids, vectorised over cylinders)::
 γ_e is an *effective* expansion exponent that absorbs the wall-heat loss. Single Wiebe
 (Vibe 1970): x_b = 1 − exp(−a ((φ − φ_s)/Δφ)^(m+1)), a = 6.908, Q = Q_tot x_b.
 
-*Gas exchange*: intake stroke p_int − dp (s'/r)², trapping ramp to p_IVC = c_ivc p_int at IVC
-(c_ivc absorbs the data sheet's uncertain IVC timing); after EVO an exponential blow-down
-to the exhaust stroke's p_exh + dp (s'/r)².
+*Gas exchange*: held by the measured manifold channels. Intake stroke at the measured
+intake-manifold pressure minus a valve-flow loss, p_int − dp (s'/r)², trapping ramp to
+p_IVC = c_ivc p_int at IVC (c_ivc absorbs the data sheet's uncertain IVC timing); after EVO
+an exponential blow-down to the exhaust stroke at the measured exhaust-manifold pressure
+plus the loss, p_exh + dp (s'/r)². The loss dp [bar] (at peak piston speed) has a tight
+prior about the quasi-steady throttling drop of the valves (:func:`throttling_dp_bar`,
+Heywood 1988 §6.3: ½ ρ (A_p S̄_p / (C_i A_v))², so ∝ ρ S̄_p²), so that it cannot carry a
+mismatch of the assumed loss torque: the pumping loop is then ≈ −(p_exh − p_int) − 4/3 dp
+plus the blow-down past BDC, the manifold channels' difference, not a free parameter.
 
 *Throw torque*, thesis Eq. (2.1) with the oscillating-mass term of Eq. (2.21)::
 
@@ -106,7 +112,9 @@ __all__ = [
     "engine_with_load",
     "flywheel_response",
     "nominal_loss_torque",
+    "throttling_dp_bar",
     "make_grid",
+    "dp_pump_prior",
     "wiebe",
     "pressure_traces",
     "throw_torque",
@@ -364,6 +372,47 @@ def wiebe(phi_deg, soc_deg, duration_deg, shape):
     xm = x ** shape
     e = np.exp(-WIEBE_A * xm * x)
     return 1.0 - e, WIEBE_A * (shape + 1.0) * xm * e / duration_deg
+
+
+R_AIR = 287.0  # J/(kg K), gas constant of air and of the lean burned gas (assumed equal)
+
+
+def throttling_dp_bar(rpm: float, p_int: float, p_exh: float, spec: EngineSpec, opt: FitOptions) -> float:
+    """Quasi-steady valve-throttling pressure drop [bar], the centre of the ``dp_pump`` prior.
+
+    Incompressible quasi-steady flow through the open valves (Heywood 1988, §6.3, the
+    velocity of Taylor's mean inlet Mach index Z = (B/D_v)² S̄_p / (C_i a)): the gas
+    passes the valves at v = A_p S̄_p / (C_i A_v) and loses Δp = ½ ρ v², ρ = p / (R T) of
+    the manifold it comes from (intake stroke) or goes to (exhaust stroke). The mean of the
+    intake and exhaust drops is returned: one loss ``dp_pump`` acts on both strokes.
+    Scales with the mean piston speed squared S̄_p² = (2 S n)² and with the manifold
+    densities (boost).
+
+    Parameters
+    ----------
+    rpm : float
+        Engine speed [rpm].
+    p_int, p_exh : float
+        Mean measured intake- and exhaust-manifold pressures [Pa].
+    spec : EngineSpec
+        The engine (bore and stroke [m]).
+    opt : FitOptions
+        Valve sizing (``valve_diameter_ratio`` [-], ``valves_per_side`` [-]), mean flow
+        coefficient ``valve_flow_coefficient`` [-] and gas temperatures
+        ``gas_temperature_K`` [K], all assumed.
+
+    Returns
+    -------
+    float
+        ½ (Δp_intake + Δp_exhaust) [bar].
+    """
+    sp = 2.0 * spec.stroke * rpm / 60.0  # mean piston speed [m/s]
+    out = 0.0
+    for k, p in enumerate((p_int, p_exh)):
+        area_ratio = 1.0 / (opt.valves_per_side * opt.valve_diameter_ratio[k] ** 2)  # A_p / A_v [-]
+        v = area_ratio * sp / opt.valve_flow_coefficient  # m/s
+        out += 0.25 * p / (R_AIR * opt.gas_temperature_K[k]) * v * v  # ½ of ½ ρ v² [Pa]
+    return out / 1e5
 
 
 def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, grid: Grid,
@@ -680,7 +729,8 @@ class FitOptions:
     sigma_p : float
         Residual scale of one transducer sample [Pa].
     transducer_window_deg : tuple of float
-        Own-angle window (start, end) [deg] of the transducer samples fitted.
+        Own-angle window (start, end) [deg] of the transducer samples fitted; default the
+        whole cycle, so the measured gas exchange holds the pumping loop too.
     transducer_step_deg : float
         Spacing [deg] of the transducer samples fitted.
     sigma_soc : float
@@ -702,7 +752,25 @@ class FitOptions:
     prior_c_ivc : tuple of float
         Trapping factor c_ivc [-] (p_IVC = c_ivc p_int).
     prior_dp_pump : tuple of float
-        Valve-flow pressure drop at peak piston speed [bar].
+        Valve-flow pressure drop at peak piston speed [bar], (mean, σ): used only with
+        ``pump_from_flow`` False.
+    pump_from_flow : bool
+        Centre the valve-flow loss's prior on the working point's throttling drop
+        (:func:`throttling_dp_bar`) with the 1-σ of ``sigma_dp_pump`` instead of
+        ``prior_dp_pump``.
+    sigma_dp_pump : tuple of float
+        (floor [bar], relative [-]) of that prior's 1-σ: σ² = floor² + (relative · centre)².
+    valve_diameter_ratio : tuple of float
+        Valve head diameter over the bore [-], (intake, exhaust) (assumed, a four-valve
+        heavy-duty head).
+    valves_per_side : int
+        Intake (and exhaust) valves per cylinder [-].
+    valve_flow_coefficient : float
+        Mean flow coefficient C_i [-] of the valves over their open period, based on the
+        valve head area (assumed; Heywood 1988, §6.3).
+    gas_temperature_K : tuple of float
+        Gas temperatures [K] of the throttling density, (intake manifold, exhaust
+        stroke) (assumed).
     sigma_loss : float
         Spread [N m] of the mean loss torque about the nominal friction and auxiliary
         models.
@@ -730,7 +798,7 @@ class FitOptions:
     rel_harm: float = 0.05  # -, relative model error: sigma_m^2 = sigma_harm^2 + (rel |meas_m|)^2
     use_transducers: bool = True  # fit the measured cylinders' pressures too (if recorded)
     sigma_p: float = 0.5e5  # Pa, residual scale of one transducer sample
-    transducer_window_deg: tuple = (-60.0, 120.0)
+    transducer_window_deg: tuple = (-360.0, 360.0)  # the whole cycle, gas exchange included
     transducer_step_deg: float = 2.0
     sigma_soc: float = 3.0  # deg, each cylinder's start about the engine mean
     sigma_dur: float = 8.0  # deg
@@ -741,7 +809,13 @@ class FitOptions:
     prior_gamma_c: tuple = (1.37, 0.01)
     prior_gamma_e: tuple = (1.31, 0.02)
     prior_c_ivc: tuple = (1.0, 0.05)
-    prior_dp_pump: tuple = (0.1, 0.3)  # bar
+    prior_dp_pump: tuple = (0.1, 0.3)  # bar, only with pump_from_flow=False
+    pump_from_flow: bool = True  # dp_pump prior about the throttling drop of the valves
+    sigma_dp_pump: tuple = (0.03, 0.3)  # bar floor, relative
+    valve_diameter_ratio: tuple = (0.33, 0.30)  # D_v / B, intake, exhaust (assumed)
+    valves_per_side: int = 2
+    valve_flow_coefficient: float = 0.35  # mean C_i over the open period (assumed)
+    gas_temperature_K: tuple = (320.0, 750.0)  # intake manifold, exhaust stroke (assumed)
     sigma_loss: float = 40.0  # N m, mean loss torque about the nominal models
     use_balance: bool = True  # IMEP / brake-torque balance with the fitted loss torque
     sigma_balance: float = 5.0  # N m
@@ -795,6 +869,9 @@ class CombustionFit:
         Its covariance (units of ``x`` squared; None without uncertainty).
     transducers : tuple of int
         The cylinders whose measured pressures were fitted.
+    dp_pump_prior : tuple of float or None
+        The valve-flow loss's prior (mean, σ) [bar] at this working point
+        (:func:`dp_pump_prior`).
     """
 
     params: np.ndarray
@@ -814,6 +891,35 @@ class CombustionFit:
     x: np.ndarray
     cov: np.ndarray | None
     transducers: tuple
+    dp_pump_prior: tuple | None = None
+
+
+def dp_pump_prior(meas: Measurement, spec: EngineSpec, opt: FitOptions) -> tuple[float, float]:
+    """The prior (mean, 1-σ) [bar] of the valve-flow loss ``dp_pump`` at a working point.
+
+    With ``opt.pump_from_flow``: the throttling drop of :func:`throttling_dp_bar` at the
+    measured speed and manifold pressures, 1-σ from ``opt.sigma_dp_pump``; otherwise
+    ``opt.prior_dp_pump``.
+
+    Parameters
+    ----------
+    meas : Measurement
+        Mean speed [rpm] and manifold pressures [Pa].
+    spec : EngineSpec
+        The engine (bore and stroke [m]).
+    opt : FitOptions
+        The prior's options.
+
+    Returns
+    -------
+    tuple of float
+        (mean [bar], σ [bar]).
+    """
+    if not opt.pump_from_flow:
+        return float(opt.prior_dp_pump[0]), float(opt.prior_dp_pump[1])
+    c = throttling_dp_bar(meas.rpm, meas.p_int, meas.p_exh, spec, opt)
+    floor, rel = opt.sigma_dp_pump
+    return float(c), float(math.hypot(floor, rel * c))
 
 
 class Problem:
@@ -866,11 +972,13 @@ class Problem:
                 own = np.mod(meas.grid_deg - spec.tdc_deg[cyl - 1] + 360.0, 720.0) - 360.0
                 gi_all = np.arange(np.ceil((lo + 360.0) / opt.settings.step_deg),
                                    np.floor((hi + 360.0) / opt.settings.step_deg) + 1).astype(int)
+                gi_all = gi_all[(gi_all >= 0) & (gi_all < g.phi_deg.size)]  # +360° is −360° again
                 keep = gi_all[(np.arange(gi_all.size) * opt.settings.step_deg) % opt.transducer_step_deg < 1e-9]
                 order = np.argsort(own)
                 pm = np.interp(g.phi_deg[keep], own[order], np.asarray(p, float)[order])
                 self.tr[int(cyl)] = (keep, pm)
         self.n_data = 2 * opt.n_harm + (1 if opt.use_balance else 0) + sum(v[0].size for v in self.tr.values())
+        self.dp_pump_prior = dp_pump_prior(meas, spec, opt)
 
     def set_engine(self, spec: EngineSpec) -> None:
         """Re-compute the throw → flywheel responses for other mechanics (calibration).
@@ -977,7 +1085,7 @@ class Problem:
             [(mean[2] - opt.prior_m[0]) / opt.prior_m[1], (mean[1] - opt.prior_dur[0]) / opt.prior_dur[1],
              (gl[0] - opt.prior_c_ivc[0]) / opt.prior_c_ivc[1], (gl[1] - opt.prior_gamma_c[0]) / opt.prior_gamma_c[1],
              (gl[2] - opt.prior_gamma_e[0]) / opt.prior_gamma_e[1],
-             (gl[3] - opt.prior_dp_pump[0]) / opt.prior_dp_pump[1], (loss - self.loss_nominal) / opt.sigma_loss]])
+             (gl[3] - self.dp_pump_prior[0]) / self.dp_pump_prior[1], (loss - self.loss_nominal) / opt.sigma_loss]])
 
     def data_residual(self, loss, p, c, im):
         """The data residuals [-]: speed harmonics, torque balance, transducer samples.
@@ -1112,7 +1220,7 @@ class Problem:
         r = 4 * n
         Jp[r, 2:4 * n:4] = 1.0 / (n * opt.prior_m[1])
         Jp[r + 1, 1:4 * n:4] = 1.0 / (n * opt.prior_dur[1])
-        for k, pr in enumerate((opt.prior_c_ivc, opt.prior_gamma_c, opt.prior_gamma_e, opt.prior_dp_pump)):
+        for k, pr in enumerate((opt.prior_c_ivc, opt.prior_gamma_c, opt.prior_gamma_e, self.dp_pump_prior)):
             Jp[r + 2 + k, 4 * n + k] = 1.0 / pr[1]
         Jp[r + 6, 4 * n + NG] = 1.0 / opt.sigma_loss
         return Jp
@@ -1130,7 +1238,7 @@ class Problem:
         t_ind = self.meas.brake_torque + self.loss_nominal
         imep_target = 4 * math.pi * t_ind / self.spec.displacement
         P = np.tile([-3.0, 55.0, 1.0, 1.0], (n, 1))
-        gl = np.array([1.0, 1.37, 1.31, 0.1])
+        gl = np.array([1.0, 1.37, 1.31, self.dp_pump_prior[0]])
         PP = np.array([[-3.0, 55.0, 1.0, 1.0], [-3.0, 55.0, 1.0, 2.0]])
         ia, ib = self.imeps(self.traces(PP, gl))
         P[:, 3] = max(1.0 + (imep_target - ia) / (ib - ia), 0.2)
@@ -1250,7 +1358,7 @@ def fit_working_point(meas: Measurement, spec: EngineSpec, opt: FitOptions = Fit
                          loss_torque_nominal=float(pr.loss_nominal), metrics=metrics, sigma=sig, phi_deg=phi,
                          pressure=p_fine, pressure_sigma=psig, cost=float(sol.cost), nfev=int(sol.nfev),
                          time_s=time.perf_counter() - t0, residual_rms=float(np.sqrt(np.mean(sol.fun**2))), x=x,
-                         cov=cov, transducers=tuple(sorted(pr.tr)))
+                         cov=cov, transducers=tuple(sorted(pr.tr)), dp_pump_prior=pr.dp_pump_prior)
 
 
 METRIC_KEYS = ("imep_net_pa", "imep_gross_pa", "p_max_pa", "theta_max_deg", "ca10_deg", "ca50_deg", "ca90_deg",
