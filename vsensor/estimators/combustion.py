@@ -729,8 +729,10 @@ class FitOptions:
     sigma_p : float
         Residual scale of one transducer sample [Pa].
     transducer_window_deg : tuple of float
-        Own-angle window (start, end) [deg] of the transducer samples fitted; default the
-        whole cycle, so the measured gas exchange holds the pumping loop too.
+        Own-angle window (start, end) [deg] of the transducer samples fitted; (−360, 360)
+        fits the whole cycle, gas exchange included (on the synthetic grid that moves the
+        mean net IMEP bias from −0.02 to +0.01 bar but the worst cylinder's CA50 from a mean
+        of 1.23° to 1.32°, so the default stays around TDC).
     transducer_step_deg : float
         Spacing [deg] of the transducer samples fitted.
     sigma_soc : float
@@ -798,7 +800,7 @@ class FitOptions:
     rel_harm: float = 0.05  # -, relative model error: sigma_m^2 = sigma_harm^2 + (rel |meas_m|)^2
     use_transducers: bool = True  # fit the measured cylinders' pressures too (if recorded)
     sigma_p: float = 0.5e5  # Pa, residual scale of one transducer sample
-    transducer_window_deg: tuple = (-360.0, 360.0)  # the whole cycle, gas exchange included
+    transducer_window_deg: tuple = (-60.0, 120.0)  # (-360, 360): the whole cycle, gas exchange included
     transducer_step_deg: float = 2.0
     sigma_soc: float = 3.0  # deg, each cylinder's start about the engine mean
     sigma_dur: float = 8.0  # deg
