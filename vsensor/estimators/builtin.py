@@ -367,8 +367,13 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         assumed_entry("Wiebe and thermodynamic priors (mean, 1-sigma)",
                       {"shape": list(opt.prior_m), "duration_deg": list(opt.prior_dur),
                        "gamma_c": list(opt.prior_gamma_c), "gamma_e": list(opt.prior_gamma_e),
-                       "c_ivc": list(opt.prior_c_ivc), "dp_pump_bar": list(opt.prior_dp_pump)}, "",
-                      "assumed (FitOptions)")]
+                       "c_ivc": list(opt.prior_c_ivc)}, "",
+                      "assumed (FitOptions)"),
+        assumed_entry("pumping-loss prior (mean, 1-sigma)",
+                      [float(x) for x in (fit.dp_pump_prior or opt.prior_dp_pump)], "bar",
+                      "the valve-flow pressure drop at this mean piston speed and the measured manifold "
+                      "densities (combustion.throttling_dp_bar, Heywood 1988 §6.3)" if opt.pump_from_flow
+                      else "assumed (FitOptions.prior_dp_pump)")]
     inputs, assumed = describe_inputs(bench, spec, meas.wheel if context.wheel is None else context.wheel,
                                       transducers=fit.transducers, engine_source=context.engine_source,
                                       load_side=calib["load_side"], assumed=extra_assumed)
