@@ -7,7 +7,6 @@ import math
 from html import escape
 
 import numpy as np
-from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Rectangle
 
 from vsensor.models.crankshaft import TorsionalModel
 from vsensor.spec import EngineSpec
@@ -38,6 +37,8 @@ def diagram(ax, spec_or_model, show_values: bool = True):
     relative elements (K [N m/rad], C [N m s/rad]), dampers to ground for the absolute
     elements (omitted where C_abs = 0), arrows for the input torques. Returns ``ax``.
     """
+    from matplotlib.patches import Rectangle
+
     model = spec_or_model if isinstance(spec_or_model, TorsionalModel) else TorsionalModel(spec_or_model)
 
     n = model.n_nodes
@@ -193,6 +194,8 @@ def data_path_diagram(ax, stages=None):
     the combustion parameters, one numbered box per stage of ``stages`` (title, text,
     page; default: the book's seven stages), drawn in two rows with arrows between them.
     Returns ``ax``."""
+    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+
     stages = _DATA_PATH_STAGES if stages is None else stages
     n = len(stages)
     per_row = math.ceil(n / 2)
@@ -302,6 +305,7 @@ def separation_diagram(ax, cylinder: int = 6, n_cyl: int = 6):
     SISO path H_i(jω) (Eq. 2.30) and the remainder through H_k⁻¹; with the rigid-body model
     (what the thesis and the package use, §5.3) every H is 1. Drawn with matplotlib patches.
     """
+    from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch
 
     ax.set_xlim(-0.3, 13.4)
     ax.set_ylim(-0.4, 5.0)

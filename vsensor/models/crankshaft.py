@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 import scipy.signal
@@ -55,6 +54,14 @@ __all__ = [
     "rigid_body_frequency_response",
     "rigid_body_free_motion",
 ]
+
+
+def _control():
+    """python-control, imported on the first call (it loads matplotlib and scipy.optimize,
+    about a second of CPU that only :meth:`TorsionalModel.state_space` needs)."""
+    import control
+
+    return control
 
 
 # ----------------------------------------------------------------------------- matrices
@@ -568,7 +575,7 @@ class TorsionalModel:
             states += ["w_" + names[j], f"tw_{names[j]}_{names[j - 1]}"]
         if self._integral:
             states.append("int_" + names[-1])
-        return control.ss(
+        return _control().ss(
             self.A, self.B, self.output_matrix(), np.zeros((self.n_nodes, self.n_nodes)),
             inputs=["T_" + n for n in names], outputs=["w_" + n for n in names], states=states,
             name="torsional_crankshaft",
