@@ -6,6 +6,7 @@ test cell's true parameters; estimators never import the test cell at all."""
 from __future__ import annotations
 
 import ast
+import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,11 +132,13 @@ ORDER_TEXT = " → ".join(", ".join(g) for g in LAYERS)
 #: Importers outside the layer order (the package's public entry points).
 LAYER_EXEMPT = {"vsensor/__init__.py", "vsensor/__main__.py"}
 
-#: The one lazy import mechanism of the package: the command line imports its subcommand
-#: modules by name (``importlib.import_module``) in this function of this file, so that
-#: ``import vsensor.cli`` stays cheap. Nothing else may import a vsensor module inside a
-#: function or by name.
+#: The lazy import mechanisms of the package, both by name (``importlib.import_module``) in
+#: one function of one file, so that ``import vsensor.cli`` stays cheap: the command line
+#: imports its subcommand modules (:data:`LAZY_LOADER`), and the package root imports the
+#: module of an entry point on its first access (:data:`LAZY_EXPORTS`, PEP 562
+#: ``__getattr__``). Nothing else may import a vsensor module inside a function or by name.
 LAZY_LOADER = ("vsensor/cli/__init__.py", "load_command_module")
+LAZY_EXPORTS = ("vsensor/__init__.py", "__getattr__")
 
 #: Temporary exemptions while a refactoring is under way (none today): files allowed to
 #: import vsensor modules inside functions, and (importing file, "module.name") private
@@ -319,7 +322,7 @@ def dynamic_import_violations(root: Path) -> list[str]:
             p = parents.get(node)
             while p is not None and not isinstance(p, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 p = parents.get(p)
-            if (rel, getattr(p, "name", None)) == LAZY_LOADER:
+            if (rel, getattr(p, "name", None)) in (LAZY_LOADER, LAZY_EXPORTS):
                 continue
             loaded = _literal_strings(node.args[0], tree, p) if node.args else None
             if loaded is not None and not any(m == "vsensor" or m.startswith("vsensor.") for m in loaded):
@@ -426,6 +429,19 @@ def test_the_command_line_loads_only_its_own_subcommands_lazily():
         cli.load_command_module("vsensor.testcell")
 
 
+def test_the_package_root_loads_only_its_entry_points_lazily():
+    """``vsensor.__getattr__`` serves names of ``__all__`` only (each the object of the module
+    its table names; ``dir()`` lists them); anything else is an AttributeError."""
+    import vsensor
+
+    table = vsensor._LAZY_EXPORTS
+    assert set(table) <= set(vsensor.__all__) and set(vsensor.__all__) <= set(dir(vsensor))
+    for name, module in table.items():
+        assert module.startswith("vsensor.") and getattr(vsensor, name) is getattr(importlib.import_module(module), name)
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        vsensor.no_such_name  # noqa: B018
+
+
 def test_known_exemptions_are_still_needed():
     """The exemption lists only shrink: a listed file that is clean has to leave the list."""
     still = {i.file for i in IMPORTS if i.in_function}
@@ -480,7 +496,8 @@ def test_the_layer_checker_sees_each_kind_of_violation(tmp_path):
 
 def test_the_lazy_loader_itself_passes(tmp_path):
     root = _write_package(tmp_path, {"cli/__init__.py": (
-        "import importlib\n\ndef load_command_module(name):\n    return importlib.import_module(name)\n")})
+        "import importlib\n\ndef load_command_module(name):\n    return importlib.import_module(name)\n"),
+        "__init__.py": "import importlib\n\ndef __getattr__(name):\n    return importlib.import_module(name)\n"})
     assert dynamic_import_violations(root) == []
 
 

@@ -32,16 +32,74 @@ The few entry points most users need are importable from ``vsensor`` itself:
 :func:`~vsensor.io.bench.load_bench`, :func:`~vsensor.signals.cad.crank_torque`,
 :func:`~vsensor.pipeline.bench.estimate_bench`,
 :class:`~vsensor.models.crankshaft.TorsionalModel` and the error types
-:class:`~vsensor.errors.VsensorError` and :class:`~vsensor.errors.DataError`.
+:class:`~vsensor.errors.VsensorError` and :class:`~vsensor.errors.DataError`. They are
+loaded on first use (:func:`__getattr__`, PEP 562), so ``import vsensor.cli`` and a command
+that needs none of them do not pay for the models and the pipeline.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
 from vsensor.errors import DataError, VsensorError
-from vsensor.io.bench import load_bench
-from vsensor.models.crankshaft import TorsionalModel
-from vsensor.pipeline.bench import estimate_bench
-from vsensor.signals.cad import crank_torque
-from vsensor.spec import EngineSpec, SpecError, dc13
+
+if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
+    from vsensor.io.bench import load_bench
+    from vsensor.models.crankshaft import TorsionalModel
+    from vsensor.pipeline.bench import estimate_bench
+    from vsensor.signals.cad import crank_torque
+    from vsensor.spec import EngineSpec, SpecError, dc13
 
 __version__ = "0.2.0"
 __all__ = ["EngineSpec", "SpecError", "dc13", "VsensorError", "DataError", "load_bench", "crank_torque",
            "estimate_bench", "TorsionalModel", "__version__"]
+
+#: The entry points imported on first access: name → the module that defines it.
+_LAZY_EXPORTS = {
+    "EngineSpec": "vsensor.spec",
+    "SpecError": "vsensor.spec",
+    "dc13": "vsensor.spec",
+    "load_bench": "vsensor.io.bench",
+    "crank_torque": "vsensor.signals.cad",
+    "estimate_bench": "vsensor.pipeline.bench",
+    "TorsionalModel": "vsensor.models.crankshaft",
+}
+
+
+def __getattr__(name: str):
+    """An entry point of :data:`_LAZY_EXPORTS`, imported from its module on first access.
+
+    Parameters
+    ----------
+    name : str
+        The attribute asked for (``vsensor.load_bench``, ``from vsensor import dc13``).
+
+    Returns
+    -------
+    object
+        The function or class, also bound in this module so that the next access is a
+        plain attribute.
+
+    Raises
+    ------
+    AttributeError
+        ``name`` is not an entry point (the import system then looks for a submodule).
+    """
+    module = _LAZY_EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    """The module's names, the entry points not yet loaded included.
+
+    Returns
+    -------
+    list of str
+        Sorted names of the module's attributes and of :data:`__all__`.
+    """
+    return sorted(set(globals()) | set(__all__))
