@@ -1,16 +1,20 @@
 """The ``vsensor`` command line: thin subcommands that parse, call the package and print.
 
 Each subsystem registers its subcommands in a ``register(subparsers)`` function of its own
-module (listed in :data:`COMMAND_MODULES`); adding a command never touches this file
-beyond that list. Errors the user can cause (:class:`vsensor.errors.VsensorError`) are
-printed as one line without a traceback, with exit status 2.
+module; :data:`COMMANDS` names, per command, that module and the one-line help ``vsensor
+--help`` shows, so adding a command touches this file only by one row of that table. Errors
+the user can cause (:class:`vsensor.errors.VsensorError`) are printed as one line without a
+traceback, with exit status 2.
 
-The subcommand modules are loaded lazily, by name, through :func:`load_command_module`
-when the parser is built, so ``import vsensor.cli`` (for :func:`plain_text` or
-:func:`os_error_message`) does not import the test cell, the book's helpers or the other
-modules only some subcommands need. It is the package's one lazy import of its own
-modules (``tests/test_architecture.py`` allows exactly this function); everything else
-imports at the module top.
+The subcommand modules are loaded lazily, by name, through :func:`load_command_module`:
+:func:`build_parser` lists every command from the table, and a command's module is loaded
+(and registers its parser) only when that command's parser is looked up, i.e. when it is
+the command on the command line (``vsensor COMMAND ...`` or ``vsensor COMMAND --help``).
+So ``import vsensor.cli`` (for :func:`plain_text` or :func:`os_error_message`) and
+``vsensor --help`` import neither the test cell, the models nor the book's helpers, and a
+command imports only what it needs. It is the package's one lazy import of its own modules
+besides the package root's entry points (``tests/test_architecture.py`` allows exactly
+these two functions); everything else imports at the module top.
 """
 
 from __future__ import annotations
@@ -18,22 +22,35 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import importlib.util
 import os
 import re
 import sys
 
 from vsensor.errors import VsensorError
 
-#: Modules that define ``register(subparsers)``; each adds its subcommands.
-COMMAND_MODULES = (
-    "vsensor.cli.models",  # spec, modes
-    "vsensor.cli.testcell",  # simulate, check
-    "vsensor.cli.torque",  # torque
-    "vsensor.cli.estimate",  # estimate, score
-    "vsensor.cli.recordings",  # import, identify
-    "vsensor.cli.batch",  # batch
-    "vsensor.cli.calibrate",  # calibrate
-)
+#: Every command: name → (the module whose ``register(subparsers)`` adds it, its one-line
+#: help), in the order of ``vsensor --help``; a module's commands are consecutive rows.
+COMMANDS = {
+    "spec": ("vsensor.cli.models", "print the engine specification (Table 3.1) with sources"),
+    "modes": ("vsensor.cli.models", "natural frequencies and mode shapes of the crankshaft model"),
+    "simulate": ("vsensor.cli.testcell", "simulate working points with the synthetic test cell"),
+    "check": ("vsensor.cli.testcell", "validate working-point files"),
+    "torque": ("vsensor.cli.torque", "T_CAD vs rigid-body and dynamic crankshaft model errors"),
+    "estimate": ("vsensor.cli.estimate", "estimate cylinder pressures from the crank-angle sensor"),
+    "score": ("vsensor.cli.estimate", "errors of an estimate file against measured / true pressures"),
+    "import": ("vsensor.cli.recordings", "import a recording (raw pickup, edge times, MDF4) into a bench file"),
+    "identify": ("vsensor.cli.recordings", "inertia, friction (run-down), TDC offset, exponent (motored) and "
+                                           "the wheel's tooth offsets into a new engine file"),
+    "batch": ("vsensor.cli.batch", "estimate many recordings in parallel (local or Dask)"),
+    "calibrate": ("vsensor.cli.calibrate", "identify the engine's mechanics from several bench files"),
+}
+
+#: Modules that define ``register(subparsers)``, in the order of :data:`COMMANDS`.
+COMMAND_MODULES = tuple(dict.fromkeys(module for module, _ in COMMANDS.values()))
+
+#: The program name, and the prefix of every subcommand's ``prog`` (``vsensor spec``).
+PROG = "vsensor"
 
 
 def load_command_module(name: str):
@@ -60,29 +77,91 @@ def load_command_module(name: str):
         raise
 
 
+def _available(name: str) -> bool:
+    """Whether the command module ``name`` is part of this installation (found, not imported)."""
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def _plain_help(parser: argparse.ArgumentParser) -> None:
+    """Strip reStructuredText markup from a parser's description and option help, in place."""
+    parser.description = plain_text(parser.description)
+    for action in parser._actions:
+        action.help = plain_text(action.help)
+
+
+class _CommandParsers(dict):
+    """The subcommands' parsers by name (argparse's ``choices`` of COMMAND), built on demand.
+
+    Every command of :data:`COMMANDS` is a key from the start (``in``, iteration and the
+    ``invalid choice`` message need no module); the first lookup of a command's parser
+    (``[name]``, ``get``, ``values``, ``items``) loads its module with
+    :func:`load_command_module` and puts the parsers it registers in place of the
+    placeholders.
+
+    Parameters
+    ----------
+    placeholders : dict
+        Name → the argument-less parser argparse made for the command's help line.
+    """
+
+    def __init__(self, placeholders: dict):
+        super().__init__(placeholders)
+        self._pending = set(placeholders)
+
+    def __getitem__(self, name):
+        if name in self._pending:
+            self._register(COMMANDS[name][0])
+        return super().__getitem__(name)
+
+    def get(self, name, default=None):
+        return self[name] if name in self else default
+
+    def values(self):
+        return [self[name] for name in self]
+
+    def items(self):
+        return [(name, self[name]) for name in self]
+
+    def _register(self, module_name: str) -> None:
+        mine = [n for n, (m, _) in COMMANDS.items() if m == module_name]
+        self._pending.difference_update(mine)
+        module = load_command_module(module_name)
+        if module is None:
+            return
+        scratch = argparse.ArgumentParser(prog=PROG, add_help=False).add_subparsers(prog=PROG)
+        module.register(scratch)  # its help lines are COMMANDS' (tests/cli/test_startup.py)
+        for name, parser in scratch.choices.items():
+            if name in mine:
+                _plain_help(parser)  # help texts are read in a terminal, not rendered
+                dict.__setitem__(self, name, parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every available subcommand registered.
+    """The argument parser with every available subcommand.
 
     Returns
     -------
     argparse.ArgumentParser
-        The ``vsensor`` parser; each of :data:`COMMAND_MODULES` (loaded by
-        :func:`load_command_module`) has added its subcommands.
+        The ``vsensor`` parser listing every command of :data:`COMMANDS` whose module is
+        installed; a command's own parser (its module loaded by :func:`load_command_module`)
+        is built when it is first looked up: by parsing a command line naming it, or as
+        ``choices[name]`` of the subparsers action.
     """
     parser = argparse.ArgumentParser(
-        prog="vsensor",
+        prog=PROG,
         description="Crank-angle based virtual cylinder-pressure sensor (heavy-duty diesel).",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", prog=PROG)
     sub.required = True
-    for name in COMMAND_MODULES:
-        module = load_command_module(name)
-        if module is not None:
-            module.register(sub)
-    for p in (parser, *sub.choices.values()):  # help texts are read in a terminal, not rendered
-        p.description = plain_text(p.description)
-        for action in p._actions:
-            action.help = plain_text(action.help)
+    available = {m for m in COMMAND_MODULES if _available(m)}
+    for name, (module, help_line) in COMMANDS.items():
+        if module in available:
+            sub.add_parser(name, help=help_line)
+    sub.choices = sub._name_parser_map = _CommandParsers(sub.choices)
+    _plain_help(parser)
     return parser
 
 
