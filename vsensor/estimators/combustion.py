@@ -106,6 +106,7 @@ __all__ = [
     "engine_with_load",
     "flywheel_response",
     "nominal_loss_torque",
+    "loss_map_prior",
     "make_grid",
     "wiebe",
     "pressure_traces",
@@ -241,6 +242,70 @@ def nominal_loss_torque(rpm: float, oil_degC: float, spec: EngineSpec) -> float:
         T_fric + T_aux [N m] (positive, resisting).
     """
     return float(friction_torque(rpm, oil_degC, spec) + auxiliary_torque(rpm, oil_degC, spec))
+
+
+#: Regressors of a loss map (``identified.loss_map.terms``) as functions of the crank speed
+#: ω [rad/s] and the brake torque T_b [N m]; the coefficient of each has the unit N m over
+#: the regressor's unit.
+LOSS_MAP_TERMS = {"1": lambda w, tb: 1.0, "omega": lambda w, tb: w, "omega2": lambda w, tb: w * w,
+                  "brake_torque": lambda w, tb: tb}
+
+
+def loss_map_prior(loss_map: dict, rpm: float, brake_torque: float, oil_degC: float | None = None) -> dict:
+    """The loss-torque prior a loss map gives at one working point.
+
+    Mean: Σ c_k φ_k(ω, T_b) over the map's ``terms`` (:data:`LOSS_MAP_TERMS`). 1-σ inside
+    the map's speed and brake-torque range: ``sqrt(s² + φᵀ C φ)`` (s the map's residual
+    scale ``sigma_nm`` [N m], C the coefficients' covariance), at least ``sigma_floor_nm``.
+    Outside the range — beyond 5 % of its width (the calibrated points' own speeds and
+    torques scatter about their setpoints), or 5 °C of its oil-temperature range — that 1-σ
+    is multiplied by 1 + 2 d, d the largest excursion beyond that margin as a fraction of
+    the range's width (of 10 % of the bound for a range of zero width).
+
+    Parameters
+    ----------
+    loss_map : dict
+        The map as an engine file stores it (``identified.loss_map``, written by
+        :func:`vsensor.calibration.mechanics.fit_loss_map`).
+    rpm : float
+        Engine speed [rpm].
+    brake_torque : float
+        Mean brake torque [N m].
+    oil_degC : float, optional
+        Oil temperature [°C] (only checked against the map's range).
+
+    Returns
+    -------
+    dict
+        ``mean_nm`` [N m], ``sigma_nm`` [N m], ``in_range`` (bool), ``excursion`` [-]
+        (d above, 0 inside) and ``note`` (text: the map, the point and any widening).
+    """
+    w = rpm * 2 * math.pi / 60.0
+    terms = list(loss_map["terms"])
+    phi = np.array([LOSS_MAP_TERMS[t](w, brake_torque) for t in terms], float)
+    coef = np.array([float(loss_map["coefficients"][t]["value"]) for t in terms], float)
+    cov = np.asarray(loss_map.get("covariance") or np.zeros((len(terms), len(terms))), float)
+    s = float(loss_map["sigma_nm"])
+    sigma = max(math.sqrt(s * s + max(float(phi @ cov @ phi), 0.0)), float(loss_map.get("sigma_floor_nm", 0.0)))
+
+    def excursion(x, rng, tol=None):
+        lo, hi = float(rng[0]), float(rng[1])
+        width = (hi - lo) if hi > lo else 0.1 * max(abs(hi), 1.0)
+        tol = 0.05 * width if tol is None else tol
+        return max(lo - tol - x, x - hi - tol, 0.0) / width
+
+    d = max(excursion(rpm, loss_map["speed_range_rpm"]), excursion(brake_torque, loss_map["brake_torque_range_nm"]))
+    if oil_degC is not None and loss_map.get("oil_range_degC") is not None:
+        d = max(d, excursion(oil_degC, loss_map["oil_range_degC"], tol=5.0))
+    mean = float(coef @ phi)
+    note = (f"loss map {loss_map.get('model', '')} at {rpm:.0f} RPM, brake torque {brake_torque:.1f} N m: "
+            f"{mean:.1f} N m, 1-sigma {sigma:.1f} N m")
+    if d > 0:
+        note += (f"; outside the map's range ({loss_map['speed_range_rpm'][0]:g}-{loss_map['speed_range_rpm'][1]:g} "
+                 f"RPM, {loss_map['brake_torque_range_nm'][0]:.0f}-{loss_map['brake_torque_range_nm'][1]:.0f} N m) "
+                 f"by {d:.2f} of its width: 1-sigma widened x{1 + 2 * d:.2f} to {sigma * (1 + 2 * d):.1f} N m")
+        sigma *= 1 + 2 * d
+    return {"mean_nm": mean, "sigma_nm": float(sigma), "in_range": d == 0, "excursion": float(d), "note": note}
 
 
 # ============================================================================ pressure model
@@ -722,6 +787,11 @@ class FitOptions:
         The fixed parts of the single-zone trace (valve timing [deg], grid step [deg]).
     metrics_step_deg : float
         Own-angle step [deg] of the reported traces and metrics.
+    loss_map : dict or None
+        A loss map identified by ``vsensor calibrate`` (an engine file's
+        ``identified.loss_map``): the loss-torque prior's mean [N m] and 1-σ [N m] then come
+        from it at the record's speed and brake torque (:func:`loss_map_prior`) in place of
+        the nominal models and ``sigma_loss``; None: the nominal models.
     """
 
     n_harm: int = 24  # harmonics m = 1..n_harm of the 720 deg cycle (orders 0.5..12)
@@ -751,6 +821,7 @@ class FitOptions:
     xtol: float = 1e-4
     settings: PressureSettings = field(default_factory=PressureSettings)
     metrics_step_deg: float = 0.5  # grid of the reported traces and metrics
+    loss_map: dict | None = None  # identified.loss_map of an engine file: the loss-torque prior (loss_map_prior)
 
 
 @dataclass
@@ -836,8 +907,10 @@ class Problem:
     opt : FitOptions
         Priors, harmonics and weights.
     loss_nominal : float, optional
-        The loss-torque prior's centre [N m]; default :func:`nominal_loss_torque` at the
-        measured speed and oil temperature.
+        The loss-torque prior's centre [N m]; default ``opt.loss_map`` at the measured speed
+        and brake torque (:func:`loss_map_prior`, whose 1-σ [N m] then replaces
+        ``opt.sigma_loss``; recorded in ``loss_prior``) where given, else
+        :func:`nominal_loss_torque` at the measured speed and oil temperature.
     """
 
     def __init__(self, meas: Measurement, spec: EngineSpec, opt: FitOptions, loss_nominal: float | None = None):
@@ -855,6 +928,11 @@ class Problem:
         if opt.f_max_hz is not None:
             self.scale = np.where(self.w / (2 * math.pi) <= opt.f_max_hz, self.scale, 0.0)
         self.meas_h = meas.speed_harm[1:opt.n_harm + 1]
+        self.loss_prior = None  # loss_map_prior's result where the map gives the prior
+        if loss_nominal is None and opt.loss_map is not None:
+            self.loss_prior = loss_map_prior(opt.loss_map, meas.rpm, meas.brake_torque, meas.oil_degC)
+            loss_nominal = self.loss_prior["mean_nm"]
+            self.opt = opt = dataclasses.replace(opt, sigma_loss=self.loss_prior["sigma_nm"])
         self.loss_nominal = nominal_loss_torque(meas.rpm, meas.oil_degC, spec) if loss_nominal is None else loss_nominal
         self.set_engine(spec)
         g = self.grid

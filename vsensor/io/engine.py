@@ -68,6 +68,7 @@ __all__ = [
     "save_engine_file",
     "geometry_from_dict",
     "learned_wheel",
+    "loss_map",
     "with_learned_wheel",
     "apply_learned_wheel",
 ]
@@ -427,6 +428,60 @@ def learned_wheel(engine: EngineFile) -> dict | None:
                            f"tooth position (teeth = {teeth!r}), got {type(offs).__name__} of "
                            f"{len(offs) if isinstance(offs, list) else '?'}")
     return wheel
+
+
+def loss_map(engine: EngineFile) -> dict | None:
+    """The loss map an engine file says was identified (``identified.loss_map``, written by
+    ``vsensor calibrate``), if it has one.
+
+    Parameters
+    ----------
+    engine : EngineFile
+        A loaded engine (:func:`load_engine`).
+
+    Returns
+    -------
+    dict or None
+        ``{"model", "terms", "coefficients", "covariance", "sigma_nm", "speed_range_rpm",
+        "brake_torque_range_nm", ...}`` as :func:`vsensor.calibration.mechanics.fit_loss_map`
+        writes it (coefficients in N m per unit of their term: 1, ω [rad/s], ω², T_brake
+        [N m]; 1-σ [N m]; ranges [rpm], [N m]), or None.
+
+    Raises
+    ------
+    VsensorError
+        ``identified.loss_map`` is not a table, names an unknown term, lacks a term's
+        coefficient, or gives a non-finite number.
+    """
+    ident = (engine.data or {}).get("identified")
+    lmap = ident.get("loss_map") if isinstance(ident, dict) else None
+    if lmap is None:
+        return None
+    where = f"{engine.source}: identified.loss_map"
+    if not isinstance(lmap, dict):
+        raise VsensorError(f"{where} must be a table, got {type(lmap).__name__}")
+    terms, coefs = lmap.get("terms"), lmap.get("coefficients")
+    known = ("1", "omega", "omega2", "brake_torque")
+    if not isinstance(terms, list) or not terms or any(t not in known for t in terms):
+        raise VsensorError(f"{where}.terms must list some of {', '.join(known)}, got {terms!r}")
+    if not isinstance(coefs, dict) or any(not isinstance(coefs.get(t), dict) for t in terms):
+        raise VsensorError(f"{where}.coefficients must give each term's value, got {coefs!r}")
+
+    def finite(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    numbers = [coefs[t].get("value") for t in terms] + [lmap.get("sigma_nm")] + \
+        list(lmap.get("speed_range_rpm") or [None]) + list(lmap.get("brake_torque_range_nm") or [None])
+    if not all(finite(x) for x in numbers) or len(lmap["speed_range_rpm"]) != 2 \
+            or len(lmap["brake_torque_range_nm"]) != 2:
+        raise VsensorError(f"{where}: coefficient values, sigma_nm [N m], speed_range_rpm [rpm] and "
+                           "brake_torque_range_nm [N m] (two numbers each) must be finite numbers")
+    cov = lmap.get("covariance")
+    if cov is not None and (not isinstance(cov, list) or len(cov) != len(terms)
+                            or any(not isinstance(r, list) or len(r) != len(terms) or not all(map(finite, r))
+                                   for r in cov)):
+        raise VsensorError(f"{where}.covariance must be a {len(terms)} x {len(terms)} table of finite numbers")
+    return lmap
 
 
 def with_learned_wheel(bench, engine: EngineFile):

@@ -14,10 +14,13 @@ registry (kept here for the callers that import them from this module).
 
 from __future__ import annotations
 
+import dataclasses
+
 from vsensor.errors import VsensorError
 from vsensor.estimators import registry
-from vsensor.estimators.registry import BenchEstimate, EstimateContext, summarize
-from vsensor.io.engine import EngineFile, with_learned_wheel
+from vsensor.estimators.combustion import FitOptions, loss_map_prior
+from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize
+from vsensor.io.engine import EngineFile, loss_map, with_learned_wheel
 from vsensor.signals.cad import default_wheel
 from vsensor.signals.channels import complete_channels
 from vsensor.spec import EngineSpec
@@ -125,7 +128,10 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     engine : EngineSpec or vsensor.io.engine.EngineFile, optional
         The engine description to use (e.g. a calibrated one, ``vsensor calibrate``);
         default the bench file's nominal engine. An engine file's learned wheel (its tooth
-        offsets, :func:`vsensor.io.engine.with_learned_wheel`) is applied to the bench. Without a load side the combustion fit uses
+        offsets, :func:`vsensor.io.engine.with_learned_wheel`) is applied to the bench, and
+        its loss map (:func:`vsensor.io.engine.loss_map`) becomes the combustion fit's
+        loss-torque prior (``FitOptions.loss_map``, unless ``fit_options`` brings its own;
+        stated in ``assumptions``). Without a load side the combustion fit uses
         the DC13 preset's assumed data sheet for the DC13 and ends any other engine's shaft
         at the flywheel (:func:`vsensor.spec.engine_with_load`, recorded in ``calibration``).
     transducers : bool, optional
@@ -156,14 +162,22 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     >>> res = estimate_bench(load_bench(bench_path(800, 1.0)), cylinders=[6])
     >>> round(res.summary[6]["imep_pa"] / 1e5)      # bar  # doctest: +SKIP
     """
-    if isinstance(engine, EngineFile):  # an engine file: its spec, and the wheel it learned
+    lmap, lmap_source = None, None
+    if isinstance(engine, EngineFile):  # an engine file: its spec, the wheel and the loss map it learned
         bench = with_learned_wheel(bench, engine)
+        lmap, lmap_source = loss_map(engine), engine.source
         engine = engine.spec
     spec = bench.spec if engine is None else engine
     info = registry.get(default_method(spec) if method is None else method)
     given = {"others": others, "reference_cylinder": reference_cylinder, "impl": impl, "debias": debias,
              "crankshaft": crankshaft, "transducers": transducers, "fit_options": fit_options}
     opts = registry.make_options(info, options, **given)
+    if lmap is not None and "fit_options" in info.option_names and \
+            (opts.fit_options is None or opts.fit_options.loss_map is None):
+        opts = dataclasses.replace(opts, fit_options=dataclasses.replace(opts.fit_options or FitOptions(),
+                                                                         loss_map=lmap))
+    else:
+        lmap = None
     cyls = tuple(range(1, spec.n_cyl + 1)) if cylinders is None else tuple(int(c) for c in cylinders)
     for c in cyls:
         if not 1 <= c <= spec.n_cyl:
@@ -173,4 +187,23 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
         wheel = default_wheel(bench)
     context = EstimateContext(cylinders=cyls, wheel=wheel, progress=bool(progress), cad=cad,
                               engine_source="bench file (nominal)" if engine is None else "given engine")
-    return registry.estimate(info, bench, spec, opts, context)
+    res = registry.estimate(info, bench, spec, opts, context)
+    if lmap is not None and res.measurement is not None:
+        _state_loss_map(res, lmap, lmap_source)
+    return res
+
+
+def _state_loss_map(res: BenchEstimate, lmap: dict, source: str) -> None:
+    """Replace the result's loss-torque-prior assumption by the engine file's loss map
+    (mean [N m] and 1-σ [N m] at the record's speed and brake torque, and any widening
+    outside the map's range); ``res`` is modified in place."""
+    m = res.measurement
+    prior = loss_map_prior(lmap, m.rpm, m.brake_torque, m.oil_degC)
+    entry = assumed_entry("loss-torque prior", float(prior["mean_nm"]), "N m",
+                          f"the engine file {source} (identified.loss_map): {prior['note']}")
+    entry["sigma_nm"] = float(prior["sigma_nm"])
+    entry["in_range"] = bool(prior["in_range"])
+    a = res.assumptions.setdefault("assumed", [])
+    a[:] = [x for x in a if x.get("what") != "loss-torque prior"] + [entry]
+    if res.calibration is not None:
+        res.calibration["loss_prior"] = {"source": f"the engine file {source} (identified.loss_map)", **prior}

@@ -10,12 +10,16 @@ of one engine it learns
   (:func:`vsensor.calibration.teeth.learn_wheel_from_benches`, no reference encoder; the
   orders it cannot tell from the engine's motion stay unknown and are listed);
 * the mechanics of the engine + load-side chain (:func:`vsensor.calibration.mechanics.calibrate_mechanics`)
-  from the speed of the wheel the files have, with or without their pressure transducers.
+  from the speed of the wheel the files have, with or without their pressure transducers;
+* a loss map, the identified loss torque [N m] over speed and brake torque
+  (:func:`vsensor.calibration.mechanics.fit_loss_map`), which the combustion fit of every
+  later estimate with this engine file takes as its loss-torque prior.
 
 The result is an engine file (:meth:`EngineCalibration.document`, JSON) that
 ``vsensor estimate --engine`` and :func:`vsensor.pipeline.bench.estimate_bench` read: the
 calibrated :class:`~vsensor.spec.EngineSpec` under ``"engine"``, the learned wheel under
-``"identified"."wheel"`` (applied to every bench estimated with it), and what was identified
+``"identified"."wheel"`` (applied to every bench estimated with it), the loss map under
+``"identified"."loss_map"`` (the combustion fit's loss-torque prior), and what was identified
 from which inputs under ``"calibration"``.
 """
 
@@ -103,8 +107,11 @@ class EngineCalibration:
         Returns
         -------
         dict
-            ``{"engine": EngineSpec.to_dict(), "calibration": {...}, "identified": {"wheel": ...}}``
-            (``identified`` only when a wheel was learned).
+            ``{"engine": EngineSpec.to_dict(), "calibration": {...}, "identified": {"wheel": ...,
+            "loss_map": ...}}`` (``identified.wheel`` only when a wheel was learned,
+            ``identified.loss_map`` — the per-point loss torques [N m] fitted over speed and
+            brake torque, :meth:`vsensor.calibration.mechanics.MechanicsCalibration.loss_map` —
+            from two working points on; ``identified`` only when either is there).
         """
         cal = self.mechanics
         labels = ([f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches] if benches is not None
@@ -116,8 +123,14 @@ class EngineCalibration:
                                "loss_torques_nm": dict(zip(labels, cal.loss_torques)),
                                "time_s": self.time_s, "nfev": cal.nfev}}
         wheel = self.learned_wheel()
+        ident = {}
         if wheel is not None:
-            doc["identified"] = {"wheel": wheel}
+            ident["wheel"] = wheel
+        lmap = cal.loss_map()
+        if lmap is not None:
+            ident["loss_map"] = {**lmap, "files": list(self.sources)}
+        if ident:
+            doc["identified"] = ident
         return doc
 
     def engine_file(self, benches=None) -> EngineFile:
