@@ -5,7 +5,9 @@ files, written as an engine JSON file (``EngineSpec.to_dict`` under ``"engine"``
 identified factors, their 1-σ and the inputs under ``"calibration"``) that
 ``vsensor estimate --engine ENGINE.json`` reads. Where the files record the inductive wheel
 its tooth angles are learned from them too (``"identified"."wheel"``,
-:mod:`vsensor.calibration.teeth`), and ``estimate --engine`` applies them. Never overwrites without ``--force``."""
+:mod:`vsensor.calibration.teeth`), and ``estimate --engine`` applies them. From two files on,
+the identified loss torques [N m] are fitted over speed and brake torque
+(``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file. Never overwrites without ``--force``."""
 
 from __future__ import annotations
 
@@ -51,6 +53,17 @@ def cmd_calibrate(args) -> int:
                   f"{rms:.3f} deg, orders not identified {identified['unidentified_orders']}")
             for q in identified["quality"]:
                 print(f"  quality: {q['flag']}: {q['detail']}")
+        lmap = (doc.get("identified") or {}).get("loss_map")
+        if lmap:
+            coefs = ", ".join(f"{c['name']} = {c['value']:.4g} +/- {c['sigma']:.2g} {c['unit']}"
+                              for c in lmap["coefficients"].values())
+            print(f"  loss map             {lmap['model']}: {coefs}")
+            print(f"                       residual rms {lmap['residual_rms_nm']:.1f} N m, prior 1-sigma "
+                  f"{max(lmap['sigma_nm'], lmap['sigma_floor_nm']):.1f} N m, {lmap['speed_range_rpm'][0]:.0f}-"
+                  f"{lmap['speed_range_rpm'][1]:.0f} RPM, {lmap['brake_torque_range_nm'][0]:.0f}-"
+                  f"{lmap['brake_torque_range_nm'][1]:.0f} N m, {len(lmap['points'])} points")
+        else:
+            print("  loss map             none (one working point: the nominal loss models stay the prior)")
     return 0
 
 
