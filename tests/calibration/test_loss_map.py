@@ -180,10 +180,10 @@ def test_held_out_worst_cylinder_imep_error_is_bounded_better_with_the_map(held_
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the calibrated loss torques inherit the transducer fit's net-IMEP bias "
-                                       "(about -7 N m on the four calibration points, the pumping loop of the "
-                                       "uninstrumented cylinders), which the map passes on to every held-out point")
 def test_held_out_net_imep_bias_is_smaller_with_the_map(held_out):
+    """With the pumping loop held by the manifold channels the calibrated loss torques are
+    no longer biased, and the map they make moves the held-out crank-only net IMEP closer
+    to the truth (before that, the map passed a -7 N m bias of the calibration points on)."""
     _, without, with_map = held_out
     bias = lambda rows: float(np.mean([r["imep_error_bar"] for r in rows]))  # noqa: E731
     assert abs(bias(with_map)) < abs(bias(without))
