@@ -245,7 +245,10 @@ def test_estimate_files_have_normal_permissions_and_quality_meta(real_wp, tmp_pa
     assert main(["estimate", str(real_wp), "-o", str(out), "--cylinder", "6", "-q"]) == 0
     assert (out.stat().st_mode & 0o777) == (0o666 & ~_UMASK)
     meta = load_estimate(out)["meta"]
-    assert meta["warnings"] == [] and meta["quality"] == []
+    # a clean record: no warning and no sensor fault; its four cycles (two averaged) are too
+    # few to report cylinder 6 from its recording, and the estimate says so
+    assert meta["warnings"] == []
+    assert [(q["flag"], q.get("cylinder")) for q in meta["quality"]] == [("recording_not_used", 6)]
 
 
 # ----------------------------------------------------------------------------- 3. bounded resources

@@ -149,7 +149,7 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
     cycles divided by √(cycles) (:data:`RECORDING_SIGMA`): each cycle is pegged the same
     way to its own intake pressure, so their mean is the channel itself. The metrics are
     :func:`vsensor.analysis.combustion_metrics` of the trace, as the fit's
-    (:data:`vsensor.estimators.combustion.METRIC_KEYS`).
+    (``METRIC_KEYS`` of :mod:`vsensor.estimators.combustion`).
 
     The recording is refused (``why`` given) when the loader's plausibility check
     (:mod:`vsensor.io.plausibility`: swing, net IMEP, offset drift) warned about the channel

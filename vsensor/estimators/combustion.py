@@ -262,7 +262,7 @@ LOSS_MAP_TERMS = {"1": lambda w, tb: 1.0, "omega": lambda w, tb: w, "omega2": la
 def loss_map_prior(loss_map: dict, rpm: float, brake_torque: float, oil_degC: float | None = None) -> dict:
     """The loss-torque prior a loss map gives at one working point.
 
-    Mean: Σ c_k φ_k(ω, T_b) over the map's ``terms`` (:data:`LOSS_MAP_TERMS`). 1-σ inside
+    Mean: Σ c_k φ_k(ω, T_b) over the map's ``terms`` (``LOSS_MAP_TERMS``). 1-σ inside
     the map's speed and brake-torque range: ``sqrt(s² + φᵀ C φ)`` (s the map's residual
     scale ``sigma_nm`` [N m], C the coefficients' covariance), at least ``sigma_floor_nm``.
     Outside the range — beyond 5 % of its width (the calibrated points' own speeds and
