@@ -17,7 +17,7 @@ import pytest
 from vsensor.analysis import imep, peg
 from vsensor.cli import main
 from vsensor.conventions import cycle_average
-from vsensor.estimators.builtin import MIN_RECORDING_CYCLES, CombustionOptions, recorded_cylinder
+from vsensor.estimators.builtin import MIN_RECORDING_CYCLES, RECORDING_GAIN_SIGMA, CombustionOptions, recorded_cylinder
 from vsensor.evaluation.scoring import score_estimate, true_cycle_averages
 from vsensor.io.bench import load_bench, load_truth, truth_path_for
 from vsensor.io.estimate import load_estimate
@@ -65,7 +65,8 @@ def test_instrumented_cylinders_are_their_recording_and_keep_the_fit(long_bench,
         # the fit's own row is kept beside it, as the fit-only path reports it
         assert _row(fit_only.summary[c]) == json.dumps(s["fit"], sort_keys=True)
         assert s["wiebe"] == s["fit"]["wiebe"] and s["wiebe_sigma"] == s["fit"]["wiebe_sigma"]  # a recording has none
-        # 1-sigma: the spread of the cycles' IMEP (each pegged as the mean) / sqrt(cycles)
+        # 1-sigma: the spread of the cycles' IMEP (each pegged as the mean) / sqrt(cycles),
+        # combined with the assumed gain uncertainty of the transducer chain
         a = np.asarray(long_bench.pressure_angle_deg, float)
         _, per = cycle_average(np.asarray(long_bench.pressure[c], float), a, grid)
         _, per_int = cycle_average(np.asarray(long_bench.intake_pressure, float), a, grid)
@@ -73,9 +74,12 @@ def test_instrumented_cylinders_are_their_recording_and_keep_the_fit(long_bench,
         cyc = peg(per, grid, per_int, tdc_deg=tdc)
         np.testing.assert_allclose(cyc.mean(axis=0), ch.pressure[c], rtol=0, atol=1e-6)
         i_cyc = [imep(row, grid, spec, tdc_deg=tdc) for row in cyc]
-        assert s["sigma"]["imep_pa"] == pytest.approx(np.std(i_cyc, ddof=1) / math.sqrt(len(i_cyc)), rel=1e-9)
-        np.testing.assert_allclose(res.estimates[c].sigma, np.std(cyc, axis=0, ddof=1) / math.sqrt(len(cyc)))
-        assert "recording" in s["sigma_from"] and "sqrt(cycles)" in s["sigma_from"]
+        g = RECORDING_GAIN_SIGMA
+        assert s["sigma"]["imep_pa"] == pytest.approx(
+            math.hypot(np.std(i_cyc, ddof=1) / math.sqrt(len(i_cyc)), g * s["imep_pa"]), rel=1e-9)
+        np.testing.assert_allclose(res.estimates[c].sigma,
+                                   np.hypot(np.std(cyc, axis=0, ddof=1) / math.sqrt(len(cyc)), g * ch.pressure[c]))
+        assert "recording" in s["sigma_from"] and "sqrt(cycles)" in s["sigma_from"] and "gain" in s["sigma_from"]
     # the fit itself is untouched, the other cylinders are the fit's bit for bit
     assert np.array_equal(res.combustion.x, fit_only.combustion.x)
     for c in (2, 3, 4, 5):

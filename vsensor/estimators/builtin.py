@@ -78,6 +78,7 @@ __all__ = [
     "NO_LOAD_SIDE",
     "MIN_RECORDING_CYCLES",
     "RECORDING_SIGMA",
+    "RECORDING_GAIN_SIGMA",
     "recorded_cylinder",
     "run_combustion",
     "run_thesis_chain",
@@ -129,9 +130,14 @@ NO_BALANCE = ("not used: no brake torque and no cylinder-pressure transducer, so
 MIN_RECORDING_CYCLES = 5
 
 #: What the 1-σ of a recorded cylinder's result is.
-RECORDING_SIGMA = ("the cycle-to-cycle spread (1-sigma) of the pegged recording divided by sqrt(cycles); "
-                   "the transducer's white noise is inside that spread, its calibration (gain) error is not "
-                   "stated by the recording and not included")
+#: 1-σ of a pressure transducer chain's gain [-] (sensor and charge-amplifier calibration),
+#: assumed: a recording states no calibration uncertainty, and a transducer's gain drifts by
+#: about a per cent between calibrations.
+RECORDING_GAIN_SIGMA = 0.01
+
+RECORDING_SIGMA = ("the cycle-to-cycle spread (1-sigma) of the pegged recording divided by sqrt(cycles) (the "
+                   "transducer's white noise is inside that spread), combined with an assumed 1 % 1-sigma of "
+                   "the transducer chain's gain (RECORDING_GAIN_SIGMA) on the pressure, IMEP and peak pressure")
 
 
 def _finite_or_none(v):
@@ -210,7 +216,8 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
         return None, None, (f"{key}: {n} cycle(s) averaged, fewer than the {MIN_RECORDING_CYCLES} a recorded "
                             "cylinder's 1-sigma needs")
     cyc = peg(per, grid, per_int, tdc_deg=tdc, window_deg=PEGGING_WINDOW_DEG)  # each cycle pegged as the mean
-    sigma = np.std(cyc, axis=0, ddof=1) / math.sqrt(n)
+    g = RECORDING_GAIN_SIGMA
+    sigma = np.hypot(np.std(cyc, axis=0, ddof=1) / math.sqrt(n), g * np.asarray(p, float))
     met = combustion_metrics(p, grid, spec, tdc_deg=tdc)
     per_met = []
     for row in cyc:
@@ -223,6 +230,9 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
         v = np.array([m[k] for m in per_met], float)
         v = v[np.isfinite(v)]
         sg[k] = float(np.std(v, ddof=1) / math.sqrt(v.size)) if v.size >= MIN_RECORDING_CYCLES else float("nan")
+    for k in ("imep_net_pa", "imep_gross_pa", "p_max_pa"):  # pressures scale with the gain
+        if k in sg and math.isfinite(sg[k]):
+            sg[k] = float(math.hypot(sg[k], g * float(met[k])))
     est = PressureEstimate(grid, np.asarray(p, float).copy(), sigma, np.ones(grid.size, bool), "recording",
                            {"cylinder": c, "n_cycles": n, "sigma_from": RECORDING_SIGMA})
     return est, {**{k: float(met[k]) for k in METRIC_KEYS}, "sigma": sg, "n_cycles": n}, None
