@@ -129,12 +129,12 @@ NO_BALANCE = ("not used: no brake torque and no cylinder-pressure transducer, so
 #: 1/√(2(n−1)), 35 % at 5.
 MIN_RECORDING_CYCLES = 5
 
-#: What the 1-σ of a recorded cylinder's result is.
 #: 1-σ of a pressure transducer chain's gain [-] (sensor and charge-amplifier calibration),
 #: assumed: a recording states no calibration uncertainty, and a transducer's gain drifts by
 #: about a per cent between calibrations.
 RECORDING_GAIN_SIGMA = 0.01
 
+#: What the 1-σ of a recorded cylinder's result is.
 RECORDING_SIGMA = ("the cycle-to-cycle spread (1-sigma) of the pegged recording divided by sqrt(cycles) (the "
                    "transducer's white noise is inside that spread), combined with an assumed 1 % 1-sigma of "
                    "the transducer chain's gain (RECORDING_GAIN_SIGMA) on the pressure, IMEP and peak pressure")
