@@ -23,6 +23,7 @@ import argparse
 import errno
 import importlib
 import importlib.util
+import math
 import os
 import re
 import sys
@@ -196,6 +197,97 @@ def os_error_message(e: OSError) -> str:
         return problem.replace("\n", " ")
     where = ": ".join(str(f) for f in (e.filename, e.filename2) if f is not None)
     return f"{where}: {problem}" if where else problem
+
+
+# ----------------------------------------------------------------------------- option checks
+#: Most local worker processes a command starts.
+MAX_WORKERS = 256
+
+_SCHEDULER = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):[0-9]{1,5}/?$")
+
+
+def check_workers(workers, option: str = "--workers"):
+    """Refuse a number of local processes that is not a whole number in 1..:data:`MAX_WORKERS`.
+
+    Parameters
+    ----------
+    workers : int or None
+        The option's value (None: the default, all cores).
+    option : str
+        The option, named in the message.
+
+    Returns
+    -------
+    int or None
+        ``workers``.
+
+    Raises
+    ------
+    VsensorError
+        A value below 1 or above :data:`MAX_WORKERS`.
+    """
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        raise VsensorError(f"{option} must lie in 1..{MAX_WORKERS} (local processes), got {workers}")
+    return workers
+
+
+def check_scheduler(address, option: str = "--scheduler"):
+    """Refuse a Dask scheduler address that is not ``[PROTOCOL://]HOST:PORT``.
+
+    Parameters
+    ----------
+    address : str or None
+        The option's value (None: local processes).
+    option : str
+        The option, named in the message.
+
+    Returns
+    -------
+    str or None
+        ``address``.
+
+    Raises
+    ------
+    VsensorError
+        A malformed address or a port outside 1..65535.
+    """
+    if address is None:
+        return None
+    m = _SCHEDULER.match(str(address))
+    port = int(str(address).rstrip("/").rsplit(":", 1)[-1]) if m else 0
+    if not m or not 1 <= port <= 65535:
+        raise VsensorError(f"{option} {address!r}: a Dask scheduler address is [tcp://]HOST:PORT, "
+                           "e.g. tcp://127.0.0.1:8786")
+    return address
+
+
+def check_number(value, option: str, positive: bool = False):
+    """Refuse a non-finite (or, with ``positive``, a non-positive) number option.
+
+    Parameters
+    ----------
+    value : float or None
+        The option's value (None: not given).
+    option : str
+        The option, named in the message.
+    positive : bool
+        Also refuse values <= 0.
+
+    Returns
+    -------
+    float or None
+        ``value``.
+
+    Raises
+    ------
+    VsensorError
+        NaN, infinite, or not positive when it must be.
+    """
+    if value is None:
+        return None
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise VsensorError(f"{option} must be a finite number{' > 0' if positive else ''}, got {value}")
+    return value
 
 
 def _quiet_broken_pipe() -> int:

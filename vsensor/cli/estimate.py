@@ -10,18 +10,21 @@ of each cylinder with its 1-σ uncertainty and validity mask, and a per-cylinder
 (net and gross IMEP, peak pressure and its location, CA10/CA50/CA90, burn duration; with
 the default ``combustion`` method each with its 1-σ, and the Wiebe parameters). OUT is written atomically,
 never over an existing file without ``--force``, and never over an input: the bench file
-or its truth file (refused even with ``--force``). FILE may also be a folder or a glob
+or its truth file or the ``--engine`` file (refused even with ``--force``), never over a
+file another program created while it ran. FILE may also be a folder or a glob
 pattern: every bench file in it is estimated in parallel (``--workers``, or a Dask cluster
-with ``--scheduler``, as ``vsensor batch``) and ``-o NAME.csv`` gets one summary row per
-file and cylinder, a failed file one row with its error.
+with ``--scheduler``, as ``vsensor batch``), with every option above, and ``-o NAME.csv``
+gets one summary row per file and cylinder (the per-cycle columns always), a failed file
+one row with its error.
 
-``vsensor score FILE OUT [--json]`` prints the errors of OUT against FILE's measured
+``vsensor score FILE OUT [--json] [--any-source]`` prints the errors of OUT against FILE's measured
 pressures (cylinders with a transducer) and, if FILE has a truth file beside it, against
 the true pressures (RMSE in the compression 300–355° and expansion 370–490° windows of
 cylinder 6, shifted for other cylinders; peak pressure and its location) and the combustion
 errors (net IMEP in % and bar, CA50, Pmax in %, its location, RMSE −60…+120° in % of the
 reference peak). The JSON has no NaN: a value that cannot be computed is null, with the
-reason under ``null_reasons``.
+reason under ``null_reasons``. FILE must be the bench file OUT was made from (the
+estimate's ``source_sha256``), unless ``--any-source``.
 """
 
 from __future__ import annotations
@@ -33,14 +36,16 @@ import sys
 from pathlib import Path
 
 from vsensor._book.views import pressure_table
-from vsensor.cli.batch import run_many
+from vsensor.cli import check_scheduler, check_workers
+from vsensor.cli.batch import estimate_options, run_many, summary_plan
 from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.separation import CRANKSHAFTS, OTHERS
 from vsensor.evaluation.scoring import score_estimate
 from vsensor.io import engine as engine_files
-from vsensor.io.bench import load_bench, truth_path_for
-from vsensor.io.estimate import save_estimate
+from vsensor.io.atomic import plan_outputs
+from vsensor.io.bench import load_bench
+from vsensor.io.estimate import load_estimate, save_estimate
 from vsensor.io.plausibility import require_processable
 from vsensor.pipeline.batch import find_recordings, per_cycle_arrays
 from vsensor.pipeline.bench import default_method, estimate_bench
@@ -81,62 +86,19 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return a.exists() and b.exists() and a.samefile(b)
-    except OSError:
-        return False
-
-
-def _resolved(p: Path) -> Path:
-    try:
-        return p.resolve(strict=False)
-    except (OSError, RuntimeError) as e:  # a symlink loop
-        raise VsensorError(f"{p}: cannot resolve the path ({e})") from None
-
-
-def input_files(src: Path) -> list[Path]:
-    """Every file ``estimate`` reads or that belongs to its input: the bench file and its
-    truth file, both as named and with symbolic links resolved (the truth file of the
-    bench file a link points to, too)."""
-    real = _resolved(src)
-    out = []
-    for p in (src, real, truth_path_for(src), truth_path_for(real)):
-        if p not in out:
-            out.append(p)
-    return out
-
-
-def check_output(out: Path, inputs, force: bool) -> None:
-    """Refuse an output that is (or links to) an input, whose directory cannot hold it, or
-    that exists without ``force``; raises :class:`VsensorError` / :class:`FileExistsError`."""
-    out_real = _resolved(out)
-    for p in inputs:
-        if out_real == _resolved(p) or _same_file(out, p) or out == p:
-            raise VsensorError(f"refusing to write the estimate to {out}: it is an input file ({p})")
-    for parent in [out.parent, *out.parent.parents]:
-        if parent.exists() or parent.is_symlink():
-            if not parent.is_dir():
-                raise VsensorError(f"-o {out}: {parent} is not a directory")
-            break
-    if out.exists() and out.is_dir():
-        raise VsensorError(f"-o {out}: is a directory")
-    if out.exists() and not force:
-        raise FileExistsError(f"{out} already exists; refusing to overwrite (pass --force)")
-
-
 def _estimate_many(args) -> int:
-    """``vsensor estimate DIR|GLOB -o SUMMARY.csv``: every bench file, as ``vsensor batch``."""
-    out = Path(args.output)
-    if out.suffix.lower() != ".csv":
-        raise VsensorError(f"-o {out}: a folder or glob of recordings writes a summary table; give -o NAME.csv")
+    """``vsensor estimate DIR|GLOB -o SUMMARY.csv``: every bench file, as ``vsensor batch``,
+    with every option of ``estimate FILE`` (``--per-cycle`` is the default here: the summary
+    always has the per-cycle columns)."""
+    check_workers(args.workers)
+    check_scheduler(args.scheduler)
     paths = find_recordings(args.file)
     if not paths:
         raise VsensorError(f"{args.file}: no bench files (*.npz) found")
-    check_output(out, [Path(p) for p in paths], args.force)
+    plan = summary_plan(args.output, paths, args.engine, args.force)
     engine = engine_file(args.engine) if args.engine else None  # one engine for every file
-    return run_many(paths, out, args.workers, args.scheduler, args.quiet, method=args.method,
-                    others=args.others, wheel=args.wheel, per_cycle=True, engine=engine)
+    return run_many(paths, Path(args.output), args.workers, args.scheduler, args.quiet, plan=plan,
+                    per_cycle=True, **estimate_options(args, engine))
 
 
 def cmd_estimate(args) -> int:
@@ -146,7 +108,12 @@ def cmd_estimate(args) -> int:
     out = Path(args.output)
     if not out.name.endswith(".npz"):
         out = out.with_name(out.name + ".npz")
-    check_output(out, input_files(src), args.force)
+    if args.workers is not None or args.scheduler is not None:
+        raise VsensorError("--workers and --scheduler spread many recordings (a folder or glob); "
+                           f"{src} is one file")
+    # the write rule (vsensor.io.atomic): never over an input or its truth file, never over an
+    # existing file without --force, never over a file created meanwhile
+    plan = plan_outputs([out], inputs=[src, args.engine], force=args.force, what="the estimate")
     bench = load_bench(src)
     require_processable(bench, args.wheel)
     engine = engine_file(args.engine) if args.engine else None  # its spec and learned wheel
@@ -175,9 +142,7 @@ def cmd_estimate(args) -> int:
     extra = None
     if getattr(args, "per_cycle", False):  # per-cycle IMEP, misfires, imbalance
         extra, meta["per_cycle"] = per_cycle_arrays(bench, result, wheel=a["wheel"])
-    # the inputs once more, now that the output's directory may exist (created meanwhile)
-    check_output(out, input_files(src), args.force)
-    save_estimate(out, result, meta, overwrite=args.force, **({"extra_arrays": extra} if extra else {}))
+    save_estimate(out, result, meta, overwrite=plan, **({"extra_arrays": extra} if extra else {}))
     if not args.quiet:
         print(f"wrote {out}: method {result.method}, wheel {a['wheel']}"
               + (f", others {meta['others']}" if "others" in meta else "")
@@ -225,15 +190,10 @@ def engine_file(path) -> engine_files.EngineFile:
 
     Raises
     ------
-    FileNotFoundError
-        No such file.
     VsensorError
-        An invalid engine file (naming the file and the field).
+        A missing or invalid engine file (naming the file and the field).
     """
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(str(p))
-    return engine_files.load_engine(p)
+    return engine_files.load_engine(Path(path))
 
 
 def load_engine(path) -> EngineSpec:
@@ -343,8 +303,37 @@ def _no_nan(obj):
     return obj
 
 
-def cmd_score(args) -> int:
+def check_source(bench_path, estimate_path) -> None:
+    """Refuse to score an estimate against a bench file it was not made from: the estimate
+    file's ``source_sha256`` against the bench file's SHA-256 (an estimate file without one
+    is not checked).
 
+    Parameters
+    ----------
+    bench_path : str or Path
+        The bench file given to ``vsensor score``.
+    estimate_path : str or Path
+        The estimate file.
+
+    Raises
+    ------
+    VsensorError
+        The digests differ.
+    """
+    meta = load_estimate(estimate_path)["meta"] or {}
+    want = meta.get("source_sha256")
+    if not isinstance(want, str) or not want:
+        return
+    got = _sha256(Path(bench_path))
+    if got != want:
+        raise VsensorError(f"{estimate_path} was estimated from {meta.get('source', 'another file')} "
+                           f"(sha256 {want[:12]}...), not from {bench_path} (sha256 {got[:12]}...): score it "
+                           "against the bench file it was made from, or pass --any-source")
+
+
+def cmd_score(args) -> int:
+    if not getattr(args, "any_source", False):
+        check_source(args.file, args.estimate)
     res = score_estimate(args.file, args.estimate)
     if args.json:
         json.dump(_no_nan(res), sys.stdout, indent=2, default=float)
@@ -431,4 +420,7 @@ def register(subparsers) -> None:
     s.add_argument("file", help="bench file the estimate was made from")
     s.add_argument("estimate", help="estimate file written by 'vsensor estimate'")
     s.add_argument("--json", action="store_true", help="machine-readable output")
+    s.add_argument("--any-source", action="store_true",
+                   help="score even if FILE is not the bench file the estimate was made from (its SHA-256 "
+                        "differs from the estimate's source_sha256)")
     s.set_defaults(func=cmd_score)

@@ -18,7 +18,6 @@ import glob
 import io
 import math
 import os
-import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from vsensor.errors import VsensorError
 from vsensor.estimators.cyclefit import CycleOptions, per_cycle_combustion
 from vsensor.estimators.misfire import detect_imbalance, detect_misfires
 from vsensor.estimators.percycle import per_cycle_from_edges
+from vsensor.io.atomic import atomic_write_text
 from vsensor.io.bench import load_bench
 from vsensor.io.engine import EngineFile, with_learned_wheel
 from vsensor.models.kinematics import cylinder_volume_derivative
@@ -256,10 +256,11 @@ def per_cycle_arrays(bench, base, wheel: str = "optical"):
 
 
 # ----------------------------------------------------------------------------- many recordings
-#: Columns of the summary CSV (one row per file and cylinder; failed files one row, cylinder empty).
+#: Columns of the summary CSV (one row per file and cylinder; failed files one row, cylinder empty;
+#: ``quality`` the notes of a row the data cannot fully support, e.g. per-cycle results skipped).
 SUMMARY_FIELDS = ("file", "status", "error", "method", "speed_rpm", "load_frac", "cylinder", "imep_pa", "p_max_pa",
                   "theta_max_deg", "ca50_deg", "cov_imep_pct", "ca50_std_deg", "n_cycles", "n_misfires",
-                  "imbalance_pct", "imbalanced")
+                  "imbalance_pct", "imbalanced", "quality")
 
 
 def find_recordings(spec_or_paths) -> list[Path]:
@@ -284,8 +285,15 @@ def find_recordings(spec_or_paths) -> list[Path]:
     return [p for p in items if not Path(p.stem).suffix == ".truth"]
 
 
+def _error_row(path, e) -> dict:
+    msg = (str(e) if isinstance(e, VsensorError) else f"{type(e).__name__}: {e}").splitlines()
+    return {"file": str(path), "status": "failed", "error": msg[0] if msg else type(e).__name__}
+
+
 def estimate_file(path, method: str | None = None, others: str | None = None, wheel: str | None = None,
-                  per_cycle: bool = True, engine=None) -> list[dict]:
+                  per_cycle: bool = True, engine=None, cylinders=None, reference_cylinder: int | None = None,
+                  debias: bool | None = None, crankshaft: str | None = None,
+                  transducers: bool | None = None) -> list[dict]:
     """Summary rows of one bench file (never raises: a failure is one row with ``status``
     ``"failed"`` and the one-line ``error``). ``method`` default: the engine's default
     (:func:`vsensor.pipeline.bench.default_method`, the combustion fit for the DC13, whose
@@ -293,6 +301,12 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
     defaults are those of ``vsensor estimate FILE``: ``others`` and ``wheel`` None take the
     same rules (:func:`vsensor.estimators.separation.default_others`,
     :func:`vsensor.signals.cad.default_wheel`), and the row's ``method`` is the estimate's.
+    Every option of ``vsensor estimate FILE`` is honoured; a cylinder the file does not have,
+    or a reference cylinder without a transducer, is that file's failed row. When the
+    per-cycle step cannot run on the file (a data error, e.g. a 3-cycle record: the
+    combustion path needs 4 complete cycles) the rows keep the cycle-averaged results, the
+    per-cycle columns stay empty and ``quality`` says why; ``quality`` also names the
+    estimate's quality flags of that cylinder (``uncertain``, ...).
 
     Parameters
     ----------
@@ -309,6 +323,17 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
     engine : EngineSpec or vsensor.io.engine.EngineFile, optional
         The engine to use instead of the bench file's (as ``vsensor estimate --engine``:
         a calibrated engine file's learned wheel is applied too).
+    cylinders : list of int, optional
+        The cylinders to estimate (1-based; default all of the engine's).
+    reference_cylinder : int, optional
+        Thesis methods with ``others="measured"``: the measured cylinder standing in for
+        the others.
+    debias : bool, optional
+        Thesis methods: remove the separated torque's constant bias.
+    crankshaft : {"rigid", "dynamic"}, optional
+        Thesis methods: the separation model.
+    transducers : bool, optional
+        Combustion fit: False uses the crank-angle sensor only (``--no-transducers``).
 
     Returns
     -------
@@ -320,16 +345,34 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
         bench = load_bench(path)
         if isinstance(engine, EngineFile):  # its learned wheel for the per-cycle step too
             bench = with_learned_wheel(bench, engine)
-        base = estimate_bench(bench, method=method, others=others, wheel=wheel, engine=engine)
         spec = engine.spec if isinstance(engine, EngineFile) else engine
-        pcb = (per_cycle_bench(bench, base=base, wheel=base.assumptions["wheel"], engine=spec)
-               if per_cycle else None)
+        n_cyl = (spec or bench.spec).n_cyl
+        if cylinders is not None:
+            bad = [c for c in cylinders if not 1 <= int(c) <= n_cyl]
+            if bad:
+                raise VsensorError(f"{path}: --cylinder {','.join(map(str, bad))}: the engine has cylinders 1..{n_cyl}")
+        if reference_cylinder is not None and reference_cylinder not in bench.pressure:
+            raise VsensorError(f"{path}: --reference-cylinder {reference_cylinder}: the file has cylinder pressures "
+                               f"{sorted(bench.pressure) or 'none'} (without a transducer use --others model)")
+        base = estimate_bench(bench, cylinders=None if cylinders is None else sorted(set(cylinders)),
+                              method=method, others=others, wheel=wheel, engine=engine,
+                              reference_cylinder=reference_cylinder, debias=debias, crankshaft=crankshaft,
+                              transducers=transducers)
+        pcb, quality = None, ""
+        if per_cycle:
+            try:
+                pcb = per_cycle_bench(bench, base=base, wheel=base.assumptions["wheel"], engine=spec)
+            except VsensorError as e:  # the file cannot support per-cycle results: say so, keep the rest
+                quality = "per-cycle skipped: " + " ".join(str(e).split())
+        flags = [q for q in (base.quality or []) if isinstance(q, dict) and q.get("flag")]
         rows = []
         for c, s in base.summary.items():
+            mine = [q["flag"] for q in flags if q.get("cylinder") in (None, c)]  # this cylinder's flags
+            note = "; ".join(x for x in [quality, ", ".join(dict.fromkeys(mine))] if x)
             row = {"file": str(path), "status": "ok", "error": "", "speed_rpm": bench.rpm, "load_frac": bench.load,
                    "method": base.method,
                    "cylinder": c, "imep_pa": s["imep_pa"], "p_max_pa": s["p_max_pa"],
-                   "theta_max_deg": s["theta_max_deg"], "ca50_deg": s.get("ca50_deg")}
+                   "theta_max_deg": s["theta_max_deg"], "ca50_deg": s.get("ca50_deg"), "quality": note}
             if pcb is not None:
                 _, v, _ = pcb.result.table(c)
                 row.update(cov_imep_pct=100 * pcb.cov[c], n_cycles=int(v.size),
@@ -342,9 +385,8 @@ def estimate_file(path, method: str | None = None, others: str | None = None, wh
                     row["ca50_std_deg"] = float(np.std(ca, ddof=1)) if ca.size > 2 else None
             rows.append(row)
         return rows
-    except Exception as e:  # noqa: BLE001 - a failed file is reported, never fatal
-        msg = f"{type(e).__name__}: {e}".splitlines()[0]
-        return [{"file": str(path), "status": "failed", "error": msg}]
+    except (Exception, RecursionError, MemoryError) as e:  # noqa: BLE001 - a failed file is reported, never fatal
+        return [_error_row(path, e)]
 
 
 def estimate_many(recordings, workers: int | None = None, scheduler=None, progress: bool = True,
@@ -376,6 +418,8 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
     list of dict
         The summary rows of every file, in the files' order.
     """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise VsensorError(f"workers must be a whole number >= 1 (local processes), got {workers!r}")
     paths = find_recordings(recordings)
     if not paths:
         raise VsensorError(f"no bench files found in {recordings!r}")
@@ -386,15 +430,18 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
             from distributed import Client, as_completed as dask_completed
         except ImportError:  # pragma: no cover - optional extra
             raise VsensorError("a Dask scheduler needs dask.distributed: pip install 'vsensor[dask]'") from None
-        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+        try:
+            client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+        except (ValueError, TypeError, OSError) as e:  # a malformed or unreachable address
+            bar.close()
+            raise VsensorError(f"Dask scheduler {scheduler!r}: {' '.join(str(e).split())}") from None
         try:
             futs = {client.submit(estimate_file, str(p), pure=False, **kwargs): i for i, p in enumerate(paths)}
             for f in dask_completed(list(futs)):
                 try:
                     results[futs[f]] = f.result()
                 except Exception as e:  # noqa: BLE001 - a lost worker is one failed file
-                    results[futs[f]] = [{"file": str(paths[futs[f]]), "status": "failed",
-                                         "error": f"{type(e).__name__}: {e}".splitlines()[0]}]
+                    results[futs[f]] = [_error_row(paths[futs[f]], e)]
                 bar.update(1)
         finally:
             if client is not scheduler:
@@ -410,15 +457,16 @@ def estimate_many(recordings, workers: int | None = None, scheduler=None, progre
                 try:
                     results[futs[f]] = f.result()
                 except Exception as e:  # noqa: BLE001 - a crashed worker process
-                    results[futs[f]] = [{"file": str(paths[futs[f]]), "status": "failed",
-                                         "error": f"{type(e).__name__}: {e}".splitlines()[0]}]
+                    results[futs[f]] = [_error_row(paths[futs[f]], e)]
                 bar.update(1)
     bar.close()
     return [row for i in range(len(paths)) for row in results[i]]
 
 
-def write_summary_csv(rows, path) -> Path:
-    """Write :func:`estimate_many`'s rows as CSV (atomically), columns :data:`SUMMARY_FIELDS`.
+def write_summary_csv(rows, path, overwrite=False) -> Path:
+    """Write :func:`estimate_many`'s rows as CSV, columns :data:`SUMMARY_FIELDS`: atomically,
+    with the permissions of every other output, by the write rule of
+    :mod:`vsensor.io.atomic` (never over an existing file unless ``overwrite``).
 
     Parameters
     ----------
@@ -426,6 +474,10 @@ def write_summary_csv(rows, path) -> Path:
         The summary rows (SI units: Pa, deg, rev/min; percentages in %).
     path : str or pathlib.Path
         The CSV file to write (its folder is created).
+    overwrite : bool or vsensor.io.atomic.OutputPlan
+        Replace an existing file (otherwise :class:`FileExistsError`); a plan made by
+        :func:`vsensor.io.atomic.plan_outputs` at the start places the file by its rule
+        (never over a file another program wrote meanwhile).
 
     Returns
     -------
@@ -437,15 +489,4 @@ def write_summary_csv(rows, path) -> Path:
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_text(path, buf.getvalue(), overwrite=overwrite)
