@@ -307,6 +307,11 @@ def main(argv=None) -> int:
     file, channel or option and the problem, with exit status 2 — never a traceback."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    for key, value in vars(args).items():  # no command takes NaN or infinity for a number
+        if isinstance(value, float) and not math.isfinite(value):
+            print(f"vsensor {args.command}: error: --{key.replace('_', '-')} must be a finite number, got {value}",
+                  file=sys.stderr)
+            return 2
     try:
         rc = args.func(args)
         sys.stdout.flush()

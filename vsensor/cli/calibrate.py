@@ -7,40 +7,103 @@ identified factors, their 1-σ and the inputs under ``"calibration"``) that
 its tooth angles are learned from them too (``"identified"."wheel"``,
 :mod:`vsensor.calibration.teeth`), and ``estimate --engine`` applies them. From two files on,
 the identified loss torques [N m] are fitted over speed and brake torque
-(``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file. Never overwrites without ``--force``."""
+(``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file. The files must be at least two
+different working points of one engine (and ``--engine`` of the same layout). The engine
+file is written by the rule of every output: atomically, never over an input, an input's
+truth file or the ``--engine`` file, never over an existing file without ``--force``, never
+over a file another program created meanwhile."""
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 from vsensor.calibration.mechanics import MECH_PARAMS
 from vsensor.errors import VsensorError
-from vsensor.io.atomic import save_json
+from vsensor.io.atomic import plan_outputs, save_json
 from vsensor.io.bench import load_bench
 from vsensor.io.engine import load_engine
 from vsensor.pipeline.calibrate import calibrate_engine
 
-__all__ = ["cmd_calibrate", "register"]
+__all__ = ["SAME_ENGINE", "check_inputs", "cmd_calibrate", "register"]
+
+
+#: The engine fields every recording of one calibration must share (and a base --engine).
+SAME_ENGINE = ("n_cyl", "bore", "stroke", "conrod_length", "compression_ratio", "firing_order", "tdc_deg")
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_inputs(srcs, benches, base=None) -> None:
+    """Refuse inputs that cannot be one calibration: fewer than two working points, a file
+    given twice (the same file by another name, or a copy of it), recordings of different
+    engines, or a base engine of another layout.
+
+    Parameters
+    ----------
+    srcs : list of Path
+        The bench files as given.
+    benches : list of BenchData
+        Their content.
+    base : vsensor.io.engine.EngineFile, optional
+        ``--engine``.
+
+    Raises
+    ------
+    VsensorError
+        Naming the files and what differs.
+    """
+    if len(srcs) < 2:
+        raise VsensorError(f"{srcs[0] if srcs else 'no file'}: calibrate identifies the mechanics jointly over "
+                           "several working points; give at least two bench files")
+    seen = {}
+    for s in srcs:
+        key = _digest(s)
+        if key in seen:
+            raise VsensorError(f"{s} and {seen[key]} are the same recording; give each working point once")
+        seen[key] = s
+    ref = {k: benches[0].spec.to_dict()[k] for k in SAME_ENGINE}
+    for s, b in zip(srcs[1:], benches[1:]):
+        d = b.spec.to_dict()
+        diff = [k for k in SAME_ENGINE if d[k] != ref[k]]
+        if diff:
+            raise VsensorError(f"{s} and {srcs[0]} are recordings of different engines ({', '.join(diff)} "
+                               "differ): calibrate one engine at a time")
+    if base is not None:
+        d = base.spec.to_dict()
+        diff = [k for k in ("n_cyl", "firing_order", "tdc_deg") if d[k] != ref[k]]
+        if diff:
+            raise VsensorError(f"--engine {base.source}: its {', '.join(diff)} differ from the recordings' engine "
+                               f"({base.spec.n_cyl} against {ref['n_cyl']} cylinders); give the engine they "
+                               "were recorded on")
 
 
 def cmd_calibrate(args) -> int:
     out = Path(args.output)
-    if out.exists() and not args.force:
-        raise FileExistsError(f"{out} already exists; refusing to overwrite (pass --force)")
     srcs = [Path(f) for f in args.files]
-    if any(out.resolve() == s.resolve() for s in srcs):
-        raise VsensorError(f"refusing to write the engine file to {out}: it is an input file")
+    # the write rule (vsensor.io.atomic): never over an input, its truth file or --engine,
+    # never over an existing file without --force, never over a file created meanwhile
+    plan = plan_outputs([out], inputs=[*srcs, args.engine], force=args.force, what="the engine file")
     names = tuple(x.strip() for x in args.params.split(",") if x.strip()) if args.params else MECH_PARAMS
     bad = [n for n in names if n not in MECH_PARAMS]
     if bad:
         raise VsensorError(f"--params: unknown {bad}; choose from {', '.join(MECH_PARAMS)}")
+    if len(srcs) < 2:
+        check_inputs(srcs, [])
     benches = [load_bench(s) for s in srcs]
     base = load_engine(args.engine) if args.engine else None
+    check_inputs(srcs, benches, base)
     res = calibrate_engine(benches, engine=base, wheel=args.wheel, transducers=not args.no_transducers,
                            names=names, learn_wheel=not args.no_learn_wheel, sources=srcs)
-    cal, dt, identified = res.mechanics, res.time_s, res.learned_wheel()
     doc = res.document(benches)
-    save_json(out, doc, overwrite=args.force)
+    save_json(out, doc, overwrite=plan)
+    cal, dt, identified = res.mechanics, res.time_s, res.learned_wheel()
     if not args.quiet:
         print(f"wrote {out}: {len(srcs)} working points, {'with' if not args.no_transducers else 'without'} "
               f"transducers, {dt:.1f} s")
@@ -63,7 +126,7 @@ def cmd_calibrate(args) -> int:
                   f"{lmap['speed_range_rpm'][1]:.0f} RPM, {lmap['brake_torque_range_nm'][0]:.0f}-"
                   f"{lmap['brake_torque_range_nm'][1]:.0f} N m, {len(lmap['points'])} points")
         else:
-            print("  loss map             none (one working point: the nominal loss models stay the prior)")
+            print("  loss map             none (the nominal loss models stay the prior)")
     return 0
 
 

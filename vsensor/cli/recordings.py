@@ -61,8 +61,10 @@ from vsensor.calibration.rundown import (
 )
 from vsensor.calibration.teeth import learn_tooth_offsets
 from vsensor.calibration.unfired import identify_unfired
+from vsensor.cli import check_number
 from vsensor.cli.testcell import parse_load
 from vsensor.errors import DataError, VsensorError
+from vsensor.io.atomic import plan_outputs
 from vsensor.io.bench import as_npz_path, load_bench, save_bench, summary
 from vsensor.io.engine import engine_from_dict, load_engine, read_mapping, save_engine_file
 from vsensor.io.raw import PhaseOptions, PickupOptions, PressureOptions, parse_wheel
@@ -115,10 +117,8 @@ def cmd_import(args) -> int:
     """Handler of ``vsensor import``."""
     out = as_npz_path(args.output)
     src = Path(args.file)
-    if out.exists() and not args.force:
-        raise FileExistsError(f"{out} already exists; refusing to overwrite (pass --force)")
-    if src.exists() and out.resolve() == src.resolve():
-        raise VsensorError(f"refusing to write the bench file over the recording {src}")
+    plan = plan_outputs([out], inputs=[src, args.engine, getattr(args, "map", None)], force=args.force,
+                        what="the bench file")  # the write rule of every output (vsensor.io.atomic)
     ef = load_engine(Path(args.engine))
     fmt, opts = _reader_options(args)
     bench = read(src, fmt, engine=str(args.engine), wheel=args.wheel, load=parse_load(args.load), rpm=args.rpm,
@@ -128,7 +128,7 @@ def cmd_import(args) -> int:
                                     cam_pulse_deg=args.cam_pulse_deg),
                  pressure=PressureOptions(gain=args.gain, offset=args.offset, p_ref=args.p_ref),
                  pickup_threshold=getattr(args, "pickup_threshold", None), **opts)
-    p = save_bench(bench, out, overwrite=args.force)
+    p = save_bench(bench, out, overwrite=plan)
     if not args.quiet:
         print(f"wrote {p}")
         print(summary(load_bench(p)))
@@ -194,6 +194,7 @@ def _engine_layout(data: dict, source: str):
     d = dict(data)
     if not d.get("preset") and "flywheel_inertia" not in d and "total_inertia" not in d:
         d["total_inertia"] = _LAYOUT_INERTIA
+        return engine_from_dict(d, source, check=False).spec  # a placeholder inertia: no ranges on it
     return engine_from_dict(d, source).spec
 
 
@@ -295,8 +296,11 @@ def _rundown_reference(args):
     if args.friction_ref is not None:
         try:
             rpm_ref, t_ref = (float(x) for x in args.friction_ref.split(","))
+            if not (math.isfinite(rpm_ref) and rpm_ref > 0 and math.isfinite(t_ref) and t_ref > 0):
+                raise ValueError
         except ValueError:
-            raise VsensorError("--friction-ref RPM,TORQUE (e.g. 1500,2.4)") from None
+            raise VsensorError("--friction-ref RPM,TORQUE: a speed [RPM] and a friction torque [N m], both "
+                               "> 0 (e.g. 1500,2.4)") from None
         return {"friction_ref": (rpm_ref * math.pi / 30, t_ref)}
     return None
 
@@ -487,10 +491,10 @@ def cmd_identify(args) -> int:
     src_engine = Path(args.engine)
     out = Path(args.output)
     inputs = [src_engine, Path(args.file)] + ([Path(args.map)] if args.map else [])
-    if any(p.exists() and out.resolve() == p.resolve() for p in inputs):
-        raise VsensorError(f"refusing to write {out}: it is an input file (identify writes a new engine file)")
-    if out.exists() and not args.force:
-        raise FileExistsError(f"{out} already exists; refusing to overwrite (pass --force)")
+    plan = plan_outputs([out], inputs=inputs, force=args.force, what="the engine file")  # identify writes a new one
+    check_number(args.inertia, "--inertia", positive=True)
+    check_number(args.intake_pressure, "--intake-pressure", positive=True)
+    check_number(args.min_rpm, "--min-rpm", positive=True)
     if not (args.rundown or args.motored):
         raise VsensorError("say what to identify: --rundown (inertia, friction) and/or --motored "
                            "(polytropic exponent, TDC offset)")
@@ -598,7 +602,7 @@ def cmd_identify(args) -> int:
     ef = engine_from_dict(new, str(out)) if has_inertia else None
     if not has_inertia:
         _engine_layout(new, str(out))  # still a valid engine description
-    save_engine_file(out, new, overwrite=args.force)
+    save_engine_file(out, new, overwrite=plan)
     if not args.quiet:
         _print_identified(_plain(report), out)
         if ef is None:

@@ -8,7 +8,9 @@ the point's own seed ``working_point_seed(G, R, L)``, so ``--grid-seed 0`` repro
 book's working point;
 ``vsensor simulate --grid -o DIR`` writes all 36 working points of the thesis's grid
 (Fig. 3.2) into ``DIR``. Existing files are never overwritten without ``--force``, and
-that is checked before the (slow) simulation starts.
+that is checked before the (slow) simulation starts; no output may be an input (the
+``--engine`` file), a file another program creates meanwhile is never replaced, and a run
+refused at its final step removes the files it had created.
 
 ``--engine NAME|FILE`` simulates another engine (issue 10): a preset (``single-cylinder``,
 ``four-cylinder``) or an engine file, whose true shaft, losses and test cell the test cell
@@ -43,6 +45,7 @@ from vsensor.io.bench import (
     truth_path_for,
     working_point_name,
 )
+from vsensor.io.atomic import plan_outputs
 from vsensor.io.engine import load_engine, save_engine_file
 from vsensor.io.plausibility import MIN_CYCLES, require_processable
 from vsensor.testcell import grid as testcell_grid
@@ -73,17 +76,6 @@ def parse_load(text) -> float:
     if frac > 1.0:
         raise VsensorError(f"--load {text} is above full load (100 %)")
     return frac
-
-
-def _refuse_existing(paths, force: bool) -> None:
-    if force:
-        return
-    existing = [p for p in paths if p.exists()]
-    if existing:
-        shown = ", ".join(str(p) for p in existing[:3])
-        more = f" and {len(existing) - 3} more" if len(existing) > 3 else ""
-        raise FileExistsError(f"{shown}{more} already exist{'s' if len(existing) == 1 else ''}; "
-                              "refusing to overwrite (use --force)")
 
 
 def _resume_problem(bench_path: Path, rpm: float, load: float, n_cycles: int, seed: int):
@@ -131,46 +123,80 @@ def _grid_points():
     return list(testcell.GRID)
 
 
+def _engine_input(args):
+    """The ``--engine`` file (an input no output may name), None for a preset."""
+    key = getattr(args, "engine", None)
+    return None if key is None or Path(key).suffix.lower() not in (".json", ".toml") else Path(key)
+
+
 def _simulate_engine(args, engine) -> int:
-    """``vsensor simulate --engine``: one point, or the engine's grid, of another engine."""
-    if args.save_engine:
-        save_engine_file(args.save_engine, engine.spec.to_dict(), overwrite=args.force)
-        print(f"{args.save_engine}: engine file of {engine.spec.name!r} (the data sheet)")
+    """``vsensor simulate --engine``: one point, or the engine's grid, of another engine.
+
+    Every output (bench, truth, raw pickup file, ``--save-engine``) is checked before the
+    simulation by the write rule (:func:`vsensor.io.atomic.plan_outputs`) and written after
+    it, the engine file last; if one is refused at the final step, the files this run had
+    already created are removed."""
+    if args.grid and args.output and (args.rpm is not None or args.load is not None):
+        raise VsensorError("--grid simulates the engine's working points; do not give --rpm/--load")
+    outputs, points, paths, bench_path, load = [], [], [], None, None
     if args.grid and args.output:
-        if args.rpm is not None or args.load is not None:
-            raise VsensorError("--grid simulates the engine's working points; do not give --rpm/--load")
         out_dir = Path(args.output)
         if out_dir.exists() and not out_dir.is_dir():
             raise VsensorError(f"{out_dir}: --grid needs a directory for -o, this is a file")
         points = engine.working_points()
         paths = [out_dir / f"{working_point_name(r, l)}.npz" for r, l in points]
-        _refuse_existing(paths + [truth_path_for(p) for p in paths], args.force)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for (rpm, load), bp in zip(points, paths):
-            bench, truth = testcell.simulate_working_point(
-                rpm, load, n_cycles=args.cycles, engine=engine,
-                seed=testcell_grid.working_point_seed(args.seed, rpm, load))
+        outputs += [q for p in paths for q in (p, truth_path_for(p))]
+    elif args.output or args.rpm is not None or args.load is not None or not args.save_engine:
+        if args.rpm is None or args.load is None:
+            raise VsensorError("give --rpm and --load for one working point, or --grid")
+        if not (math.isfinite(args.rpm) and args.rpm > 0):
+            raise VsensorError(f"--rpm must be > 0, got {args.rpm}")
+        if not args.output:
+            raise VsensorError("-o/--output is required: the bench file NAME.npz, or a directory with --grid")
+        load = parse_load(args.load)
+        bench_path = as_npz_path(args.output)
+        if bench_path.name.endswith(".truth.npz"):
+            raise VsensorError(f"{bench_path}: -o names the bench file NAME.npz; the truth file "
+                               "NAME.truth.npz is written beside it")
+        outputs += [bench_path, truth_path_for(bench_path)]
+        if args.raw_pickup:
+            outputs.append(Path(args.raw_pickup))
+    if args.save_engine:
+        outputs.append(Path(args.save_engine))
+    plan = plan_outputs(outputs, inputs=[_engine_input(args)], force=args.force, what="the simulation")
+    try:
+        if paths:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            for (rpm, l), bp in zip(points, paths):
+                bench, truth = testcell.simulate_working_point(
+                    rpm, l, n_cycles=args.cycles, engine=engine,
+                    seed=testcell_grid.working_point_seed(args.seed, rpm, l))
+                if args.without:
+                    bench = testcell.without_channels(bench, args.without)
+                save_working_point(bench, truth, bp, overwrite=plan)
+            print(f"{out_dir}: {len(paths)} working points of {engine.spec.name!r}")
+        elif bench_path is not None:
+            seed = args.seed if args.grid_seed is None else testcell_grid.working_point_seed(args.grid_seed, args.rpm, load)
+            bench, truth = testcell.simulate_working_point(args.rpm, load, n_cycles=args.cycles, seed=seed,
+                                                           engine=engine, progress=True)
             if args.without:
                 bench = testcell.without_channels(bench, args.without)
-            save_working_point(bench, truth, bp, overwrite=args.force)
-        print(f"{out_dir}: {len(paths)} working points of {engine.spec.name!r}")
-        return 0
-    if args.rpm is None and args.load is None and args.save_engine and not args.output:
-        return 0
-    if args.rpm is None or args.load is None:
-        raise VsensorError("give --rpm and --load for one working point, or --grid")
-    load = parse_load(args.load)
-    bench_path = as_npz_path(args.output)
-    _refuse_existing([bench_path, truth_path_for(bench_path)], args.force)
-    seed = args.seed if args.grid_seed is None else testcell_grid.working_point_seed(args.grid_seed, args.rpm, load)
-    bench, truth = testcell.simulate_working_point(args.rpm, load, n_cycles=args.cycles, seed=seed,
-                                                   engine=engine, progress=True)
-    if args.without:
-        bench = testcell.without_channels(bench, args.without)
-    bp, _ = save_working_point(bench, truth, bench_path, overwrite=args.force)
-    print(summary(load_bench(bp)))
-    if args.raw_pickup:
-        _write_raw(args, bench, truth)
+            bp, _ = save_working_point(bench, truth, bench_path, overwrite=plan)
+            print(summary(load_bench(bp)))
+            if args.raw_pickup:
+                raw = Path(args.raw_pickup)
+                if plan.existed(raw):  # --force: the old file goes (if unchanged), the new one is created exclusively
+                    plan.verify([raw])
+                    raw.unlink()
+                    plan.forget(raw)
+                _write_raw(args, bench, truth)
+                plan.placed.append(raw)
+        if args.save_engine:
+            save_engine_file(args.save_engine, engine.spec.to_dict(), overwrite=plan)
+            print(f"{args.save_engine}: engine file of {engine.spec.name!r} (the data sheet)")
+    except BaseException:
+        plan.undo()  # nothing of a refused or failed run is left behind
+        raise
     return 0
 
 
@@ -224,7 +250,8 @@ def cmd_simulate(args) -> int:
     if bench_path.name.endswith(".truth.npz"):
         raise VsensorError(f"{bench_path}: -o names the bench file NAME.npz; the truth file "
                            "NAME.truth.npz is written beside it")
-    _refuse_existing([bench_path, truth_path_for(bench_path)], args.force)  # before simulating
+    plan = plan_outputs([bench_path, truth_path_for(bench_path)], force=args.force,
+                        what="the simulation")  # before simulating
 
     seed = args.seed
     if args.grid_seed is not None:  # the grid's derived seed: the same point as simulate --grid / the book
@@ -235,7 +262,7 @@ def cmd_simulate(args) -> int:
         bench = testcell.without_channels(bench, args.without)
     if args.grid_seed is not None:
         bench.meta["grid_seed"] = int(args.grid_seed)
-    bp, _ = save_working_point(bench, truth, bench_path, overwrite=args.force)
+    bp, _ = save_working_point(bench, truth, bench_path, overwrite=plan)
     print(summary(load_bench(bp)))
     return 0
 
@@ -253,6 +280,8 @@ def cmd_check(args) -> int:
                 print(f"{name}: engine file, {ef.spec.name!r}, {ef.spec.n_cyl} cylinder(s), "
                       f"{ef.spec.displacement * 1e3:.4g} dm3" + (", preset dc13" if ef.preset else ""))
                 _print_defaults(ef.defaulted)
+                for w in ef.warnings:
+                    print(f"vsensor check: warning: {Path(name).name}: {w}", file=sys.stderr)
                 continue
             if str(name).endswith(".truth.npz"):
                 print(f"{name}: skipped (a truth file; check it with --truth on its bench file)")
@@ -270,6 +299,8 @@ def cmd_check(args) -> int:
         except VsensorError as e:
             print(f"vsensor check: error: {' '.join(str(e).splitlines())}", file=sys.stderr)
             status = 2
+        except BrokenPipeError:
+            raise
         except OSError as e:
             print(f"vsensor check: error: {name}: {os_error_message(e)}", file=sys.stderr)
             status = 2

@@ -43,9 +43,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from vsensor.calibration.rundown import CylinderGeometry
-from vsensor.errors import VsensorError
-from vsensor.io.atomic import atomic_write_text
+from vsensor.errors import DataError, VsensorError
+from vsensor.io.atomic import atomic_write_text, read_text
 from vsensor.io.bench import read_meta
+from vsensor.io.plausibility import check_spec
 from vsensor.spec import (
     AuxiliaryParameters,
     EngineSpec,
@@ -56,6 +57,10 @@ from vsensor.spec import (
 
 __all__ = [
     "REQUIRED",
+    "MAX_CYLINDERS",
+    "MAX_ENGINE_FILE_BYTES",
+    "MAX_DEPTH",
+    "MAX_LIST_LENGTH",
     "DEFAULT_RULES",
     "NO_AUXILIARIES",
     "GENERIC_FRICTION",
@@ -75,6 +80,18 @@ __all__ = [
 
 #: Fields an engine file must give (unless ``"preset": "dc13"``).
 REQUIRED = ("n_cyl", "bore", "stroke", "conrod_length", "compression_ratio")
+
+#: Most cylinders an engine file may describe (the largest production engines have 20-24).
+MAX_CYLINDERS = 24
+
+#: Largest engine file read [bytes] (a calibrated engine file is a few hundred kB at most).
+MAX_ENGINE_FILE_BYTES = 4 * 1024 * 1024
+
+#: Deepest nesting of tables and lists in an engine file.
+MAX_DEPTH = 32
+
+#: Longest list in an engine file (a wheel's tooth offsets, a loss map's points).
+MAX_LIST_LENGTH = 100_000
 
 #: Keys of an engine file that are not EngineSpec fields.
 EXTRA_KEYS = ("preset", "total_inertia", "identified", "notes")
@@ -138,6 +155,9 @@ class EngineFile:
         ``"dc13"`` if the preset was asked for.
     data : dict
         The source's content as read (with ``identified`` results, if any).
+    warnings : tuple of str
+        The plausibility warnings of the engine (:func:`vsensor.io.plausibility.check_spec`:
+        values possible but unusual for an engine of its size and type).
     """
 
     spec: EngineSpec
@@ -145,6 +165,7 @@ class EngineFile:
     source: str
     preset: str | None = None
     data: dict = field(default_factory=dict)
+    warnings: tuple = ()
 
     def field_sources(self) -> dict:
         """Where each top-level field of :attr:`spec` came from.
@@ -187,12 +208,12 @@ def read_mapping(path) -> dict:
     Raises
     ------
     VsensorError
-        Missing file, invalid JSON/TOML (naming the file), or not a table.
+        Missing file, larger than :data:`MAX_ENGINE_FILE_BYTES`, invalid JSON/TOML (naming
+        the file), nested deeper than :data:`MAX_DEPTH` or with a list longer than
+        :data:`MAX_LIST_LENGTH`, or not a table.
     """
     path = Path(path)
-    if not path.is_file():
-        raise VsensorError(f"{path}: engine file not found")
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "engine file", MAX_ENGINE_FILE_BYTES)  # UTF-8/16/32 with a BOM, else Latin-1
     try:
         if path.suffix.lower() == ".toml":
             try:
@@ -209,9 +230,110 @@ def read_mapping(path) -> dict:
     except ValueError as e:
         raise VsensorError(f"{path}: not a valid {path.suffix.lstrip('.').upper() or 'JSON'} "
                            f"engine file: {e}") from None
+    except RecursionError:
+        raise VsensorError(f"{path}: engine file nested too deeply (at most {MAX_DEPTH} levels)") from None
+    check_size(data, str(path))
     if not isinstance(data, dict):
         raise VsensorError(f"{path}: an engine file is a table of field = value")
     return data
+
+
+def check_size(data, source: str) -> None:
+    """Refuse content nested deeper than :data:`MAX_DEPTH` or with a list longer than
+    :data:`MAX_LIST_LENGTH` (iteratively: no recursion on a hostile file).
+
+    Parameters
+    ----------
+    data : dict, list or scalar
+        An engine file's content.
+    source : str
+        Named in messages.
+
+    Raises
+    ------
+    VsensorError
+        Too deep or too long.
+    """
+    stack = [(data, 1)]
+    while stack:
+        obj, depth = stack.pop()
+        if isinstance(obj, (dict, list, tuple)):
+            if depth > MAX_DEPTH:
+                raise VsensorError(f"{source}: engine file nested too deeply (at most {MAX_DEPTH} levels)")
+            if len(obj) > MAX_LIST_LENGTH:
+                raise VsensorError(f"{source}: a list or table of {len(obj)} entries is too long "
+                                   f"(at most {MAX_LIST_LENGTH})")
+            stack.extend((v, depth + 1) for v in (obj.values() if isinstance(obj, dict) else obj))
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+_PRESET_VALUES = dataclasses.asdict(dc13())
+#: EngineSpec fields that hold one number (by the preset's values).
+_SCALAR_FIELDS = tuple(k for k, v in _PRESET_VALUES.items() if _finite(v) and k != "n_cyl")
+
+
+def _default_of(f):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return f.default_factory()  # type: ignore[misc]
+    return None
+
+
+def _check_fields(d: dict, source: str) -> None:
+    """Types and shapes of an engine description's fields, before any is used: ``n_cyl`` a
+    whole number in 1..:data:`MAX_CYLINDERS`, every single-number field a finite number,
+    ``firing_order`` naming each cylinder 1..n_cyl once, the friction and auxiliary tables
+    with each coefficient of the preset's shape (three numbers for a friction group)."""
+    n = d.get("n_cyl")
+    if n is not None:
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_CYLINDERS:
+            raise VsensorError(f"{source}: EngineSpec.n_cyl: must be a whole number of cylinders in "
+                               f"1..{MAX_CYLINDERS}, got {n!r}")
+    for k in (*_SCALAR_FIELDS, "total_inertia"):
+        if k in d and not _finite(d[k]):
+            raise VsensorError(f"{source}: EngineSpec.{k}: must be a finite number, got {d[k]!r}"
+                               if k != "total_inertia" else
+                               f"{source}: total_inertia: must be a finite number [kg m^2], got {d[k]!r}")
+    fo = d.get("firing_order")
+    if fo is not None and n is not None:
+        if not isinstance(fo, (list, tuple)) or not all(isinstance(c, int) and not isinstance(c, bool) for c in fo) \
+                or sorted(fo) != list(range(1, n + 1)):
+            raise VsensorError(f"{source}: EngineSpec.firing_order: must name each cylinder 1..{n} once, got {fo!r}")
+    for key in ("tdc_deg", "stiffness", "relative_damping", "absolute_damping"):
+        v = d.get(key)
+        if v is not None and (not isinstance(v, (list, tuple)) or not all(_finite(x) for x in v)):
+            raise VsensorError(f"{source}: EngineSpec.{key}: must be a list of finite numbers, got {v!r}")
+    for key, cls, what in (("friction", FrictionCoefficients, "friction coefficients"),
+                           ("auxiliaries", AuxiliaryParameters, "auxiliary parameters")):
+        tab = d.get(key)
+        if tab is None:
+            continue
+        if not isinstance(tab, dict):
+            raise VsensorError(f"{source}: EngineSpec.{key}: must be a table of {what}, got {tab!r}")
+        for f in dataclasses.fields(cls):
+            if f.name not in tab:
+                continue
+            ref, v = _default_of(f), tab[f.name]
+            if isinstance(ref, (tuple, list)):
+                if not isinstance(v, (list, tuple)) or len(v) != len(ref) or not all(_finite(x) for x in v):
+                    raise VsensorError(f"{source}: EngineSpec.{key}.{f.name}: must be a list of {len(ref)} "
+                                       f"finite numbers, got {v!r}")
+            elif not _finite(v):
+                raise VsensorError(f"{source}: EngineSpec.{key}.{f.name}: must be a finite number, got {v!r}")
+
+
+def _plausible(ef: "EngineFile") -> "EngineFile":
+    """The engine file with its plausibility warnings, after the ranges a bench file's engine
+    must meet (:func:`vsensor.io.plausibility.check_spec`); a value no engine has is refused."""
+    try:
+        warnings = check_spec(ef.spec, file=ef.source, channel="engine")
+    except DataError as e:
+        raise DataError(ef.source, None, f"{e.problem} (engine file)") from None
+    return dataclasses.replace(ef, warnings=tuple(w.replace("meta: ", "", 1) for w in warnings))
 
 
 def _mean_throw_inertia(spec_like: dict) -> float:
@@ -224,7 +346,7 @@ def _mean_throw_inertia(spec_like: dict) -> float:
     return n * (0.5 * m_osc + m_rod_rot) * r * r
 
 
-def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
+def engine_from_dict(data: dict, source: str = "dict", check: bool = True) -> EngineFile:
     """An :class:`EngineFile` from a user's engine description (the module docstring's rules).
 
     Parameters
@@ -234,6 +356,11 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
         ``total_inertia`` [kg m²], ``identified`` and ``notes``.
     source : str
         Name used in messages and stored in the result (the file, or ``"dict"``).
+    check : bool
+        Apply the plausibility ranges of a bench file's engine
+        (:func:`vsensor.io.plausibility.check_spec`; warnings in
+        :attr:`EngineFile.warnings`). False only for a layout whose inertia is a
+        placeholder (``vsensor identify`` before it finds the inertia).
 
     Returns
     -------
@@ -243,14 +370,21 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
     Raises
     ------
     VsensorError
-        Unknown keys, a required field missing (never taken from DC13 silently), bad values.
+        Unknown keys, a required field missing (never taken from DC13 silently), bad
+        values or shapes (``n_cyl`` above :data:`MAX_CYLINDERS`, a firing order naming
+        another cylinder, a friction group that is not three numbers), a value no engine
+        has (:class:`~vsensor.errors.DataError`).
     """
+    if not isinstance(data, dict):
+        raise VsensorError(f"{source}: an engine description is a table of field = value, got {type(data).__name__}")
+    check_size(data, source)
     data = dict(data)
     known = {f.name for f in dataclasses.fields(EngineSpec)}
     unknown = sorted(set(data) - known - set(EXTRA_KEYS))
     if unknown:
         raise VsensorError(f"{source}: unknown engine-file keys {unknown} (EngineSpec fields, or "
                            f"{', '.join(EXTRA_KEYS)})")
+    _check_fields(data, source)
     preset = data.pop("preset", None)
     total = data.pop("total_inertia", None)
     extra = {k: data.pop(k) for k in ("identified", "notes") if k in data}
@@ -269,11 +403,13 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
         if total is not None:
             raise VsensorError(f"{source}: total_inertia is not combined with the preset; give "
                                "flywheel_inertia")
+        _check_fields(merged, source)
         try:
             spec = EngineSpec.from_dict(merged)
-        except (SpecError, TypeError) as e:
+        except (SpecError, TypeError, ValueError) as e:
             raise VsensorError(f"{source}: {e}") from None
-        return EngineFile(spec, defaulted, source, "dc13", {**data, **extra, "preset": "dc13"})
+        ef = EngineFile(spec, defaulted, source, "dc13", {**data, **extra, "preset": "dc13"})
+        return _plausible(ef) if check else ef
 
     missing = [k for k in REQUIRED if k not in data]
     if missing:
@@ -286,6 +422,11 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
     n = data["n_cyl"]
     if not isinstance(n, int) or n < 1:
         raise VsensorError(f"{source}: EngineSpec.n_cyl: must be a positive integer, got {n!r}")
+    for k in ("bore", "stroke", "conrod_length"):
+        if not data[k] > 0:
+            raise VsensorError(f"{source}: EngineSpec.{k}: must be > 0 [m], got {data[k]!r}")
+    if total is not None and not total > 0:
+        raise VsensorError(f"{source}: total_inertia: must be > 0 [kg m^2], got {total!r}")
     d = dict(data)
 
     def default(key, value):
@@ -361,14 +502,16 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
                 defaulted[f"auxiliaries.{k}"] = "none (zero torque)" if not k.startswith("gr_") \
                     else "gear ratio (no torque without the unit)"
         d["auxiliaries"] = {**base, **d["auxiliaries"]}
+    _check_fields(d, source)
     try:
         spec = EngineSpec.from_dict(d)
-    except (SpecError, TypeError) as e:
+    except (SpecError, TypeError, ValueError) as e:
         raise VsensorError(f"{source}: {e}") from None
     out = {**data, **extra}
     if total is not None:
         out["total_inertia"] = total
-    return EngineFile(spec, defaulted, source, None, out)
+    ef = EngineFile(spec, defaulted, source, None, out)
+    return _plausible(ef) if check else ef
 
 
 #: Kept for code that imported the old private name; use :func:`read_mapping`.
@@ -383,15 +526,17 @@ def _from_mapping(data: dict, source: str) -> EngineFile:
     identified = data.get("identified") if isinstance(data.get("identified"), dict) else None
     if isinstance(data.get("engine"), dict):  # vsensor calibrate: the engine beside its report
         data = data["engine"]
+    check_size(data, source)
     if set(data) == _SPEC_FIELDS:  # every field and nothing else: nothing to fill in
+        _check_fields(data, source)
         try:
             spec = EngineSpec.from_dict(data)
-        except (SpecError, TypeError) as e:
+        except (SpecError, TypeError, ValueError) as e:
             raise VsensorError(f"{source}: {e}") from None
         out = dict(data)
         if identified is not None:  # what calibrate identified beside the engine (e.g. the wheel)
             out["identified"] = identified
-        return EngineFile(spec, {}, source, None, out)
+        return _plausible(EngineFile(spec, {}, source, None, out))
     return engine_from_dict(data, source=source)
 
 
@@ -586,11 +731,12 @@ def load_engine(source) -> EngineFile:
         eng = meta.get("engine")
         if not isinstance(eng, dict):
             raise VsensorError(f"{p}: the bench file's metadata holds no engine")
+        _check_fields(eng, f"{p}: meta.engine")
         try:
             spec = EngineSpec.from_dict(eng)
-        except (SpecError, TypeError) as e:
+        except (SpecError, TypeError, ValueError) as e:
             raise VsensorError(f"{p}: meta.engine: {e}") from None
-        return EngineFile(spec, dict(meta.get("engine_defaults") or {}), str(p), None, dict(eng))
+        return _plausible(EngineFile(spec, dict(meta.get("engine_defaults") or {}), str(p), None, dict(eng)))
     return _from_mapping(read_mapping(p), str(p))
 
 
@@ -634,6 +780,9 @@ def geometry_from_dict(data: dict, source: str = "dict") -> CylinderGeometry:
     missing = [k for k in ("bore", "stroke", "conrod_length", "compression_ratio") if k not in data]
     if missing:
         raise VsensorError(f"{source}: the engine file must give {', '.join(missing)}")
+    for k in ("bore", "stroke", "conrod_length", "compression_ratio"):
+        if not _finite(data[k]) or not data[k] > 0:
+            raise VsensorError(f"{source}: EngineSpec.{k}: must be a finite number > 0, got {data[k]!r}")
     return CylinderGeometry(float(data["bore"]), float(data["stroke"]), float(data["conrod_length"]),
                             float(data["compression_ratio"]))
 

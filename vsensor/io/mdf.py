@@ -22,13 +22,20 @@ channel's own master (time) channel, in s.
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import io
 import json
+import logging
+import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from vsensor.errors import DataError, VsensorError
+from vsensor.io.atomic import read_text
 
 __all__ = ["ROLES", "ChannelRef", "ChannelMap", "MdfChannel", "MdfRecording", "load_channel_map",
            "read_mdf", "list_channels"]
@@ -148,9 +155,7 @@ def load_channel_map(spec, source: str | None = None) -> ChannelMap:
     if isinstance(spec, (str, Path)):
         p = Path(spec)
         source = source or str(p)
-        if not p.is_file():
-            raise VsensorError(f"{p}: channel map file not found")
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, "channel map", 1024 * 1024)  # UTF-8/16/32 with a BOM, else Latin-1
         try:
             if p.suffix.lower() == ".toml":
                 try:
@@ -166,6 +171,8 @@ def load_channel_map(spec, source: str | None = None) -> ChannelMap:
         except ValueError as e:  # json.JSONDecodeError and tomllib.TOMLDecodeError
             raise VsensorError(f"{p}: not a valid {p.suffix.lstrip('.').upper() or 'JSON'} "
                                f"channel map: {e}") from None
+        except RecursionError:
+            raise VsensorError(f"{p}: channel map nested too deeply") from None
     else:
         data = dict(spec)
         source = source or "dict"
@@ -279,6 +286,42 @@ def _asammdf():
     return asammdf
 
 
+@contextlib.contextmanager
+def _quiet_reader():
+    """Silence asammdf while it reads: its loggers, its warnings, what it prints to stderr,
+    and the "Exception ignored in __del__" traceback of a half-opened file (collected
+    here, inside), so that a bad file shows only vsensor's one-line error."""
+    loggers = [logging.getLogger(n) for n in ("asammdf", "canmatrix")]
+    levels = [(lg, lg.disabled) for lg in loggers]
+    hook = sys.unraisablehook
+    try:
+        for lg in loggers:
+            lg.disabled = True
+        sys.unraisablehook = lambda unraisable: None
+        with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
+            warnings.simplefilter("ignore")
+            try:
+                yield
+            finally:
+                gc.collect()  # a half-built reader's __del__ runs now, while quiet
+    finally:
+        sys.unraisablehook = hook
+        for lg, was in levels:
+            lg.disabled = was
+
+
+def _open_mdf(asammdf, p: Path):
+    """``asammdf.MDF(p)``, quietly; a file it cannot read is a :class:`DataError`."""
+    problem = None
+    with _quiet_reader():
+        try:
+            return asammdf.MDF(str(p))
+        except Exception as e:  # noqa: BLE001 - asammdf raises MdfException and others on a non-MDF file
+            problem = f"not a readable MDF file ({type(e).__name__}: {' '.join(str(e).split())})"
+            del e
+    raise DataError(p, None, problem)
+
+
 def list_channels(path) -> list[str]:
     """Names of all channels in an MDF file (master channels included).
 
@@ -296,7 +339,8 @@ def list_channels(path) -> list[str]:
     p = Path(path)
     if not p.is_file():
         raise DataError(p, None, "no such file")
-    with asammdf.MDF(str(p)) as mdf:
+    mdf = _open_mdf(asammdf, p)
+    with _quiet_reader(), mdf:
         return sorted(mdf.channels_db)
 
 
@@ -328,12 +372,9 @@ def read_mdf(path, channel_map) -> MdfRecording:
     p = Path(path)
     if not p.is_file():
         raise DataError(p, None, "no such file")
-    try:
-        mdf = asammdf.MDF(str(p))
-    except Exception as e:  # asammdf raises MdfException and others on a non-MDF file
-        raise DataError(p, None, f"not a readable MDF file ({type(e).__name__}: {e})") from None
+    mdf = _open_mdf(asammdf, p)
     out = {}
-    with mdf:
+    with _quiet_reader(), mdf:
         db = mdf.channels_db
         for role, ref in cmap.refs().items():
             where = f"{role} -> '{ref.name}'"
