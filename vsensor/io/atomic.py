@@ -331,11 +331,11 @@ class OutputPlan:
             except FileNotFoundError:
                 now = None
             if then is None and now is not None:
-                raise FileExistsError(f"{p} was created by another program while this command ran; "
-                                      "refusing to replace it")
+                raise FileExistsError(f"{p} already exists: another program created it while this command "
+                                      "ran; refusing to replace it")
             if then is not None and now is not None and now != then:
-                raise FileExistsError(f"{p} was changed by another program while this command ran; "
-                                      "refusing to replace it")
+                raise FileExistsError(f"{p} already exists and was changed by another program while this "
+                                      "command ran; refusing to replace it")
 
     def undo(self, paths=None) -> None:
         """Remove outputs this command placed that did not exist at the start (a command
