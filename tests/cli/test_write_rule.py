@@ -216,3 +216,97 @@ def test_plan_refuses_inputs_through_links_and_outputs_named_twice(tmp_path):
     (tmp_path / "l2.npz").symlink_to(tmp_path / "l1.npz")
     plan = atomic.plan_outputs([tmp_path / "s.csv"], inputs=[tmp_path / "l1.npz", src])
     assert not plan.existed(tmp_path / "s.csv")
+
+
+# ----------------------------------------------------------------------------- many recordings, score
+def _rows(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_estimate_dir_honours_the_options_and_a_bad_file_costs_no_rows(world, tmp_path, capsys):
+    d = tmp_path / "recs"
+    d.mkdir()
+    for name in ("a", "b"):
+        os.symlink(world[name], d / f"{name}.npz")
+    (d / "l1.npz").symlink_to(d / "l2.npz")  # a symbolic link loop among the good files
+    (d / "l2.npz").symlink_to(d / "l1.npz")
+    out = tmp_path / "s.csv"
+    assert main(["estimate", str(d), "-o", str(out), "--cylinder", "2,5", "--workers", "1", "-q"]) == 1
+    rows = _rows(out)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert sorted({(Path(r["file"]).name, r["cylinder"]) for r in ok}) == \
+        [("a.npz", "2"), ("a.npz", "5"), ("b.npz", "2"), ("b.npz", "5")]
+    assert all("per-cycle skipped" in r["quality"] and "4 complete cycles" in r["quality"] for r in ok)  # 3 cycles
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert sorted(Path(r["file"]).name for r in failed) == ["l1.npz", "l2.npz"]
+    assert all("symbolic link loop" in r["error"] for r in failed)
+    # a reference cylinder without a transducer: that file's error, never ignored
+    out2 = tmp_path / "s2.csv"
+    assert main(["batch", str(world["a"]), "-o", str(out2), "--reference-cylinder", "3", "--method", "rts",
+                 "--workers", "1", "-q"]) == 1
+    assert "--reference-cylinder 3" in _rows(out2)[0]["error"]
+    # an engine no engine can be: refused before any file is estimated
+    bad = tmp_path / "bore10.json"
+    bad.write_text(json.dumps({"n_cyl": 6, "bore": 10.0, "stroke": 0.16, "conrod_length": 0.255,
+                               "compression_ratio": 17.0, "total_inertia": 1e9}))
+    capsys.readouterr()
+    assert main(["estimate", str(d), "-o", str(tmp_path / "s3.csv"), "--engine", str(bad), "-q"]) == 2
+    assert "bore" in capsys.readouterr().err and not (tmp_path / "s3.csv").exists()
+    assert main(["estimate", str(d), "-o", str(tmp_path / "s4.csv"), "--engine", str(tmp_path / "none.json")]) == 2
+    assert "engine file not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("opt", [["--workers", "0"], ["--workers", "-3"], ["--scheduler", "tcp://::::"],
+                                 ["--scheduler", "garbage"], ["--cylinder", "99"]])
+def test_bad_parallel_options_are_one_line_refusals(world, tmp_path, capsys, opt):
+    for cmd in (["batch", str(world["a"])], ["estimate", str(world["dir"] / "[ab].npz")]):
+        assert main([*cmd, "-o", str(tmp_path / "s.csv"), *opt, "-q"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("vsensor ") and "internal" not in err, err
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_score_refuses_an_estimate_of_another_bench_file(world, tmp_path, capsys):
+    est = tmp_path / "a_est.npz"
+    assert main(["estimate", str(world["a"]), "-o", str(est), "--cylinder", "1", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["score", str(world["b"]), str(est)]) == 2
+    err = capsys.readouterr().err
+    assert "not from" in err and "--any-source" in err and err.count("\n") == 1
+    assert main(["score", str(world["b"]), str(est), "--any-source", "--json"]) == 0
+    assert main(["score", str(world["a"]), str(est), "--json"]) == 0
+
+
+def test_identify_refuses_a_negative_inertia(world, tmp_path, capsys):
+    out = tmp_path / "id.json"
+    argv = _argv("identify", world, out)
+    argv[argv.index("--inertia") + 1] = "-1"
+    assert main(argv) == 2
+    assert "--inertia must be a finite number > 0" in capsys.readouterr().err and not out.exists()
+    argv[argv.index("--inertia") + 1] = "nan"
+    assert main(argv) == 2 and "finite" in capsys.readouterr().err
+
+
+def test_a_truncated_mdf4_prints_only_our_line(tmp_path):
+    import subprocess
+
+    asammdf = pytest.importorskip("asammdf")
+    t = np.arange(0.0, 0.02, 1e-5)
+    full = tmp_path / "r.mf4"
+    m = asammdf.MDF(version="4.10")
+    m.append([asammdf.Signal(np.sin(2 * np.pi * 600 * t).astype(np.float32), t, name="Crank", unit="V")])
+    m.save(full, overwrite=True)
+    m.close()
+    cut = tmp_path / "cut.mf4"
+    cut.write_bytes(full.read_bytes()[:3000])
+    (tmp_path / "map.toml").write_text('pickup = "Crank"\n')
+    (tmp_path / "e.json").write_text('{"preset": "dc13"}')
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
+    r = subprocess.run([sys.executable, "-m", "vsensor", "import", str(cut), "--map", str(tmp_path / "map.toml"),
+                        "--engine", str(tmp_path / "e.json"), "-o", str(tmp_path / "o.npz")],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "not a readable MDF file" in r.stderr, r.stderr

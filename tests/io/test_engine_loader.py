@@ -75,3 +75,70 @@ def test_errors_name_the_file(tmp_path):
         load_engine(part)
     with pytest.raises(VsensorError, match="got int"):
         load_engine(3)
+
+
+# ----------------------------------------------------------------------------- limits (second round)
+import codecs  # noqa: E402
+
+import pytest  # noqa: E402
+
+from vsensor.errors import VsensorError as _VE  # noqa: E402
+from vsensor.io.engine import MAX_CYLINDERS, load_engine as _load  # noqa: E402
+
+_FOUR = {"n_cyl": 4, "bore": 0.1, "stroke": 0.1, "conrod_length": 0.16, "compression_ratio": 17.0,
+         "total_inertia": 0.5}
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"compression_ratio": 1e6}, "compression_ratio"),
+    ({"stroke": 1e-9}, "stroke"),
+    ({"bore": 10.0, "total_inertia": 1e9}, "bore"),
+    ({"n_cyl": 10**7}, "n_cyl"),
+    ({"n_cyl": MAX_CYLINDERS + 1}, "n_cyl"),
+    ({"firing_order": [1, 2, 3, 9]}, "firing_order"),
+    ({"total_inertia": "abc"}, "total_inertia"),
+    ({"total_inertia": -1.0}, "total_inertia"),
+    ({"friction": {"crank": 3}}, "friction.crank"),
+    ({"friction": 3}, "friction"),
+    ({"notes": [[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[1]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]}, "nested"),
+])
+def test_an_engine_file_gets_the_bench_files_limits(tmp_path, change, match):
+    p = tmp_path / "e.json"
+    p.write_text(json.dumps({**_FOUR, **change}))
+    with pytest.raises(_VE, match=match):
+        _load(p)
+    with pytest.raises(_VE, match=match):
+        _load({**_FOUR, **change})  # a mapping: the same limits
+
+
+@pytest.mark.parametrize("enc", ["utf-8-sig", "utf-16", "utf-32", "latin-1"])
+def test_engine_files_in_any_usual_encoding(tmp_path, enc):
+    p = tmp_path / "e.json"
+    p.write_bytes(json.dumps({**_FOUR, "name": "Motor für Prüfstand"}, ensure_ascii=False).encode(enc))
+    assert _load(p).spec.name == "Motor für Prüfstand"
+    q = tmp_path / "bad.json"
+    q.write_bytes(codecs.BOM_UTF16_LE + b"\x00\xd8")  # a BOM, then invalid UTF-16
+    with pytest.raises(_VE, match="UTF-16"):
+        _load(q)
+
+
+def test_unusual_values_are_warnings(tmp_path):
+    p = tmp_path / "e.json"
+    p.write_text(json.dumps({**_FOUR, "compression_ratio": 30.0}))
+    ef = _load(p)
+    assert any("compression_ratio" in w for w in ef.warnings)
+    assert not _load({**_FOUR}).warnings
+
+
+def test_every_engine_file_a_command_writes_is_read_by_check_and_spec(tmp_path, capsys):
+    from vsensor.cli import main
+    from vsensor.io.engine import save_engine_file
+    from vsensor.spec import dc13
+
+    for name, doc in [("complete.json", dc13().to_dict()), ("complete.toml", dc13().to_dict()),
+                      ("calibrated.json", {"engine": dc13().to_dict(), "calibration": {"factors": {}},
+                                           "identified": {}})]:
+        p = save_engine_file(tmp_path / name, doc)
+        assert main(["check", str(p)]) == 0
+        assert main(["spec", "--engine", str(p)]) == 0
+    capsys.readouterr()

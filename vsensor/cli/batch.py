@@ -159,6 +159,7 @@ def summary_plan(output, paths, engine_path, force: bool):
 def cmd_batch(args) -> int:
     check_workers(args.workers)
     check_scheduler(args.scheduler)
+    parse_cylinder_list(args.cylinder)  # every option checked before any file is looked at
     paths = [p for spec in args.paths for p in find_recordings(spec)]
     if not paths:
         raise VsensorError(f"{' '.join(args.paths)}: no bench files (*.npz) found")

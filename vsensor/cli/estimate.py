@@ -37,7 +37,7 @@ from pathlib import Path
 
 from vsensor._book.views import pressure_table
 from vsensor.cli import check_scheduler, check_workers
-from vsensor.cli.batch import estimate_options, run_many, summary_plan
+from vsensor.cli.batch import estimate_options, parse_cylinder_list, run_many, summary_plan
 from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.separation import CRANKSHAFTS, OTHERS
@@ -92,6 +92,7 @@ def _estimate_many(args) -> int:
     always has the per-cycle columns)."""
     check_workers(args.workers)
     check_scheduler(args.scheduler)
+    parse_cylinder_list(args.cylinder)
     paths = find_recordings(args.file)
     if not paths:
         raise VsensorError(f"{args.file}: no bench files (*.npz) found")

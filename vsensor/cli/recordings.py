@@ -491,10 +491,10 @@ def cmd_identify(args) -> int:
     src_engine = Path(args.engine)
     out = Path(args.output)
     inputs = [src_engine, Path(args.file)] + ([Path(args.map)] if args.map else [])
-    plan = plan_outputs([out], inputs=inputs, force=args.force, what="the engine file")  # identify writes a new one
     check_number(args.inertia, "--inertia", positive=True)
     check_number(args.intake_pressure, "--intake-pressure", positive=True)
     check_number(args.min_rpm, "--min-rpm", positive=True)
+    plan = plan_outputs([out], inputs=inputs, force=args.force, what="the engine file")  # identify writes a new one
     if not (args.rundown or args.motored):
         raise VsensorError("say what to identify: --rundown (inertia, friction) and/or --motored "
                            "(polytropic exponent, TDC offset)")
