@@ -4,7 +4,13 @@ Runs ``vsensor --help``, ``vsensor spec`` and ``vsensor check FILE`` (a 3-cycle 
 that ``vsensor simulate`` writes into a temporary directory) as separate processes of this
 interpreter, ``--repeat`` times each, and prints the median CPU time (user + system) of
 each, the same for the bare interpreter (``python -c pass``), the difference (what the
-command costs on top of the interpreter) and the ratio to the interpreter. Run:
+command costs on top of the interpreter; target <= 0.3 s) and the ratio to the interpreter.
+
+The previous implementation is measured in the same run: before the quick commands were
+made light, every engine-file and bench-file module imported SciPy's signal, optimize,
+interpolate, ndimage and linalg at module level, and ``check`` lived beside ``simulate``
+with the whole test cell (and tqdm). :data:`EAGER` imports exactly those modules first, then
+runs the same command, so "previous / now" is the saving of the lazy imports. Run:
 
     PYTHONPATH=. python benchmarks/bench_startup.py [--repeat 3]
 
@@ -24,6 +30,32 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+#: What the previous implementation imported before any quick command ran (module level of
+#: vsensor.analysis, signals.wheel / pickup, calibration.rundown, models.crankshaft), and
+#: what ``check`` loaded as well when it lived in the test cell's command module.
+EAGER = ("scipy.signal", "scipy.optimize", "scipy.interpolate", "scipy.ndimage", "scipy.linalg")
+EAGER_CHECK = EAGER + ("tqdm.auto", "vsensor.testcell")
+
+
+def eager_args(argv, modules) -> list:
+    """Interpreter arguments that import ``modules`` and then run ``vsensor ARGV``.
+
+    Parameters
+    ----------
+    argv : list of str
+        The command line after ``vsensor``.
+    modules : tuple of str
+        Modules imported before the command runs (the previous implementation's imports).
+
+    Returns
+    -------
+    list of str
+        Arguments after the interpreter (``["-c", "..."]``).
+    """
+    code = (f"import sys, importlib; [importlib.import_module(m) for m in {tuple(modules)!r}]; "
+            f"from vsensor.cli import main; sys.exit(main({list(argv)!r}))")
+    return ["-c", code]
 
 
 def _env() -> dict:
@@ -68,7 +100,8 @@ def main(repeat: int = 3) -> dict:
     Returns
     -------
     dict
-        ``{name: cpu_seconds}`` [s] for ``python``, ``--help``, ``spec`` and ``check``.
+        ``{name: cpu_seconds}`` [s] for ``python``, ``--help``, ``spec`` and ``check``, and
+        ``"<name> (previous)"`` for the previous implementation's imports.
     """
     with tempfile.TemporaryDirectory() as tmp:
         bench = Path(tmp) / "wp.npz"
@@ -76,14 +109,20 @@ def main(repeat: int = 3) -> dict:
                         "--cycles", "3", "-o", str(bench)], env=_env(), check=True, stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL)
         figures = {"python": cpu_seconds(["-c", "pass"], repeat)}
-        for name, args in (("--help", ["--help"]), ("spec", ["spec"]), ("check", ["check", str(bench)])):
+        for name, args, eager in (("--help", ["--help"], ()), ("spec", ["spec"], EAGER),
+                                  ("check", ["check", str(bench)], EAGER_CHECK)):
             figures[name] = cpu_seconds(["-m", "vsensor", *args], repeat)
+            figures[name + " (previous)"] = cpu_seconds(eager_args(args, eager), repeat)
     base = figures["python"]
     print(f"CPU seconds of whole processes, median of {repeat} (interpreter alone {base:.3f} s)")
-    print(f"  {'command':<24} {'CPU [s]':>8} {'on top [s]':>11} {'x interpreter':>14}")
+    print(f"  {'command':<18} {'CPU [s]':>8} {'on top [s]':>11} {'x interpreter':>14} {'previous on top [s]':>20}"
+          f" {'previous/now':>13}")
     for name in ("--help", "spec", "check"):
-        t = figures[name]
-        print(f"  {'vsensor ' + name:<24} {t:8.3f} {t - base:11.3f} {t / base:14.1f}")
+        t, t0 = figures[name], figures[name + " (previous)"]
+        print(f"  {'vsensor ' + name:<18} {t:8.3f} {t - base:11.3f} {t / base:14.1f} {t0 - base:20.3f}"
+              f" {(t0 - base) / max(t - base, 1e-3):13.1f}")
+    print("  target: <= 0.3 s on top of the interpreter; 'previous' imports what the commands imported "
+          "before the lazy imports (--help was already lazy)")
     return figures
 
 

@@ -23,7 +23,7 @@ TRUTH_BOUNDARY = {
     "testcell": (True, "the simulator: the only writer of truth files"),
     "io": (True, "the file layer reads and writes truth files but computes nothing with them"),
     "evaluation": (True, "scoring against the truth is its job"),
-    "cli": (True, "only `vsensor score` (cli/estimate.py) and `simulate`/`check` (cli/testcell.py)"),
+    "cli": (True, "only `vsensor score` (cli/estimate.py), `simulate` (cli/testcell.py) and `check` (cli/check.py)"),
     "_book": (True, "the book's runner and views may show the truth"),
     "models": (False, "physics only"),
     "signals": (False, "processes bench channels"),
@@ -39,7 +39,7 @@ TRUTH_BOUNDARY = {
     "__main__.py": (False, "`python -m vsensor`"),
 }
 #: Inside an allowed package, the modules that may touch the truth (None = all).
-ALLOWED_MODULES = {"cli": {"cli/estimate.py", "cli/testcell.py"}}
+ALLOWED_MODULES = {"cli": {"cli/estimate.py", "cli/testcell.py", "cli/check.py"}}
 #: Packages that must not even import the test cell (its models are not the estimators').
 NO_TESTCELL = ("models", "signals", "estimators", "calibration", "pipeline", "conventions.py", "analysis.py")
 TRUTH_NAMES = {"load_truth", "TruthData", "true_engine", "truth_path_for"}

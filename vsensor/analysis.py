@@ -10,7 +10,6 @@ angle axis is already the cylinder's own angle); the cycle is 720 deg long.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, find_peaks, sosfiltfilt
 
 from vsensor.conventions import PEAK_WINDOW_DEG, PEGGING_WINDOW_DEG, own_angle_deg
 from vsensor.errors import VsensorError
@@ -448,6 +447,8 @@ def oscillation_frequency(error, ts: float, rpm: float, method: str = "extrema",
         return float(f[band][np.argmax(spec_[band])])
     if method != "extrema":
         raise VsensorError(f"unknown method {method!r} (use 'extrema' or 'fft')")
+    from scipy.signal import butter, find_peaks, sosfiltfilt  # 0.4 s to import: loaded when needed
+
     sos = butter(2, [lo, hi], btype="band", fs=fs, output="sos")
     y = sosfiltfilt(sos, x - x.mean())
     periods = []

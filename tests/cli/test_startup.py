@@ -25,6 +25,12 @@ ROOT = Path(__file__).resolve().parents[2]
 #: ``import vsensor.cli``.
 HEAVY = ("control", "matplotlib", "scipy.optimize", "asammdf", "dask", "distributed")
 
+#: What the quick commands (``--help``, ``spec``, ``check``) load none of: the heavy modules
+#: and the rest of SciPy's costly parts (scipy.signal alone is 0.4 s of CPU), the test cell
+#: and the progress bars. A command that needs one imports it where it computes.
+NOT_FOR_QUICK_COMMANDS = HEAVY + ("scipy.signal", "scipy.interpolate", "scipy.linalg", "scipy.ndimage",
+                                  "tqdm", "vsensor.testcell", "vsensor.estimators")
+
 #: ``vsensor --help`` as the eagerly loading command line printed it: command and help line.
 EXPECTED_HELP = [
     ("spec", "print the engine specification (Table 3.1) with sources"),
@@ -71,8 +77,9 @@ if argv is not None:
         rc = e.code
 sys.stdout.flush()
 print("\\n" + json.dumps({"rc": rc, "heavy": [m for m in HEAVY if m in sys.modules],
+                          "quick": [m for m in QUICK if m in sys.modules],
                           "commands": [m for m in cli.COMMAND_MODULES if m in sys.modules]}))
-""".replace("HEAVY", repr(HEAVY))
+""".replace("HEAVY", repr(HEAVY)).replace("QUICK", repr(NOT_FOR_QUICK_COMMANDS))
 
 
 def _env() -> dict:
@@ -121,8 +128,35 @@ def test_a_command_help_loads_only_that_command_module():
     text, loaded = _probe(["spec", "--help"])
     assert loaded["rc"] == 0 and loaded["commands"] == ["vsensor.cli.models"]
     assert text.startswith("usage: vsensor spec")
-    # scipy.optimize comes with the engine files' modules; python-control waits for state_space()
-    assert set(loaded["heavy"]) <= {"scipy.optimize"}
+    # python-control waits for state_space(), SciPy for the functions that compute with it
+    assert loaded["heavy"] == [] and loaded["quick"] == []
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["spec"], ["spec", "--json"], ["check", "{bench}"],
+                                  ["check", "--truth", "{bench}"]])
+def test_the_quick_commands_load_no_heavy_module(argv, tmp_path):
+    """``--help``, ``spec`` and ``check`` (of a valid 3-cycle working point, the truth too)
+    run to the end without loading python-control, matplotlib, SciPy's optimize, signal,
+    interpolate, linalg or ndimage, asammdf, dask, the test cell or an estimator."""
+    from builders import make_bench, make_truth
+
+    from vsensor.io.bench import save_working_point
+
+    bench = make_bench(n_cycles=3)
+    path, _ = save_working_point(bench, make_truth(bench), tmp_path / "wp.npz")
+    text, loaded = _probe([a.format(bench=path) for a in argv])
+    assert loaded["rc"] == 0, text
+    assert loaded["quick"] == [], f"vsensor {' '.join(argv)} loaded {loaded['quick']}"
+    if argv[0] == "check":
+        assert text.startswith("wp.npz: 1200 rpm, load 50 %, 3 cycles") and loaded["commands"] == ["vsensor.cli.check"]
+
+
+def test_check_of_a_bad_file_loads_no_heavy_module(tmp_path):
+    """The error path of ``check`` (a file that is no bench file) stays as light as the good one."""
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    text, loaded = _probe(["check", str(bad)])
+    assert loaded["rc"] == 2 and loaded["quick"] == []
 
 
 def test_an_unknown_command_names_every_command_and_loads_none():

@@ -64,7 +64,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from vsensor.errors import DataError, VsensorError
 from vsensor.models.kinematics import cylinder_volume
@@ -637,6 +636,8 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
             return np.full(y.size, 1e3)
         coef, A = r
         return (np.exp(A @ coef) + dp - y) / scale
+
+    from scipy.optimize import least_squares  # 0.3 s to import: loaded when needed
 
     v0 = np.zeros(2 if fit_offset else 1)
     sol = least_squares(resid, v0, x_scale=np.array([1.0, 0.01])[: v0.size], method="trf")

@@ -35,7 +35,7 @@ COMMANDS = {
     "spec": ("vsensor.cli.models", "print the engine specification (Table 3.1) with sources"),
     "modes": ("vsensor.cli.models", "natural frequencies and mode shapes of the crankshaft model"),
     "simulate": ("vsensor.cli.testcell", "simulate working points with the synthetic test cell"),
-    "check": ("vsensor.cli.testcell", "validate working-point files"),
+    "check": ("vsensor.cli.check", "validate working-point files"),
     "torque": ("vsensor.cli.torque", "T_CAD vs rigid-body and dynamic crankshaft model errors"),
     "estimate": ("vsensor.cli.estimate", "estimate cylinder pressures from the crank-angle sensor"),
     "score": ("vsensor.cli.estimate", "errors of an estimate file against measured / true pressures"),

@@ -1,5 +1,5 @@
-"""``vsensor simulate`` and ``vsensor check``: write working points with the synthetic test
-cell, and validate working-point files (book chapter "Data").
+"""``vsensor simulate``: write working points with the synthetic test cell (book chapter
+"Data"); ``vsensor check`` lives in :mod:`vsensor.cli.check` (it needs no test cell).
 
 ``vsensor simulate --rpm R --load L [--cycles N] [--seed S | --grid-seed G] -o FILE`` writes
 ``FILE`` (bench, ``.npz`` appended if missing) and ``FILE.truth.npz`` beside it;
@@ -15,36 +15,26 @@ that is checked before the (slow) simulation starts.
 generates from the description (:mod:`vsensor.testcell.engines`); ``--grid`` then runs that
 engine's own working points, and ``--save-engine FILE`` writes its data sheet as an engine
 file (what a user of that engine would have) for ``vsensor import`` / ``estimate --engine``.
-
-``vsensor check FILE...`` loads each bench file with the validating loader and prints a
-one-line summary (exit 0), or the loader's error naming file, channel and problem
-(exit 2, no traceback). Truth files (``NAME.truth.npz``, e.g. from ``DIR/*.npz``) are
-skipped with a note; engine files (``.json``, ``.toml``) are read; for either an engine
-file or a bench file imported with one, every engine field the file left out is listed
-with how it was filled in.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 from vsensor import testcell
-from vsensor.cli import os_error_message
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import (
     as_npz_path,
     load_bench,
-    load_truth,
     read_meta,
     save_working_point,
     summary,
     truth_path_for,
     working_point_name,
 )
-from vsensor.io.engine import load_engine, save_engine_file
-from vsensor.io.plausibility import MIN_CYCLES, require_processable
+from vsensor.io.engine import save_engine_file
+from vsensor.io.plausibility import MIN_CYCLES
 from vsensor.testcell import grid as testcell_grid
 from vsensor.testcell.engines import testcell_engine
 from vsensor.testcell.pickup import write_raw_recording
@@ -52,7 +42,6 @@ from vsensor.testcell.pickup import write_raw_recording
 __all__ = [
     "parse_load",
     "cmd_simulate",
-    "cmd_check",
     "register",
 ]
 
@@ -240,61 +229,13 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_check(args) -> int:
-    """Handler of ``vsensor check``: every file is checked; one summary line per valid
-    file (plus its plausibility warnings and the engine fields it defaulted), one error line
-    per bad file; exit 2 if any is bad."""
-
-    status = 0
-    for name in args.files:
-        try:
-            if str(name).lower().endswith((".json", ".toml")):
-                ef = load_engine(name)
-                print(f"{name}: engine file, {ef.spec.name!r}, {ef.spec.n_cyl} cylinder(s), "
-                      f"{ef.spec.displacement * 1e3:.4g} dm3" + (", preset dc13" if ef.preset else ""))
-                _print_defaults(ef.defaulted)
-                continue
-            if str(name).endswith(".truth.npz"):
-                print(f"{name}: skipped (a truth file; check it with --truth on its bench file)")
-                continue
-            bench = load_bench(name)
-            require_processable(bench)
-            line = summary(bench)
-            if args.truth:
-                t = load_truth(name)
-                line += f"; truth ok ({t.pressures.shape[0]} cylinders, {t.time.size} time samples)"
-            print(line)
-            _print_defaults(bench.meta.get("engine_defaults") or {})
-            for w in bench.warnings:
-                print(f"vsensor check: warning: {Path(name).name}: {w}", file=sys.stderr)
-        except VsensorError as e:
-            print(f"vsensor check: error: {' '.join(str(e).splitlines())}", file=sys.stderr)
-            status = 2
-        except OSError as e:
-            print(f"vsensor check: error: {name}: {os_error_message(e)}", file=sys.stderr)
-            status = 2
-        except (RecursionError, MemoryError) as e:
-            print(f"vsensor check: error: {name}: cannot be read ({type(e).__name__})", file=sys.stderr)
-            status = 2
-    return status
-
-
-def _print_defaults(defaulted: dict) -> None:
-    """List every engine field the engine file left out and how it was filled in."""
-    if not defaulted:
-        return
-    print(f"  engine: {len(defaulted)} field(s) not given in the engine file, defaulted:")
-    for k, why in defaulted.items():
-        print(f"    {k}: {why}")
-
-
 #: Most engine cycles ``simulate`` records in one working point (a 50-cycle point is
 #: about 35 MB before compression; 1000 cycles are 0.7 GB).
 MAX_CYCLES = 1000
 
 
 def register(subparsers) -> None:
-    """Add ``simulate`` and ``check`` to the ``vsensor`` command line."""
+    """Add ``simulate`` to the ``vsensor`` command line."""
     p = subparsers.add_parser(
         "simulate",
         help="simulate working points with the synthetic test cell",
@@ -331,14 +272,3 @@ def register(subparsers) -> None:
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--workers", type=int, default=2, help="parallel processes for --grid (default 2)")
     p.set_defaults(func=cmd_simulate)
-
-    c = subparsers.add_parser(
-        "check",
-        help="validate working-point files",
-        description="Load bench files with the validating loader; print a one-line summary "
-                    "of each, or the error naming file, channel and problem (exit 2).",
-    )
-    c.add_argument("files", nargs="+", metavar="FILE",
-                   help="bench file(s) NAME.npz (truth files are skipped), or engine files (.json, .toml)")
-    c.add_argument("--truth", action="store_true", help="also validate NAME.truth.npz")
-    c.set_defaults(func=cmd_check)

@@ -32,8 +32,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 from vsensor.errors import VsensorError
 from vsensor.models.torques import inertia, inertia_derivative_factor
@@ -593,6 +591,7 @@ class TorsionalModel:
         Modes
             Frequencies [Hz] ascending and the mass-normalised and peak-scaled shapes.
         """
+        import scipy.linalg  # loaded when needed (start-up)
         w2, phi = scipy.linalg.eigh(self.K, self.J)
         w2 = np.where(np.abs(w2) < 1e-9 * np.max(np.abs(w2)), 0.0, w2)
         freq = np.sqrt(np.maximum(w2, 0.0)) / (2.0 * math.pi)
@@ -710,6 +709,7 @@ class TorsionalModel:
         ndarray, shape (n_cyl, N)
             h_i(t) [1/s] of each throw.
         """
+        import scipy.linalg  # loaded when needed (start-up)
         t = np.asarray(t, dtype=float)
         dt = self._uniform_dt(t)
         ca, _ = self.acceleration_matrices()
@@ -785,6 +785,7 @@ class TorsionalModel:
         Gamma0, Gamma1 : ndarray, shape (n_states, n_nodes)
             Input matrices Γ0, Γ1 [state unit per N m] of the first-order hold.
         """
+        import scipy.linalg  # loaded when needed (start-up)
         key = round(dt, 15)
         if key in self._disc_cache:
             return self._disc_cache[key]
@@ -805,6 +806,7 @@ class TorsionalModel:
         recursion run by :func:`scipy.signal.lfilter` (C speed). Falls back to a plain loop
         if the eigenvector matrix is ill-conditioned (never for a damped chain).
         """
+        import scipy.signal  # loaded when needed (start-up)
 
         phi = self.discretize(dt)[0]
         key = ("modal", round(dt, 15))
@@ -894,6 +896,7 @@ class TorsionalModel:
             Inputs of the wrong shape or not finite, a non-uniform ``t``, or an ``x0`` of
             the wrong size.
         """
+        import scipy.linalg  # loaded when needed (start-up)
         t = np.asarray(t, dtype=float)
         u = self._pad_inputs(np.asarray(inputs, dtype=float))
         if u.ndim != 2 or u.shape[0] != self.n_nodes or u.shape[1] != t.shape[0]:

@@ -43,7 +43,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PchipInterpolator
 
 from vsensor.errors import DataError
 from vsensor.signals.wheel import Wheel, detect_gaps
@@ -980,6 +979,7 @@ def resample_to_crank(sample_times, values, dec: WheelDecode, step_deg: float = 
         The grid [deg] from the first firing TDC in the record, the values on it and where
         the grid starts (crank angle [deg], time [s]).
     """
+    from scipy.interpolate import CubicSpline, PchipInterpolator  # loaded when needed (start-up)
     ts = np.asarray(sample_times, float)
     vals = np.asarray(values, float)
     if vals.shape[-1] != ts.size:

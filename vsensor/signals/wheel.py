@@ -22,8 +22,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.ndimage import median_filter
 
 from vsensor.conventions import CYCLE_RAD, TWO_PI
 from vsensor.errors import DataError, VsensorError
@@ -453,6 +451,7 @@ MAX_BRIDGED_PITCHES = 12
 def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
     # "mirror", not "nearest": a last (or first) value repeated would be its own median, and a
     # lost edge at the very end of the record would go unnoticed
+    from scipy.ndimage import median_filter  # loaded when needed (start-up)
     return median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
 
 
@@ -509,6 +508,7 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
     vsensor.errors.DataError
         Anything not repairable (NaN, too few edges, a long dropout).
     """
+    from scipy.interpolate import CubicSpline  # loaded when needed (start-up)
     channel = channel or f"{wheel.name}_edge_times"
     t = np.array(edge_times, dtype=float, copy=True).ravel()
     if t.size < 3:
@@ -745,6 +745,7 @@ def _learned_interval_deviations(wheel: Wheel) -> dict | None:
 def _repair_gapped(t, wheel: Wheel, file, channel, quality, retime_displaced: bool = True):
     """Extra and lost edges of a wheel with a gap (:func:`repair_edges`): returns the edge
     times without the spurious ones and the pitches each interval spans."""
+    from scipy.interpolate import CubicSpline  # loaded when needed (start-up)
     gap = wheel.missing + 1
     # the gap as this wheel shows it (its edges beside the gap may be displaced on the wheel)
     r0 = np.diff(t) / _running_median(np.diff(t))
