@@ -33,15 +33,18 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vsensor.analysis import combustion_metrics, peg
-from vsensor.conventions import PEGGING_WINDOW_DEG, cycle_average
+from vsensor.conventions import PEGGING_WINDOW_DEG, cycle_average, own_angle_deg
 from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import (
     GLOBAL_NAMES,
     METRIC_KEYS,
     PARAM_NAMES,
     FitOptions,
+    PressureSettings,
     fit_working_point,
+    make_grid,
     measure,
+    metrics_batch,
     traces_on_engine_grid,
 )
 from vsensor.estimators.pressure import PressureEstimate, estimate_from_separation
@@ -79,6 +82,7 @@ __all__ = [
     "MIN_RECORDING_CYCLES",
     "RECORDING_SIGMA",
     "RECORDING_GAIN_SIGMA",
+    "cycle_metrics",
     "recorded_cylinder",
     "run_combustion",
     "run_thesis_chain",
@@ -205,12 +209,15 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
     if p is None or np.shape(p) != grid.shape or not np.all(np.isfinite(p)):
         return None, None, f"{key}: no finite pressure on the estimate grid"
     tdc = spec.tdc_deg[c - 1]
-    a = np.asarray(bench.pressure_angle_deg, dtype=float)
-    try:
-        _, per = cycle_average(raw, a, grid)
-        _, per_int = cycle_average(np.asarray(bench.intake_pressure, float), a, grid)
-    except VsensorError as e:
-        return None, None, f"{key}: {e}"
+    per = (ch.pressure_cycles or {}).get(c)
+    per_int = ch.intake_cycles
+    if per is None or per_int is None or per.shape != per_int.shape or per.shape[-1] != grid.size:
+        a = np.asarray(bench.pressure_angle_deg, dtype=float)  # channels without their cycles
+        try:
+            _, per = cycle_average(raw, a, grid)
+            _, per_int = cycle_average(np.asarray(bench.intake_pressure, float), a, grid)
+        except VsensorError as e:
+            return None, None, f"{key}: {e}"
     n = int(per.shape[0])
     if n < MIN_RECORDING_CYCLES:
         return None, None, (f"{key}: {n} cycle(s) averaged, fewer than the {MIN_RECORDING_CYCLES} a recorded "
@@ -219,15 +226,10 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
     g = RECORDING_GAIN_SIGMA
     sigma = np.hypot(np.std(cyc, axis=0, ddof=1) / math.sqrt(n), g * np.asarray(p, float))
     met = combustion_metrics(p, grid, spec, tdc_deg=tdc)
-    per_met = []
-    for row in cyc:
-        try:
-            per_met.append(combustion_metrics(row, grid, spec, tdc_deg=tdc))
-        except VsensorError:
-            continue
+    per_met = cycle_metrics(cyc, grid, spec, tdc)
     sg = {}
     for k in METRIC_KEYS:
-        v = np.array([m[k] for m in per_met], float)
+        v = per_met[k]
         v = v[np.isfinite(v)]
         sg[k] = float(np.std(v, ddof=1) / math.sqrt(v.size)) if v.size >= MIN_RECORDING_CYCLES else float("nan")
     for k in ("imep_net_pa", "imep_gross_pa", "p_max_pa"):  # pressures scale with the gain
@@ -236,6 +238,54 @@ def recorded_cylinder(bench, spec: EngineSpec, cylinder: int, grid_deg, channels
     est = PressureEstimate(grid, np.asarray(p, float).copy(), sigma, np.ones(grid.size, bool), "recording",
                            {"cylinder": c, "n_cycles": n, "sigma_from": RECORDING_SIGMA})
     return est, {**{k: float(met[k]) for k in METRIC_KEYS}, "sigma": sg, "n_cycles": n}, None
+
+
+def cycle_metrics(cycles, grid_deg, spec: EngineSpec, tdc_deg: float) -> dict:
+    """:func:`vsensor.analysis.combustion_metrics` of every cycle of one cylinder at once.
+
+    On the uniform 0–720° grid of the estimate the traces are rotated to the cylinder's
+    own angle and analysed together (``vsensor.estimators.combustion.metrics_batch``,
+    the same definitions); a cycle holding a NaN or inf gets NaN everywhere (the analysis
+    refuses it). A grid that is not uniform over the whole cycle is analysed cycle by cycle.
+
+    Parameters
+    ----------
+    cycles : ndarray, shape (n_cycles, N)
+        One cylinder's pressure [Pa] of every cycle on ``grid_deg``.
+    grid_deg : ndarray, shape (N,)
+        Engine crank angle [deg], 0–720°.
+    spec : EngineSpec
+        The engine (geometry [m]).
+    tdc_deg : float
+        The cylinder's firing TDC [deg engine angle].
+
+    Returns
+    -------
+    dict of str to ndarray
+        {key: (n_cycles,)} for every key of ``METRIC_KEYS`` (Pa, deg after firing TDC, J).
+    """
+    cyc = np.atleast_2d(np.asarray(cycles, float))
+    grid = np.asarray(grid_deg, float)
+    out = {k: np.full(cyc.shape[0], np.nan) for k in METRIC_KEYS}
+    ok = np.all(np.isfinite(cyc), axis=1)
+    own = own_angle_deg(grid, tdc_deg)
+    order = np.argsort(own)
+    step = float(grid[1] - grid[0]) if grid.size > 1 else 0.0
+    g = make_grid(spec, PressureSettings(step_deg=step)) if step > 0 else None
+    if g is not None and g.phi_deg.shape == own.shape and np.allclose(g.phi_deg, own[order], atol=1e-9):
+        if ok.any():
+            got = metrics_batch(cyc[ok][:, order], g, spec)
+            for k in METRIC_KEYS:
+                out[k][ok] = got[k]
+        return out
+    for i in np.flatnonzero(ok):  # another grid: the shared analysis cycle by cycle
+        try:
+            m = combustion_metrics(cyc[i], grid, spec, tdc_deg=tdc_deg)
+        except VsensorError:
+            continue
+        for k in METRIC_KEYS:
+            out[k][i] = m[k]
+    return out
 
 
 def _summary_row(m: dict, sg: dict) -> dict:

@@ -52,7 +52,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.signal import butter, sosfiltfilt
 
-from vsensor.conventions import TWO_PI, per_cycle
+from vsensor.conventions import CYCLE_RAD, TWO_PI, per_cycle
 from vsensor.errors import DataError, VsensorError
 from vsensor.models.torques import inertia
 from vsensor.signals.wheel import (
@@ -626,6 +626,86 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     vsensor.errors.VsensorError
         Too few intervals inside the cycles for the harmonics asked for.
     """
+    ang = np.asarray(edge_angle, float)
+    t = np.asarray(edge_times, float)
+    lo, hi = first_cycle * 4 * np.pi, (first_cycle + n_cycles) * 4 * np.pi
+    a, b = ang[:-1], ang[1:]
+    keep = (a >= lo - 1e-9) & (b <= hi + 1e-9)
+    a, b = a[keep], b[keep]
+    u = np.diff(t)[keep] / (b - a)  # interval mean of dt/dθ [s/rad], exact
+    m = np.arange(1, n_harm + 1)
+    if u.size < 2 * n_harm + drift_degree + 6:  # a few more intervals than unknowns
+        raise VsensorError(f"{u.size} tooth intervals in {n_cycles} cycles: too few for {n_harm} harmonics")
+    z = (0.5 * (a + b) - 0.5 * (lo + hi)) / (0.5 * (hi - lo))  # −1 … 1 over the cycles used
+    drift = np.polynomial.legendre.legvander(z, drift_degree)  # column 0: the mean
+    # The Fourier columns of an interval depend only on where it lies in the cycle: intervals
+    # one cycle apart share their row. The normal equations are summed per position
+    # (P positions, P ≈ intervals per cycle) instead of per interval: O(K + P n²), not O(K n²).
+    group, first = _cycle_positions(a, b)
+    zk = np.exp(0.5j * np.concatenate([a[first], b[first]]))  # e^{j m θ/2}: powers by products
+    zm = np.cumprod(np.repeat(zk[:, None], n_harm, axis=1), axis=1)
+    za, zb = zm[:first.size], zm[first.size:]
+    den = (b[first] - a[first])[:, None] / 2 * m[None, :]
+    F0 = np.hstack([(zb.imag - za.imag) / den, -(zb.real - za.real) / den])  # cos, sin means per position
+    count = np.bincount(group, minlength=first.size).astype(float)
+    d = drift_degree + 1
+    sum_drift = np.stack([np.bincount(group, drift[:, j], first.size) for j in range(d)], axis=1)
+    sum_u = np.bincount(group, u, first.size)
+    scale = np.sqrt(np.concatenate([np.sum(drift * drift, axis=0), count @ (F0 * F0)]))
+    Fn, Dn = F0 / scale[d:], drift / scale[:d]
+    sum_dn = sum_drift / scale[:d]
+    gram = np.empty((d + 2 * n_harm, d + 2 * n_harm))
+    gram[:d, :d] = Dn.T @ Dn
+    gram[:d, d:] = sum_dn.T @ Fn
+    gram[d:, :d] = gram[:d, d:].T
+    gram[d:, d:] = Fn.T @ (count[:, None] * Fn)
+    g_inv = np.linalg.pinv(gram)  # normal equations: the columns are few, the intervals many
+    coef = g_inv @ np.concatenate([Dn.T @ u, Fn.T @ sum_u])
+    res = u - Dn @ coef[:d] - (Fn @ coef[d:])[group]
+    s2 = float(res @ res) / max(1, u.size - gram.shape[0])
+    cov_diag = s2 * np.diag(g_inv) / scale ** 2
+    coef = coef / scale
+    grid = np.radians(np.arange(0.0, 720.0 - 1e-9, step_deg))
+    u_cycle = coef[0] + np.cos(np.outer(grid / 2, m)) @ coef[d:d + n_harm] \
+        + np.sin(np.outer(grid / 2, m)) @ coef[d + n_harm:]
+    om = 1.0 / u_cycle
+    c = np.fft.rfft(om)[:n_harm + 1] / om.size
+    # δω ≈ −ω̄² δu; the complex harmonic (a − j b)/2 of cos/sin amplitudes a, b
+    w2 = float(np.real(c[0])) ** 2
+    sig_u = np.sqrt(cov_diag[d:d + n_harm] + cov_diag[d + n_harm:]) / 2
+    sigma = np.concatenate([[w2 * math.sqrt(cov_diag[0])], w2 * sig_u])
+    return c, sigma
+
+
+#: Two tooth intervals whose start angles (modulo the 720° cycle) and widths agree to this
+#: [rad] share their Fourier row in :func:`cycle_speed_harmonics` (float rounding of an
+#: unwrapped angle over a long record is ~1e-13 rad; a tooth's timing noise is ~1e-6 rad).
+POSITION_TOL_RAD = 1e-9
+
+
+def _cycle_positions(a, b):
+    """``(group, first)``: for every interval [a, b] [rad] the index of its position in the
+    720° cycle, and the first interval of each position. Intervals one cycle apart (a
+    regular wheel: every interval) are found by their period; otherwise (repaired faults,
+    a changed gap) by their rounded start angle and width."""
+    k = a.size
+    period = int(np.count_nonzero(a < a[0] + CYCLE_RAD - 0.5 * POSITION_TOL_RAD))
+    if 0 < period < k:
+        group = np.arange(k) % period
+        da = a - a[group]
+        da = da - CYCLE_RAD * np.round(da / CYCLE_RAD)
+        if np.all(np.abs(da) < POSITION_TOL_RAD) and np.all(np.abs((b - a) - (b - a)[group]) < POSITION_TOL_RAD):
+            return group, np.arange(period)
+    q = np.stack([np.round(np.mod(a, CYCLE_RAD) / POSITION_TOL_RAD), np.round((b - a) / POSITION_TOL_RAD)], axis=1)
+    _, first, group = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    return group.ravel(), first
+
+
+def _cycle_speed_harmonics_reference(edge_angle, edge_times, n_harm: int, first_cycle: int, n_cycles: int,
+                                     drift_degree: int = 3, step_deg: float = 0.5):
+    """:func:`cycle_speed_harmonics` as first implemented: one dense least-squares matrix row
+    per tooth interval, O(K n²). Kept as the reference the grouped solve is tested against
+    and benchmarked beside (``benchmarks/bench_record.py``)."""
     ang = np.asarray(edge_angle, float)
     t = np.asarray(edge_times, float)
     lo, hi = first_cycle * 4 * np.pi, (first_cycle + n_cycles) * 4 * np.pi

@@ -76,12 +76,20 @@ class CycleChannels:
     pressure : dict[int, ndarray]
         Measured cylinder pressure [Pa], pegged to the intake pressure
         (:func:`vsensor.analysis.peg`), keyed by cylinder number (1-based).
+    intake_cycles : ndarray, shape (n_cycles, N), or None
+        The intake pressure [Pa] of every averaged cycle (the mean's input), kept so that a
+        per-cycle analysis need not resample the 0.1° channel again; None if not kept.
+    pressure_cycles : dict[int, ndarray] or None
+        Each measured cylinder's raw (unpegged) pressure [Pa] of every averaged cycle,
+        shape (n_cycles, N), keyed by cylinder number; None if not kept.
     """
 
     grid_deg: np.ndarray
     intake: np.ndarray
     exhaust: np.ndarray
     pressure: dict
+    intake_cycles: np.ndarray | None = None
+    pressure_cycles: dict | None = None
 
 
 def bench_cycle_channels(bench, grid_deg) -> CycleChannels:
@@ -101,20 +109,20 @@ def bench_cycle_channels(bench, grid_deg) -> CycleChannels:
     -------
     CycleChannels
         Intake and exhaust pressure [Pa] and each measured cylinder's pegged pressure [Pa]
-        on ``grid_deg``.
+        on ``grid_deg``, with the per-cycle intake and raw cylinder pressures they average.
     """
     if not (len(bench.intake_pressure) and len(bench.exhaust_pressure)):
         bench = complete_channels(bench)
     spec = bench.spec
     a = np.asarray(bench.pressure_angle_deg, dtype=float)
-    p_int, _ = cycle_average(bench.intake_pressure, a, grid_deg)
+    p_int, per_int = cycle_average(bench.intake_pressure, a, grid_deg)
     p_exh, _ = cycle_average(bench.exhaust_pressure, a, grid_deg)
-    press = {}
+    press, per_cyl = {}, {}
     for cyl, trace in bench.pressure.items():
         cyl = int(cyl)
-        mean, _ = cycle_average(trace, a, grid_deg)
+        mean, per_cyl[cyl] = cycle_average(trace, a, grid_deg)
         press[cyl] = peg(mean, grid_deg, p_int, tdc_deg=spec.tdc_deg[cyl - 1])
-    return CycleChannels(np.asarray(grid_deg, dtype=float), p_int, p_exh, press)
+    return CycleChannels(np.asarray(grid_deg, dtype=float), p_int, p_exh, press, per_int, per_cyl)
 
 
 # ----------------------------------------------------------------------------- pressures

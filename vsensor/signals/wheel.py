@@ -448,11 +448,22 @@ def nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg
 MAX_BRIDGED_PITCHES = 12
 
 
+#: The last running median's (width, input, output): the fault checks of a clean record ask
+#: for the median of the same intervals up to four times (nothing repaired in between).
+_MEDIAN_MEMO = [None]
+
+
 def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
     # "mirror", not "nearest": a last (or first) value repeated would be its own median, and a
     # lost edge at the very end of the record would go unnoticed
+    x = np.asarray(x, dtype=float)
+    memo = _MEDIAN_MEMO[0]  # one read: another thread may replace it, never half
+    if memo is not None and memo[0] == width and memo[1].shape == x.shape and np.array_equal(memo[1], x):
+        return memo[2].copy()
     from scipy.ndimage import median_filter  # loaded when needed (start-up)
-    return median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
+    out = median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
+    _MEDIAN_MEMO[0] = (width, x.copy(), out.copy())
+    return out
 
 
 def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | None = None,

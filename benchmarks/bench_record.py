@@ -1,0 +1,171 @@
+"""Record path: CPU time of ``vsensor estimate`` per additional engine cycle, now and before.
+
+Simulates a 1900 RPM, 50 % load working point of the test cell twice, with ``--long`` and
+``--short`` cycles (default 60 and 12), into a temporary folder, then runs the command line
+``vsensor estimate`` (the default combustion method, all six cylinders) on each, in this
+process after a warm-up run, for the optical disk and the 60−2 wheel, with and without
+``--per-cycle``. The CPU time (best of ``--repeat``) of the long record minus the short
+one, divided by the cycles between them, is what one more engine cycle costs the command:
+reading, inflating and checking the file, the signal chain and its repairs, the mean fit,
+the per-cycle step and writing the estimate (the imports and the start-up do not grow with
+the record). Its ratio to the engine cycle (63 ms at 1900 RPM) is the real-time factor
+(target >= 100x).
+
+The previous implementation is measured in the same run (``previous.py``: the dense
+least-squares speed harmonics, a recorded cylinder's metrics one cycle at a time, its 0.1°
+channel resampled a second time) and printed as previous / now. Inflating the compressed
+bench file is part of the command; its share (the same in both) is printed beside. One
+core: ``OPENBLAS_NUM_THREADS=1`` (set here before numpy is imported). Run:
+
+    PYTHONPATH=. python benchmarks/bench_record.py [--repeat 3] [--long 60] [--short 12]
+        [--wheels optical,inductive] [--no-previous]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as an ECU has
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # previous.py beside this file
+
+from previous import previous_implementation  # noqa: E402
+
+from vsensor.cli import main as vsensor_main  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def estimate_seconds(bench: Path, out: Path, wheel: str, per_cycle: bool, repeat: int = 3) -> float:
+    """CPU time of one ``vsensor estimate`` command in this process, best of ``repeat`` [s].
+
+    Parameters
+    ----------
+    bench, out : Path
+        The bench file and the estimate file to write (overwritten).
+    wheel : str
+        ``"optical"`` or ``"inductive"``.
+    per_cycle : bool
+        Also the per-cycle results (``--per-cycle``).
+    repeat : int
+        Runs [-].
+
+    Returns
+    -------
+    float
+        CPU seconds of the command [s].
+    """
+    argv = ["estimate", str(bench), "-o", str(out), "--force", "-q", "--wheel", wheel] + ["--per-cycle"] * per_cycle
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.process_time()
+        if vsensor_main(argv) != 0:
+            raise RuntimeError(f"vsensor {' '.join(argv)} failed")
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def inflate_seconds(path: Path, repeat: int = 3) -> float:
+    """CPU time to read and inflate every member of a bench file once (best of ``repeat``) [s].
+
+    Parameters
+    ----------
+    path : Path
+        The ``.npz`` bench file.
+    repeat : int
+        Runs [-].
+
+    Returns
+    -------
+    float
+        CPU seconds [s].
+    """
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.process_time()
+        with zipfile.ZipFile(path) as z:
+            for name in z.namelist():
+                z.read(name)
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical", "inductive"),
+         previous: bool = True, rpm: float = 1900.0, load: float = 0.5) -> dict:
+    """Measure and print the record path's CPU time per additional cycle.
+
+    Parameters
+    ----------
+    repeat : int
+        Runs per command; the best is taken [-].
+    n_long, n_short : int
+        Engine cycles of the two records [-].
+    wheels : sequence of str
+        Wheels to measure.
+    previous : bool
+        Also measure the previous implementation.
+    rpm, load : float
+        The working point [RPM], [-].
+
+    Returns
+    -------
+    dict
+        ``{(wheel, per_cycle, impl): ms_per_cycle}`` and ``"inflate_ms_per_cycle"``,
+        ``"cycle_ms"`` [ms].
+    """
+    t_cycle = 120.0 / rpm
+    fig = {"cycle_ms": 1e3 * t_cycle}
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = {}
+        for n in (n_short, n_long):
+            paths[n] = Path(tmp) / f"wp{n}.npz"
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+            subprocess.run([sys.executable, "-m", "vsensor", "simulate", "--rpm", str(rpm), "--load", str(load),
+                            "--cycles", str(n), "-o", str(paths[n])], env=env, check=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        out = Path(tmp) / "est.npz"
+        fig["inflate_ms_per_cycle"] = 1e3 * (inflate_seconds(paths[n_long]) - inflate_seconds(paths[n_short])) \
+            / (n_long - n_short)
+        impls = ("now", "previous") if previous else ("now",)
+        estimate_seconds(paths[n_short], out, wheels[0], True, 1)  # warm-up: imports, caches
+        for wheel in wheels:
+            for pc in (False, True):
+                for impl in impls:
+                    with previous_implementation() if impl == "previous" else contextlib.nullcontext():
+                        t = {n: estimate_seconds(paths[n], out, wheel, pc, repeat) for n in (n_short, n_long)}
+                    fig[(wheel, pc, impl)] = 1e3 * (t[n_long] - t[n_short]) / (n_long - n_short)
+    print(f"record path, 'vsensor estimate' (combustion, 6 cylinders, {rpm:g} RPM, {100 * load:g} % load): "
+          f"CPU per additional engine cycle ({n_long} against {n_short} cycles, best of {repeat}); "
+          f"an engine cycle lasts {fig['cycle_ms']:.1f} ms")
+    print(f"  {'wheel':<10} {'per-cycle':<10} {'ms/cycle':>9} {'x real time':>12}"
+          + (f" {'previous ms':>12} {'previous x':>11} {'previous/now':>13}" if previous else ""))
+    for wheel in wheels:
+        for pc in (False, True):
+            ms = fig[(wheel, pc, "now")]
+            line = f"  {wheel:<10} {('yes' if pc else 'no'):<10} {ms:9.2f} {fig['cycle_ms'] / ms:12.0f}"
+            if previous:
+                ms0 = fig[(wheel, pc, "previous")]
+                line += f" {ms0:12.2f} {fig['cycle_ms'] / ms0:11.0f} {ms0 / ms:13.1f}"
+            print(line)
+    print(f"  of which inflating the compressed bench file: {fig['inflate_ms_per_cycle']:.2f} ms/cycle "
+          f"(target: <= {fig['cycle_ms'] / 100:.2f} ms/cycle = 100x real time)")
+    return fig
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--long", type=int, default=60)
+    ap.add_argument("--short", type=int, default=12)
+    ap.add_argument("--wheels", default="optical,inductive")
+    ap.add_argument("--no-previous", action="store_true", help="do not measure the previous implementation")
+    a = ap.parse_args()
+    main(a.repeat, a.long, a.short, tuple(a.wheels.split(",")), not a.no_previous)

@@ -1,0 +1,75 @@
+"""The previous implementation of the record path, for the benchmarks to measure beside the
+current one in the same run (imported by ``bench_record.py`` and its child processes).
+
+:func:`previous_implementation` swaps the optimised functions for the ones they replaced:
+
+* the mean cycle's speed harmonics as one dense least-squares row per tooth interval
+  (``vsensor.signals.cad._cycle_speed_harmonics_reference``) instead of the normal
+  equations summed per position in the cycle;
+* a recorded cylinder's per-cycle metrics by :func:`vsensor.analysis.combustion_metrics`
+  cycle by cycle instead of all cycles at once;
+* the cycle-averaged channels without their per-cycle arrays, so that a recorded cylinder
+  resamples its 0.1° channel again, as before.
+
+Nothing in ``vsensor`` depends on this module; it patches attributes of the imported
+modules inside a ``with`` block and restores them after it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+
+import numpy as np
+
+
+def _cycle_metrics_loop(cycles, grid_deg, spec, tdc_deg):
+    """Per-cycle metrics as the previous ``recorded_cylinder`` made them: one
+    :func:`vsensor.analysis.combustion_metrics` call per cycle (the cycles it refuses NaN)."""
+    from vsensor.analysis import combustion_metrics
+    from vsensor.errors import VsensorError
+    from vsensor.estimators.combustion import METRIC_KEYS
+
+    cyc = np.atleast_2d(np.asarray(cycles, float))
+    out = {k: np.full(cyc.shape[0], np.nan) for k in METRIC_KEYS}
+    for i, row in enumerate(cyc):
+        try:
+            m = combustion_metrics(row, grid_deg, spec, tdc_deg=tdc_deg)
+        except VsensorError:
+            continue
+        for k in METRIC_KEYS:
+            out[k][i] = m[k]
+    return out
+
+
+@contextlib.contextmanager
+def previous_implementation():
+    """Run the previous implementation of the record path inside the ``with`` block.
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+        On entry the modules ``vsensor.signals.cad``, ``vsensor.estimators.combustion`` and
+        ``vsensor.estimators.builtin`` are patched in place; on exit they are restored.
+    """
+    from vsensor.estimators import builtin, combustion
+    from vsensor.signals import cad, channels
+
+    plain = channels.bench_cycle_channels
+
+    def without_cycles(bench, grid_deg):
+        return dataclasses.replace(plain(bench, grid_deg), intake_cycles=None, pressure_cycles=None)
+
+    patches = [(cad, "cycle_speed_harmonics", cad._cycle_speed_harmonics_reference),
+               (combustion, "cycle_speed_harmonics", cad._cycle_speed_harmonics_reference),
+               (builtin, "cycle_metrics", _cycle_metrics_loop),
+               (combustion, "bench_cycle_channels", without_cycles),
+               (builtin, "bench_cycle_channels", without_cycles)]
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
+    for mod, name, new in patches:
+        setattr(mod, name, new)
+    try:
+        yield
+    finally:
+        for mod, name, old in saved:
+            setattr(mod, name, old)
