@@ -10,8 +10,10 @@ core; results no later than one cycle after the cycle ends):
 * the record path (:func:`vsensor.estimators.cyclefit.per_cycle_combustion`: every cycle's
   IMEP, CA50, peak pressure and location from the whole record at once, given the speed);
 * the streaming path (:class:`vsensor.pipeline.streaming.StreamingCombustion`, blocks of 8
-  cycles, the edges delivered in chunks of ``chunk_ms`` ms (0.5 and 5) as a DAQ would): time per cycle,
-  and the latency of a cycle's results after the cycle's end.
+  cycles, the edges delivered in chunks of ``chunk_ms`` ms (0.5 and 5) as a DAQ would): CPU time
+  per cycle of the whole feeding loop, beside the previous implementation that merged every
+  chunk into its buffer (``StreamingCombustion.batch_chunks = False``), and the latency of a
+  cycle's results after the cycle's end.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_cyclefit.py [--rpm 1900] [--load 0.5]``. One
 core: set ``OPENBLAS_NUM_THREADS=1`` (done here before numpy is imported), as an ECU would
@@ -94,15 +96,27 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5
                 n_out += len(got) and 1
             if t_stream < best:
                 best, lat_best = t_stream, lat
-        streams.append((ms, chunk, best, lat_best))
+        cpu = {}
+        for batched in (True, False):  # CPU time of the feeding loop: now, and every chunk merged (previous)
+            cpu[batched] = np.inf
+            for _ in range(repeat):
+                s = StreamingCombustion(model, pitch, bench.optical_first_edge_deg, mean_cycle=ref)
+                s.batch_chunks = batched
+                c0 = time.process_time()
+                for i in range(0, t.size, chunk):
+                    s.feed(t[i:i + chunk])
+                cpu[batched] = min(cpu[batched], time.process_time() - c0)
+        streams.append((ms, chunk, cpu[True], lat_best, cpu[False]))
     n_stream = cycles.size
     fig = {"cycle_ms": 1e3 * t_cycle, "n_cycles": n_cyc, "signal_ms_per_cycle": 1e3 * t_sig / n_cyc,
            "fit_ms_per_cycle": 1e3 * t_fit / n_cyc, "record_ms_per_cycle": 1e3 * t_rec / n_cyc,
            "record_x_real_time": t_cycle * n_cyc / t_rec,
            "record_with_fit_x_real_time": t_cycle * n_cyc / (t_rec + t_fit + t_sig),
            "stream": [{"chunk_ms": ms, "chunk_edges": ch, "ms_per_cycle": 1e3 * b / n_stream,
-                       "x_real_time": t_cycle * n_stream / b,
-                       "latency_max_cycles": max(lt) / t_cycle if lt else float("nan")} for ms, ch, b, lt in streams],
+                       "x_real_time": t_cycle * n_stream / b, "previous_x_real_time": t_cycle * n_stream / b0,
+                       "previous_over_now": b0 / b,
+                       "latency_max_cycles": max(lt) / t_cycle if lt else float("nan")}
+                      for ms, ch, b, lt, b0 in streams],
            "max_buffer_edges": s.max_buffer, "block_cycles": block}
     if quiet:
         return fig
@@ -116,7 +130,8 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5
     for st in fig["stream"]:
         print(f"  streaming ({block}-cycle blocks)    {st['ms_per_cycle']:.3f} ms/cycle = {st['x_real_time']:.0f}x real "
               f"time, latency after the cycle end max {st['latency_max_cycles']:.3f} cycles   (chunks of "
-              f"{st['chunk_edges']} edges = {st['chunk_ms']:g} ms; target <= 1 cycle)")
+              f"{st['chunk_edges']} edges = {st['chunk_ms']:g} ms; target <= 1 cycle); previous (every chunk merged) "
+              f"{st['previous_x_real_time']:.0f}x, previous/now {st['previous_over_now']:.2f}")
     print(f"  buffer                       at most {fig['max_buffer_edges']} edges (bounded, any record length)")
     return fig
 

@@ -11,6 +11,16 @@ the defaults: the result of a firing is out while its own cycle, which ends at o
 so the numbers are identical (tested). Memory is bounded: only the edges of the current
 boundary's window are kept (a few hundred time stamps), whatever the recording's length.
 
+Per-edge work is batched: a chunk that cannot complete anything yet is checked (strictly
+increasing, after the previous one) and kept as it is; the chunks are merged and the
+boundaries (or cycles) evaluated only once the stream has passed the next one. A small
+chunk (0.5 ms of edges, 11 time stamps at 1900 RPM) so costs a few microseconds.
+Memory bound: :class:`StreamingPerCycle` holds at most one boundary window plus one
+segment plus one chunk of edges (w + 720°/n_cyl + chunk: under 300 + chunk time stamps for
+the optical disk with the defaults, 8 bytes each); :class:`StreamingCombustion` one engine
+cycle of edges plus one chunk (1 440 + chunk for the optical disk) and its block of cycles on
+the model grid (block × 720°/step values); neither grows with the recording.
+
 The cycle-averaged reference (:class:`vsensor.estimators.percycle.PerCycleCalibration`) is
 given: the slow cycle-averaged fit is made once (from an earlier recording, or refreshed now
 and then by the caller) and the stream tracks every firing around it.
@@ -71,12 +81,50 @@ class FiringResult:
 
 
 def _checked_chunk(edge_times, last_t: float) -> np.ndarray:
-    """A chunk of edge times [s] as a flat array; refused unless strictly increasing and
-    after the previous chunk's last edge ``last_t``."""
-    t_new = np.asarray(edge_times, float).ravel()
-    if t_new.size and (t_new[0] <= last_t or (t_new.size > 1 and (t_new[1:] <= t_new[:-1]).any())):
+    """A chunk of edge times [s] as a flat array of its own (a DAQ may reuse its buffer);
+    refused unless strictly increasing and after the previous chunk's last edge ``last_t``."""
+    t_new = np.array(edge_times, float)
+    if t_new.ndim != 1:
+        t_new = t_new.ravel()
+    # count_nonzero: the cheapest test of a small chunk (a stream calls this for every chunk)
+    if t_new.size and (t_new[0] <= last_t or np.count_nonzero(t_new[1:] <= t_new[:-1])):
         raise VsensorError("edge times must be strictly increasing across chunks")
     return t_new
+
+
+class _EdgeBuffer:
+    """The edges a stream holds: the processed buffer ``t`` (global index of its first edge
+    ``k0``) and the chunks received since (kept as a list until enough edges have arrived to
+    complete something: a small chunk then costs an append, not a copy of the buffer)."""
+
+    def __init__(self):
+        self.t = np.empty(0)
+        self.k0 = 0
+        self.pending = []
+        self.n_total = 0  # edges received so far
+        self.last_t = -math.inf
+
+    def add(self, edge_times) -> int:
+        """Check and keep a chunk; returns the global index of the last edge received (−1: none)."""
+        t_new = _checked_chunk(edge_times, self.last_t)
+        if t_new.size:
+            self.last_t = float(t_new[-1])
+            self.pending.append(t_new)
+            self.n_total += t_new.size
+        return self.n_total - 1
+
+    def merge(self) -> np.ndarray:
+        """Append the pending chunks to the buffer; returns it."""
+        if self.pending:
+            self.t = np.concatenate([self.t, *self.pending]) if self.t.size else np.concatenate(self.pending)
+            self.pending = []
+        return self.t
+
+    def drop(self, n: int) -> None:
+        """Forget the buffer's first ``n`` edges."""
+        if n > 0:
+            self.t = self.t[n:]
+            self.k0 += n
 
 
 class StreamingPerCycle:
@@ -100,6 +148,11 @@ class StreamingPerCycle:
         Crank angle of the first edge [deg].
     """
 
+    #: Keep a chunk that cannot complete a firing as it is and merge the chunks only when one
+    #: can (False: merge every chunk into the buffer at once, the previous implementation,
+    #: kept for the benchmarks; the results are the same).
+    batch_chunks = True
+
     def __init__(self, spec: EngineSpec, calibration: PerCycleCalibration, pitch_deg: float = 0.5,
                  first_edge_deg: float = 0.0):
         self.spec = spec
@@ -110,12 +163,11 @@ class StreamingPerCycle:
         self.order = firing_order(spec)
         self.tdc0 = float(np.mod(spec.tdc_deg[self.order[0] - 1], CYCLE_DEG))
         self.h = calibration.window_deg / 2.0
-        self._t = np.empty(0)  # buffered edge times
-        self._k0 = 0  # global index of the first buffered edge
+        self._buf = _EdgeBuffer()  # buffered edge times
+        self._need = -1  # global index of the last edge below which no boundary can complete
         self._next = None  # index of the next boundary to evaluate
         self._e_prev = None  # energy of the previous boundary
         self._state = None  # δA of the two previous firings
-        self._last_t = -math.inf
         self.max_buffer = 0  # largest number of buffered edges so far (memory check)
         # J(θ) at the boundaries: one value per boundary phase (n_cyl of them per cycle)
         b = np.deg2rad(self._bdeg(0) + self.seg * np.arange(spec.n_cyl))
@@ -124,6 +176,12 @@ class StreamingPerCycle:
 
     def _bdeg(self, i: int) -> float:
         return self.tdc0 + self.cal.start_deg + self.seg * i
+
+    def _need_next(self) -> None:
+        # the next boundary needs the edge at its end angle: with fewer edges, feed only keeps
+        # the chunk (one edge of margin below the exact test feed then makes)
+        end = math.radians(self._bdeg(self._next) + self.h)
+        self._need = math.floor((end - self.a0) / self.pitch) - 1
 
     def feed(self, edge_times) -> list[FiringResult]:
         """Consume a chunk of edge times.
@@ -138,17 +196,20 @@ class StreamingPerCycle:
         list of FiringResult
             The firings completed by this chunk.
         """
-        t_new = _checked_chunk(edge_times, self._last_t)
-        if t_new.size == 0:
+        buf = self._buf
+        if buf.add(edge_times) < self._need and self.batch_chunks:  # no boundary can be complete yet: just keep the chunk
             return []
-        self._last_t = float(t_new[-1])
-        self._t = np.concatenate([self._t, t_new])
+        self._t = buf.merge()
+        if self._t.size == 0:
+            return []
+        self._k0 = buf.k0
         if self._next is None:  # the batch path's first boundary for this record
             lo = math.degrees(self.a0) + self.h
             self._next = math.ceil((lo - self.tdc0 - self.cal.start_deg) / self.seg - 1e-9)
         top = math.degrees(self.a0 + self.pitch * (self._k0 + self._t.size - 1))
         self.max_buffer = max(self.max_buffer, self._t.size)
         if self._bdeg(self._next) + self.h > top + 1e-9:  # no boundary complete yet: just buffer
+            self._need_next()
             return []
         angles = self.a0 + self.pitch * (self._k0 + np.arange(self._t.size))
         cyl, cyc, works, ends, times = [], [], [], [], []
@@ -169,11 +230,10 @@ class StreamingPerCycle:
             self._next += 1
         # keep only the edges the next boundary's window can need
         keep_from = math.radians(self._bdeg(self._next) - self.h) - 2 * self.pitch
-        drop = int(np.searchsorted(angles, keep_from)) - 1
-        if drop > 0:
-            self._t = self._t[drop:]
-            self._k0 += drop
+        buf.drop(int(np.searchsorted(angles, keep_from)) - 1)
+        self._t, self._k0 = buf.t, buf.k0
         self.max_buffer = max(self.max_buffer, self._t.size)
+        self._need_next()
         if not works:
             return []
         imep_pa, sigma, self._state = per_cycle_from_works(cyl, cyc, works, self.cal, self.spec, state=self._state)
@@ -249,6 +309,9 @@ class StreamingCombustion:
         Remove each block's speed trend.
     """
 
+    #: As :attr:`StreamingPerCycle.batch_chunks`: merge the chunks only when a cycle can be complete.
+    batch_chunks = True
+
     def __init__(self, model, pitch_deg: float = 0.5, first_edge_deg: float = 0.0, mean_cycle=None,
                  detrend: bool = True):
         self.block = BlockEstimator(model, mean_cycle, detrend)
@@ -257,10 +320,9 @@ class StreamingCombustion:
         self.pitch = math.radians(pitch_deg)
         self.a0 = math.radians(first_edge_deg)
         self.off = math.radians(model.opt.offset_deg)  # the analysed cycles' start
-        self._t = np.empty(0)  # buffered edge times
-        self._k0 = 0  # global index of the first buffered edge
+        self._buf = _EdgeBuffer()  # buffered edge times
+        self._need = -1  # global index of the last edge below which no cycle can complete
         self._next_cycle = None
-        self._last_t = -math.inf
         self.max_buffer = 0
 
     def feed(self, edge_times) -> list[dict]:
@@ -277,11 +339,11 @@ class StreamingCombustion:
             The results completed by it (:meth:`~vsensor.estimators.cyclefit.BlockEstimator.push`),
             each with ``available_time`` [s], the time stamp of the edge that completed it.
         """
-        t_new = _checked_chunk(edge_times, self._last_t)
-        if t_new.size == 0:
+        buf = self._buf
+        if buf.add(edge_times) < self._need and self.batch_chunks:  # no cycle can be complete yet: just keep the chunk
             return []
-        self._last_t = float(t_new[-1])
-        self._t = np.concatenate([self._t, t_new]) if self._t.size else t_new
+        self._t = buf.merge()
+        self._k0 = buf.k0
         self.max_buffer = max(self.max_buffer, self._t.size)
         out = []
         while self._t.size >= 3:
@@ -293,6 +355,8 @@ class StreamingCombustion:
             end = math.radians(720.0 * (c + 1) - self.step) + self.off + 2 * self.pitch
             top = self.a0 + self.pitch * (self._k0 + self._t.size - 1.5)  # the last interval's mid-angle
             if top < end:  # the cycle is not complete yet: just buffer (cheap)
+                # the edge index whose interval mid-angle reaches ``end``, one edge of margin
+                self._need = math.floor((end - self.a0) / self.pitch + 1.5) - 1
                 return out
             mid = self.a0 + self.pitch * (self._k0 + 0.5 + np.arange(self._t.size - 1))
             omega = self.pitch / np.diff(self._t)  # Eq. (4.14)
@@ -304,10 +368,8 @@ class StreamingCombustion:
                 out.append(res)
             self._next_cycle = c + 1
             # keep the edges the next cycle needs (from two pitches before its start)
-            drop = int(np.searchsorted(mid, math.radians(720.0 * (c + 1)) + self.off - 2 * self.pitch)) - 1
-            if drop > 0:
-                self._t = self._t[drop:]
-                self._k0 += drop
+            buf.drop(int(np.searchsorted(mid, math.radians(720.0 * (c + 1)) + self.off - 2 * self.pitch)) - 1)
+            self._t, self._k0 = buf.t, buf.k0
         return out
 
 
