@@ -22,8 +22,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.ndimage import median_filter
 
 from vsensor.conventions import CYCLE_RAD, TWO_PI
 from vsensor.errors import DataError, VsensorError
@@ -450,10 +448,22 @@ def nominal_edge_angles(t, wheel, first_edge_deg, cam_pulse_times, cam_pulse_deg
 MAX_BRIDGED_PITCHES = 12
 
 
+#: The last running median's (width, input, output): the fault checks of a clean record ask
+#: for the median of the same intervals up to four times (nothing repaired in between).
+_MEDIAN_MEMO = [None]
+
+
 def _running_median(x: np.ndarray, width: int = 31) -> np.ndarray:
     # "mirror", not "nearest": a last (or first) value repeated would be its own median, and a
     # lost edge at the very end of the record would go unnoticed
-    return median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
+    x = np.asarray(x, dtype=float)
+    memo = _MEDIAN_MEMO[0]  # one read: another thread may replace it, never half
+    if memo is not None and memo[0] == width and memo[1].shape == x.shape and np.array_equal(memo[1], x):
+        return memo[2].copy()
+    from scipy.ndimage import median_filter  # loaded when needed (start-up)
+    out = median_filter(x, size=min(width, max(1, x.size)), mode="mirror")
+    _MEDIAN_MEMO[0] = (width, x.copy(), out.copy())
+    return out
 
 
 def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | None = None,
@@ -509,6 +519,7 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
     vsensor.errors.DataError
         Anything not repairable (NaN, too few edges, a long dropout).
     """
+    from scipy.interpolate import CubicSpline  # loaded when needed (start-up)
     channel = channel or f"{wheel.name}_edge_times"
     t = np.array(edge_times, dtype=float, copy=True).ravel()
     if t.size < 3:
@@ -745,6 +756,7 @@ def _learned_interval_deviations(wheel: Wheel) -> dict | None:
 def _repair_gapped(t, wheel: Wheel, file, channel, quality, retime_displaced: bool = True):
     """Extra and lost edges of a wheel with a gap (:func:`repair_edges`): returns the edge
     times without the spurious ones and the pitches each interval spans."""
+    from scipy.interpolate import CubicSpline  # loaded when needed (start-up)
     gap = wheel.missing + 1
     # the gap as this wheel shows it (its edges beside the gap may be displaced on the wheel)
     r0 = np.diff(t) / _running_median(np.diff(t))
