@@ -85,11 +85,21 @@ def _reader_options(args) -> tuple[str, dict]:
     """The format of ``args.file`` and the options of its reader, from the command line."""
     given = {"map": args.map, "time_col": args.time_col, "time_scale": args.time_scale,
              "pickup_col": args.pickup_col, "pickup_kind": args.pickup_kind, "edge_col": args.edge_col,
-             "pressure_cols": args.pressure, "cam_col": args.cam_col}
+             "pressure_cols": args.pressure, "cam_col": args.cam_col, "angle_col": args.angle_col,
+             "index_col": args.index_col, "intake_col": args.intake, "exhaust_col": args.exhaust,
+             "torque_col": args.brake_torque}
     given = {k: v for k, v in given.items() if v is not None}
     fmt = detect_format(args.file, args.format, **given)
     if fmt == "bench":
         raise VsensorError(f"{args.file} is a bench file already (vsensor check it, or vsensor estimate it)")
+    # an option the format does not take is refused, never silently dropped
+    flags = {"pressure_cols": "--pressure", "cam_col": "--cam-col", "index_col": "--index-col",
+             "intake_col": "--intake", "exhaust_col": "--exhaust", "torque_col": "--brake-torque",
+             "edge_col": "--edge-col", "map": "--map"}
+    unused = [flag for k, flag in flags.items() if k in given and k not in READERS[fmt].options]
+    if unused:
+        hint = " (an MDF file's channels are named in its --map)" if fmt == "mdf" else ""
+        raise VsensorError(f"{args.file}: the {fmt} format takes no {', '.join(unused)}{hint}")
     return fmt, {k: v for k, v in given.items() if k in READERS[fmt].options}
 
 
@@ -125,7 +135,7 @@ def cmd_import(args) -> int:
                  ambient=args.ambient,
                  phase=PhaseOptions(tdc_from=args.tdc_from, gap_end_deg=args.gap_end_deg,
                                     loss_angle_deg=args.loss_angle_deg, phase_from=args.phase_from,
-                                    cam_pulse_deg=args.cam_pulse_deg),
+                                    cam_pulse_deg=args.cam_pulse_deg, tdc_deg=args.tdc_deg),
                  pressure=PressureOptions(gain=args.gain, offset=args.offset, p_ref=args.p_ref),
                  pickup_threshold=getattr(args, "pickup_threshold", None), **opts)
     p = save_bench(bench, out, overwrite=args.force)
@@ -136,6 +146,12 @@ def cmd_import(args) -> int:
         print(f"  TDC: {how.get('tdc')}; firing revolution: {how.get('phase')}")
         if how.get("pickup"):
             print(f"  pickup: {how['pickup']}")
+        if how.get("encoder"):
+            print(f"  encoder: {how['encoder']}")
+        if how.get("pegging"):
+            print(f"  pegging: {how['pegging']}")
+        for k, v in (how.get("channels") or {}).items():
+            print(f"  {k.replace('_', ' ')}: {v}")
         for a in how.get("assumed", []):
             print(f"  assumed: {a}")
         if ef.defaulted:
@@ -500,7 +516,7 @@ def cmd_identify(args) -> int:
     geom = CylinderGeometry(layout.bore, layout.stroke, layout.conrod_length, layout.compression_ratio,
                             tuple(float(x) for x in layout.tdc_deg))
     rec = recording_from_args(args)
-    wheel = parse_wheel(args.wheel, 0.0)
+    wheel = parse_wheel(args.wheel or "60-2", 0.0)
     crank = rec.crank
     if crank is None:
         raise DataError(rec.source, None, "no crank channel (pickup voltage or edge times)")
@@ -621,10 +637,12 @@ def _fraction(text: str) -> float:
 
 
 def _recording_args(p) -> None:
-    p.add_argument("file", help="recording: raw text columns, tooth-edge CSV or MDF4 (.mf4)")
+    p.add_argument("file", help="recording: raw text columns, tooth-edge CSV, angle-encoder file (CSV, text, "
+                                "MATLAB .mat) or MDF4 (.mf4)")
     p.add_argument("--engine", required=True, help="engine file (JSON or TOML, see vsensor.io.engine)")
-    p.add_argument("--format", choices=("raw", "edges", "mdf"), default=None,
-                   help="recording kind (default: .mf4 -> mdf; one column -> edges; else raw)")
+    p.add_argument("--format", choices=("raw", "edges", "encoder", "mdf"), default=None,
+                   help="recording kind (default: .mf4 -> mdf; .mat or an angle column -> encoder; one column "
+                        "-> edges; else raw)")
     p.add_argument("--map", help="MDF channel map (TOML or JSON, see vsensor.io.mdf)")
     p.add_argument("--time-col", default="time", help="raw: time column (default time)")
     p.add_argument("--time-scale", type=float, default=1.0, help="factor of the file's time unit to s")
@@ -637,10 +655,20 @@ def _recording_args(p) -> None:
                         "(half the weakest regular pulse class, above the noise)")
     p.add_argument("--edge-col", default=None, help="edges: column of the edge times")
     p.add_argument("--pressure", action="append", metavar="COL[:CYL]",
-                   help="raw: pressure transducer column and its cylinder (default 1); repeatable")
+                   help="raw, edges, encoder: pressure transducer column and its cylinder (default 1); repeatable")
+    p.add_argument("--intake", default=None, metavar="COL",
+                   help="raw, edges, encoder: intake-manifold pressure column (Pa, kPa, bar by its unit); the "
+                        "cylinder pressures are then pegged to it")
+    p.add_argument("--exhaust", default=None, metavar="COL", help="exhaust-manifold pressure column")
+    p.add_argument("--brake-torque", default=None, metavar="COL", help="brake torque column [N m]")
+    p.add_argument("--angle-col", default=None, metavar="COL",
+                   help="encoder: crank angle column [deg] (default angle; may wrap at 360 or 720)")
+    p.add_argument("--index-col", default=None, metavar="COL",
+                   help="encoder: index pulse column (once per revolution; the angle then counts from it)")
     p.add_argument("--gain", type=float, default=None, help="pressure scaling [Pa/V] (omit: already Pa)")
     p.add_argument("--offset", type=float, default=0.0, help="pressure offset [Pa] (pegging follows)")
-    p.add_argument("--wheel", default="60-2", help="crank wheel N-M (default 60-2)")
+    p.add_argument("--wheel", default=None,
+                   help="crank wheel N-M (default 60-2; an encoder's N-0 from its angle column, e.g. 360-0)")
     p.add_argument("--gap-end-deg", type=float, default=None,
                    help="crank angle [deg] of the first edge after the gap (cylinder 1 firing TDC = 0)")
     p.add_argument("--cam-col", default=None, help="raw: cam sensor column")
@@ -656,11 +684,16 @@ def register(subparsers) -> None:
                               description=__doc__.split("\n\n")[1])
     _recording_args(p)
     p.add_argument("--tdc-from", choices=("offset", "motored-peak"), default="offset",
-                   help="offset: the gap position is known (default); motored-peak: from a motored pressure peak")
+                   help="offset: the gap position (an encoder: --tdc-deg) is known (default); motored-peak: from a "
+                        "motored pressure peak")
+    p.add_argument("--tdc-deg", type=float, default=None, metavar="DEG",
+                   help="encoder: angle of cylinder 1's firing TDC in the file's angle column (from the index "
+                        "with --index-col; from the first time stamp without angle column)")
     p.add_argument("--loss-angle-deg", type=float, default=DEFAULT_LOSS_ANGLE_DEG,
                    help=f"thermodynamic loss angle for --tdc-from motored-peak (default {DEFAULT_LOSS_ANGLE_DEG})")
-    p.add_argument("--phase-from", choices=("auto", "cam", "pressure", "speed"), default="auto",
-                   help="firing revolution: auto (cam, else pressure, else speed)")
+    p.add_argument("--phase-from", choices=("auto", "angle", "cam", "pressure", "speed"), default="auto",
+                   help="firing revolution: auto (an encoder's 720-deg angle column, else cam, else pressure, "
+                        "else speed)")
     p.add_argument("--p-ref", type=float, default=1e5, help="pegging reference [Pa] (default 1e5, ambient)")
     p.add_argument("--ambient", type=float, default=None, help="ambient pressure [Pa] stored in the bench file")
     p.add_argument("--load", default="0", help="load setpoint, fraction or percent (the recording does not tell)")

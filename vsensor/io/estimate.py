@@ -105,8 +105,17 @@ def save_estimate(path, result, meta: dict, overwrite: bool = False, extra_array
         if c in getattr(result, "separations", {}):
             arrays[f"t_gas_nm_cyl{c}"] = np.asarray(result.separations[c].t_gas, float)
     arrays.update({_V1_PERCYCLE.get(k, k): np.asarray(v) for k, v in (extra_arrays or {}).items()})
+    no_value = {}
     for k, v in arrays.items():
-        if v.dtype != bool and not np.all(np.isfinite(v)):
+        if v.dtype == bool:
+            continue
+        if PER_CYCLE_OPTIONAL.get(k) == "n":  # NaN documented as "no value" (a misfire's CA50)
+            if np.any(np.isinf(v)):
+                raise VsensorError(f"estimate array {k} holds an infinite value; nothing written")
+            n_nan = int(np.count_nonzero(np.isnan(v)))
+            if n_nan:
+                no_value[k] = n_nan
+        elif not np.all(np.isfinite(v)):
             raise VsensorError(f"estimate array {k} is not finite; nothing written")
     full = {"format": ESTIMATE_FORMAT, "format_version": ESTIMATE_VERSION,
             "cylinders": sorted(int(c) for c in result.estimates),
@@ -115,6 +124,12 @@ def save_estimate(path, result, meta: dict, overwrite: bool = False, extra_array
     if getattr(result, "calibration", None):
         full["calibration"] = _json_safe(result.calibration)
     full.update(_json_safe(_per_cycle_meta_v2(_setpoint_v2(meta))))
+    if no_value:  # quality flag: how many firings have no value, per array
+        n_all = int(np.asarray(arrays.get("percycle_cylinder", [])).size)
+        full.setdefault("quality", []).append(
+            {"flag": "per_cycle_no_value", "counts": dict(sorted(no_value.items())),
+             "detail": "NaN where a firing has no value (e.g. no CA50 of a misfire or a late burn): "
+                       + ", ".join(f"{k} {n} of {n_all}" for k, n in sorted(no_value.items()))})
     if method is not None:
         full["method"] = method
     _check_writable([path], overwrite)

@@ -12,6 +12,9 @@ TOML file (:func:`load_channel_map`)::
     pickup_kind = "bipolar"         # "pulse" (conditioned, default) or "bipolar" (inductive)
     cam = "CamSensor_V"             # optional: cam phase sensor voltage
     edge_times = "CrankEdges"       # optional instead of pickup: tooth edge time stamps
+    angle = "CrankAngle"            # optional instead of pickup: an angle encoder's angle [deg]
+    intake_pressure = "MAP"         # optional: manifold pressures, brake torque
+    brake_torque = "Torque"
     [pressure]                      # optional: pressure transducer voltage per cylinder
     1 = "Cyl1_Pressure_V"
 
@@ -35,7 +38,10 @@ __all__ = ["ROLES", "ChannelRef", "ChannelMap", "MdfChannel", "MdfRecording", "l
 
 #: Keys a channel map may hold (a misspelt key is an error, not silently ignored).
 ROLES = ("pickup", "pickup_kind", "cam", "edge_times", "cam_pulse_times", "pressure",
-         "intake_pressure", "exhaust_pressure")
+         "intake_pressure", "exhaust_pressure", "angle", "brake_torque")
+#: The roles that name one channel each (``pressure`` names one per cylinder).
+_SINGLE = ("pickup", "cam", "edge_times", "cam_pulse_times", "intake_pressure", "exhaust_pressure", "angle",
+           "brake_torque")
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,11 @@ class ChannelMap:
         The intake-manifold pressure, sampled [Pa or V].
     exhaust_pressure : ChannelRef or None
         The exhaust-manifold pressure, sampled [Pa or V].
+    angle : ChannelRef or None
+        An angle encoder's crank angle [deg] at every step, its master channel the time
+        stamps [s] (instead of ``pickup``); channels of its group are angle-sampled.
+    brake_torque : ChannelRef or None
+        The dynamometer's brake torque, sampled [N m].
     source : str
         Where the map came from (file name or "dict"), for messages.
     """
@@ -90,6 +101,8 @@ class ChannelMap:
     pressure: dict = field(default_factory=dict)
     intake_pressure: ChannelRef | None = None
     exhaust_pressure: ChannelRef | None = None
+    angle: ChannelRef | None = None
+    brake_torque: ChannelRef | None = None
     source: str = "dict"
 
     def refs(self) -> dict:
@@ -101,9 +114,7 @@ class ChannelMap:
             The mapped roles (a :data:`ROLES` name, or ``pressure[N]`` for cylinder N) and
             their channels, unmapped roles left out.
         """
-        out = {r: getattr(self, r) for r in ("pickup", "cam", "edge_times", "cam_pulse_times",
-                                              "intake_pressure", "exhaust_pressure")
-               if getattr(self, r) is not None}
+        out = {r: getattr(self, r) for r in _SINGLE if getattr(self, r) is not None}
         out.update({f"pressure[{c}]": ref for c, ref in sorted(self.pressure.items())})
         return out
 
@@ -138,7 +149,7 @@ def load_channel_map(spec, source: str | None = None) -> ChannelMap:
     -------
     ChannelMap
         The validated map: every key a :data:`ROLES` name, at least one crank channel
-        (``pickup`` or ``edge_times``).
+        (``pickup``, ``edge_times`` or ``angle``).
 
     Raises
     ------
@@ -175,7 +186,7 @@ def load_channel_map(spec, source: str | None = None) -> ChannelMap:
     if unknown:
         raise VsensorError(f"{source}: unknown channel-map keys {unknown} (allowed: {', '.join(ROLES)})")
     kw = {}
-    for key in ("pickup", "cam", "edge_times", "cam_pulse_times", "intake_pressure", "exhaust_pressure"):
+    for key in _SINGLE:
         if data.get(key) is not None:
             kw[key] = _ref(data[key], key, source)
     kind = data.get("pickup_kind", "pulse")
@@ -199,9 +210,9 @@ def load_channel_map(spec, source: str | None = None) -> ChannelMap:
     elif pres is not None:
         raise VsensorError(f"{source}: channel map 'pressure': a channel name or a table of "
                            "cylinder = channel name")
-    if "pickup" not in kw and "edge_times" not in kw:
+    if "pickup" not in kw and "edge_times" not in kw and "angle" not in kw:
         raise VsensorError(f"{source}: the channel map names no crank channel: give 'pickup' "
-                           "(sampled voltage) or 'edge_times'")
+                           "(sampled voltage), 'edge_times' or 'angle' (an angle encoder)")
     return ChannelMap(pickup_kind=kind, pressure=pressure, source=source, **kw)
 
 

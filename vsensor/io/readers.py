@@ -19,7 +19,16 @@ Each format is one reader object with
 * ``edges`` — a CSV of tooth edge times [s] (:func:`vsensor.io.tabular.read_edge_times`):
   a text file with one column, or an ``edge_time`` column and no pickup column;
 * ``mdf`` — an ASAM MDF4 file (``.mf4``, ``.mdf``, or starting with ``MDF``) through the
-  optional ``asammdf`` with a channel map (:mod:`vsensor.io.mdf`).
+  optional ``asammdf`` with a channel map (:mod:`vsensor.io.mdf`), crank pickup, edge times
+  or an angle encoder's angle channel;
+* ``encoder`` — an angle encoder's time-per-degree file: columns of the crank angle [deg]
+  and its time stamp [s] at every step (1°, 0.5°, 0.1° …), with the cylinder pressure and
+  the manifold pressures sampled at the same steps; CSV or whitespace text with an
+  ``angle`` column, or a MATLAB ``.mat`` file (v4–v7.2) of such vectors.
+
+Every column reader (``raw``, ``edges``, ``encoder``) takes pressure columns by cylinder
+(``pressure_cols``) and the intake-/exhaust-manifold pressure and brake torque columns
+(``intake_col``, ``exhaust_col``, ``torque_col``), in the units the file states.
 
 :func:`read_recording` reads a file (format sniffed unless given) into a ``Recording``;
 :func:`read` goes on to bench data: it decodes the recording with the engine
@@ -32,22 +41,26 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
+
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import BenchData, load_bench, validate_bench
 from vsensor.io.engine import load_engine
 from vsensor.io.mdf import read_mdf
 from vsensor.io.raw import PhaseOptions, PressureOptions, build_bench, decode_recording, parse_wheel
 from vsensor.io.recording import Channel, Recording
-from vsensor.io.tabular import read_columns, read_edge_times, read_header
+from vsensor.io.tabular import MAT_SUFFIX, edge_times_of, read_columns, read_header, read_mat_columns
 from vsensor.signals.wheel import Wheel
 
 __all__ = ["READERS", "register_reader", "pressure_columns", "BenchReader", "RawReader", "EdgesReader", "MdfReader",
-           "detect_format", "read_recording", "read"]
+           "EncoderReader", "detect_format", "read_recording", "read"]
 
 #: Column names that hold tooth edge times in an edge-time CSV.
 EDGE_COLUMNS = ("edge_time", "edge_times")
 #: Names no text reader takes (binary formats of their own).
-BINARY_SUFFIXES = (".mf4", ".mdf", ".npz")
+BINARY_SUFFIXES = (".mf4", ".mdf", ".npz", MAT_SUFFIX)
+#: Options of the manifold-pressure and brake-torque columns every column reader takes.
+SIDE_OPTIONS = ("intake_col", "exhaust_col", "torque_col")
 
 
 def _head(path: Path, n: int = 8) -> bytes:
@@ -89,6 +102,29 @@ def pressure_columns(spec) -> dict:
         except ValueError:
             raise VsensorError(f"--pressure {it!r}: give COLUMN or COLUMN:CYLINDER") from None
         out[c] = col
+    return out
+
+
+def _side_channels(table, t, intake_col=None, exhaust_col=None, torque_col=None, index_col=None) -> list:
+    """The manifold pressure, brake torque and index columns of ``table`` at the times ``t`` [s]."""
+    out = []
+    for col, kind in ((intake_col, "intake_pressure"), (exhaust_col, "exhaust_pressure"),
+                      (torque_col, "brake_torque"), (index_col, "index_pulse")):
+        if col:
+            v = table.column(col)
+            if v.size != t.size:
+                raise DataError(table.path, col, f"{v.size} samples, the time column {t.size}")
+            out.append(Channel(col, v, table.units.get(col, ""), kind, time=t))
+    return out
+
+
+def _pressure_channels(table, t, pressure_cols) -> list:
+    out = []
+    for c, col in pressure_columns(pressure_cols).items():
+        v = table.column(col)
+        if v.size != t.size:
+            raise DataError(table.path, col, f"{v.size} samples, the time column {t.size}")
+        out.append(Channel(col, v, table.units.get(col, ""), "pressure", time=t, cylinder=c))
     return out
 
 
@@ -136,7 +172,7 @@ class BenchReader:
             chans.append(Channel("cam_pulse_times", bench.cam_pulse_times, "s", "cam_pulse_times"))
         ind = (bench.meta.get("sensors") or {}).get("inductive") or {}
         wheel = None
-        if ind.get("teeth") and ind.get("missing"):
+        if ind.get("teeth") and ind.get("missing") is not None:
             wheel = parse_wheel(f"{int(ind['teeth'])}-{int(ind['missing'])}", float(ind.get("gap_end_deg") or 0.0))
         return Recording(str(path), self.name, tuple(chans), wheel=wheel, engine=load_engine(Path(path)),
                          bench=bench)
@@ -148,7 +184,7 @@ class RawReader:
     name = "raw"
     #: Claims any text file of columns: asked only when no other reader recognises a file.
     fallback = True
-    options = ("time_col", "time_scale", "pickup_col", "pickup_kind", "pressure_cols", "cam_col")
+    options = ("time_col", "time_scale", "pickup_col", "pickup_kind", "pressure_cols", "cam_col") + SIDE_OPTIONS
 
     def sniff(self, path, pickup_col: str = "pickup", **options) -> bool:
         """Whether ``path`` is a text file of columns that is not an edge-time CSV.
@@ -174,7 +210,9 @@ class RawReader:
         return names is not None and not _edge_layout(names, pickup_col)
 
     def read(self, path, time_col: str = "time", time_scale: float = 1.0, pickup_col: str = "pickup",
-             pickup_kind: str = "pulse", pressure_cols=None, cam_col: str | None = None) -> Recording:
+             pickup_kind: str = "pulse", pressure_cols=None, cam_col: str | None = None,
+             intake_col: str | None = None, exhaust_col: str | None = None,
+             torque_col: str | None = None) -> Recording:
         """Read the columns of a raw logger file.
 
         Parameters
@@ -193,19 +231,23 @@ class RawReader:
             Pressure columns by cylinder (:func:`pressure_columns`), voltage [V] or Pa.
         cam_col : str, optional
             The cam sensor voltage column [V].
+        intake_col, exhaust_col : str, optional
+            Intake-/exhaust-manifold pressure columns (Pa, kPa, bar … as the file states).
+        torque_col : str, optional
+            Brake torque column [N m].
 
         Returns
         -------
         Recording
             Format ``"raw"``: the pickup voltage [V] with its sample times [s], pressures by
-            cylinder and the cam voltage [V] where given.
+            cylinder, the cam voltage [V], manifold pressures and brake torque where given.
         """
         table = read_columns(path)
         t = table.column(time_col) * time_scale
         chans = [Channel(pickup_col, table.column(pickup_col), table.units.get(pickup_col, ""),
                          "pickup_voltage", time=t)]
-        for c, col in pressure_columns(pressure_cols).items():
-            chans.append(Channel(col, table.column(col), table.units.get(col, ""), "pressure", time=t, cylinder=c))
+        chans += _pressure_channels(table, t, pressure_cols)
+        chans += _side_channels(table, t, intake_col, exhaust_col, torque_col)
         if cam_col:
             chans.append(Channel(cam_col, table.column(cam_col), table.units.get(cam_col, ""), "cam_voltage", time=t))
         return Recording(str(path), self.name, tuple(chans), pickup_kind=pickup_kind)
@@ -219,7 +261,7 @@ class EdgesReader:
     """A CSV of crank tooth edge times."""
 
     name = "edges"
-    options = ("edge_col", "time_scale", "pickup_col")
+    options = ("edge_col", "time_scale", "pickup_col", "pressure_cols") + SIDE_OPTIONS
 
     def sniff(self, path, pickup_col: str = "pickup", **options) -> bool:
         """Whether ``path`` is a text file with one column, or an edge-time column and no
@@ -246,8 +288,9 @@ class EdgesReader:
         return names is not None and _edge_layout(names, pickup_col)
 
     def read(self, path, edge_col: str | None = None, time_scale: float = 1.0,
-             pickup_col: str = "pickup") -> Recording:
-        """Read the edge times.
+             pickup_col: str = "pickup", pressure_cols=None, intake_col: str | None = None,
+             exhaust_col: str | None = None, torque_col: str | None = None) -> Recording:
+        """Read the edge times, and the columns sampled at them.
 
         Parameters
         ----------
@@ -259,14 +302,113 @@ class EdgesReader:
             Factor from the file's time unit to s [s per unit].
         pickup_col : str
             Unused (for sniffing only).
+        pressure_cols : dict or sequence of str, optional
+            Pressure columns by cylinder (:func:`pressure_columns`), one sample per edge
+            (angle-sampled), [Pa] or as the file states (or [V] with a gain).
+        intake_col, exhaust_col : str, optional
+            Intake-/exhaust-manifold pressure columns, one sample per edge.
+        torque_col : str, optional
+            Brake torque column [N m], one sample per edge.
 
         Returns
         -------
         Recording
-            One ``edge_times`` channel [s].
+            An ``edge_times`` channel [s], and the pressure, manifold and torque channels
+            given (their times the edge times).
         """
-        t = read_edge_times(path, column=edge_col, scale=time_scale)
-        return Recording(str(path), self.name, (Channel(edge_col or "edge_time", t, "s", "edge_times"),))
+        table = read_columns(path)
+        t = edge_times_of(table, edge_col, time_scale)
+        chans = [Channel(edge_col or "edge_time", t, "s", "edge_times")]
+        chans += _pressure_channels(table, t, pressure_cols)
+        chans += _side_channels(table, t, intake_col, exhaust_col, torque_col)
+        return Recording(str(path), self.name, tuple(chans))
+
+
+class EncoderReader:
+    """An angle encoder's time-per-degree file: angle, time stamp, pressures at every step."""
+
+    name = "encoder"
+    options = ("angle_col", "time_col", "time_scale", "pressure_cols", "index_col") + SIDE_OPTIONS
+
+    def sniff(self, path, angle_col: str = "angle", time_col: str = "time", **options) -> bool:
+        """Whether ``path`` is an encoder file: a ``.mat`` file, or text columns with an angle
+        and a time column.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file.
+        angle_col, time_col : str
+            The angle and time columns' names.
+        **options
+            Ignored.
+
+        Returns
+        -------
+        bool
+            True if this reader takes the file.
+        """
+        p = Path(path)
+        if p.suffix.lower() == MAT_SUFFIX:
+            return True
+        if p.suffix.lower() in BINARY_SUFFIXES or _is_binary(p):
+            return False
+        names = read_header(p)
+        return names is not None and angle_col in names and time_col in names
+
+    def read(self, path, angle_col: str = "angle", time_col: str = "time", time_scale: float = 1.0,
+             pressure_cols=None, index_col: str | None = None, intake_col: str | None = None,
+             exhaust_col: str | None = None, torque_col: str | None = None) -> Recording:
+        """Read the encoder's angle and time stamps and the columns sampled at them.
+
+        Parameters
+        ----------
+        path : str or Path
+            A text file of columns or a ``.mat`` file of vectors.
+        angle_col : str
+            The crank angle column [deg] (``rad`` when its unit says so); it may wrap at
+            360° or 720°.
+        time_col : str
+            The time stamp of every step [s] (``ms``/``us`` by its unit, or ``time_scale``).
+        time_scale : float
+            Factor from the file's time unit to s [s per unit].
+        pressure_cols : dict or sequence of str, optional
+            Cylinder pressure columns by cylinder (:func:`pressure_columns`), angle-sampled.
+        index_col : str, optional
+            The encoder's index pulse (once per revolution) at every step.
+        intake_col, exhaust_col : str, optional
+            Intake-/exhaust-manifold pressure columns (Pa, kPa, bar … as the file states).
+        torque_col : str, optional
+            Brake torque column [N m].
+
+        Returns
+        -------
+        Recording
+            An ``encoder_angle`` channel [deg] with the time stamps [s], the pressures,
+            manifold pressures, torque and index given; the wheel ``"N-0"`` of the angle's
+            step.
+        """
+        p = Path(path)
+        table = read_mat_columns(p) if p.suffix.lower() == MAT_SUFFIX else read_columns(p)
+        t = edge_times_of(table, time_col, time_scale)
+        a = table.column(angle_col)
+        if a.size != t.size:
+            raise DataError(table.path, angle_col, f"{a.size} samples, the time column {t.size}")
+        unit = table.units.get(angle_col, "").strip().lower()
+        if unit in ("rad", "radian", "radians"):
+            a = a * (180.0 / 3.141592653589793)
+        elif unit not in ("", "deg", "degree", "degrees", "°", "degca", "deg ca", "cad"):
+            raise DataError(table.path, angle_col, f"unit {unit!r}: give the angle in deg (or rad)")
+        d = a[1:] - a[:-1]
+        pos = d[d > 0]
+        if pos.size == 0:
+            raise DataError(table.path, angle_col, "the angle never increases")
+        step = float(sorted(pos)[pos.size // 2])
+        n = max(3, int(round(360.0 / step)))
+        chans = [Channel(angle_col, a, "deg", "encoder_angle", time=t)]
+        chans += _pressure_channels(table, t, pressure_cols)
+        chans += _side_channels(table, t, intake_col, exhaust_col, torque_col, index_col)
+        return Recording(str(path), self.name, tuple(chans), wheel=Wheel(f"encoder {n}-0", n, 0, 0.0))
 
 
 class MdfReader:
@@ -306,8 +448,9 @@ class MdfReader:
         Returns
         -------
         Recording
-            Pickup voltage (or, without one, the edge times), pressures by cylinder, cam,
-            cam pulse times and manifold pressures as mapped.
+            Pickup voltage (or, without one, the edge times or an angle encoder's angle
+            [deg] with its time stamps and the wheel ``"N-0"`` of its step), pressures by
+            cylinder, cam, cam pulse times, manifold pressures and brake torque as mapped.
         """
         if not map:
             raise VsensorError("--format mdf needs --map CHANNELS.toml (map=: which MDF channel is what)")
@@ -319,17 +462,27 @@ class MdfReader:
         elif m.get("edge_times") is not None:
             ch = m.get("edge_times")
             chans.append(Channel(ch.name, ch.samples, ch.unit or "s", "edge_times"))
+        wheel = None
+        if ch is None and m.get("angle") is not None:  # an angle encoder: angle [deg] per time stamp
+            ch = m.get("angle")
+            a = np.asarray(ch.samples, float) * (180.0 / np.pi if ch.unit.strip().lower() == "rad" else 1.0)
+            d = np.diff(a)
+            if not np.any(d > 0):
+                raise DataError(path, ch.name, "the angle never increases")
+            n = max(3, int(round(360.0 / float(np.median(d[d > 0])))))
+            chans.append(Channel(ch.name, a, "deg", "encoder_angle", time=ch.time))
+            wheel = Wheel(f"encoder {n}-0", n, 0, 0.0)
         for c, ch in m.pressure.items():
             chans.append(Channel(ch.name, ch.samples, ch.unit, "pressure", time=ch.time, cylinder=c))
         for role, kind in (("cam", "cam_voltage"), ("intake_pressure", "intake_pressure"),
-                           ("exhaust_pressure", "exhaust_pressure")):
+                           ("exhaust_pressure", "exhaust_pressure"), ("brake_torque", "brake_torque")):
             if m.get(role) is not None:
                 ch = m.get(role)
                 chans.append(Channel(ch.name, ch.samples, ch.unit, kind, time=ch.time))
         if m.get("cam_pulse_times") is not None:
             ch = m.get("cam_pulse_times")
             chans.append(Channel(ch.name, ch.samples, ch.unit or "s", "cam_pulse_times"))
-        return Recording(str(path), self.name, tuple(chans), pickup_kind=m.channel_map.pickup_kind)
+        return Recording(str(path), self.name, tuple(chans), pickup_kind=m.channel_map.pickup_kind, wheel=wheel)
 
 
 #: The readers by format name, in sniffing order.
@@ -356,7 +509,7 @@ def register_reader(reader) -> None:
     READERS[str(reader.name)] = reader
 
 
-for _reader in (BenchReader(), RawReader(), EdgesReader(), MdfReader()):
+for _reader in (BenchReader(), RawReader(), EdgesReader(), MdfReader(), EncoderReader()):
     register_reader(_reader)
 
 

@@ -29,9 +29,12 @@ __all__ = ["CHANNEL_KINDS", "Channel", "Recording"]
 
 #: What a channel may be. ``..._voltage`` and the manifold pressures and torque are
 #: time-sampled (``Channel.time`` holds their sample times); ``edge_times`` and
-#: ``cam_pulse_times`` hold event times [s] as their values (``time`` is None).
+#: ``cam_pulse_times`` hold event times [s] as their values (``time`` is None). An angle
+#: encoder's ``encoder_angle`` holds the crank angle [deg] of every step with its time
+#: stamp [s] in ``time`` (and ``index_pulse`` its index channel at the same stamps);
+#: channels sampled at those same stamps are angle-sampled.
 CHANNEL_KINDS = ("pickup_voltage", "edge_times", "cam_voltage", "cam_pulse_times", "pressure",
-                 "intake_pressure", "exhaust_pressure", "brake_torque")
+                 "intake_pressure", "exhaust_pressure", "brake_torque", "encoder_angle", "index_pulse")
 
 
 @dataclass(frozen=True)
@@ -144,10 +147,15 @@ class Recording:
         return self.get("edge_times")
 
     @property
+    def encoder(self) -> Channel | None:
+        """An angle encoder's angle channel [deg] (its time stamps [s] in ``time``), or None."""
+        return self.get("encoder_angle")
+
+    @property
     def crank(self) -> Channel | None:
         """The crank channel [V or s], the pickup voltage if there is one, else the edge times.
 
-        None if the recording has neither.
+        None if the recording has neither (an angle encoder's is :attr:`encoder`).
         """
         return self.pickup or self.edges
 

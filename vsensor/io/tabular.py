@@ -28,7 +28,11 @@ import numpy as np
 
 from vsensor.errors import DataError
 
-__all__ = ["Table", "read_columns", "read_header", "read_edge_times"]
+__all__ = ["Table", "read_columns", "read_header", "read_edge_times", "edge_times_of", "read_mat_columns",
+           "MAT_SUFFIX"]
+
+#: File name ending of a MATLAB MAT-file (:func:`read_mat_columns`).
+MAT_SUFFIX = ".mat"
 
 _UNIT_IN_NAME = re.compile(r"^\s*(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
 
@@ -274,7 +278,34 @@ def read_edge_times(path, column: str | None = None, scale: float = 1.0, **kwarg
     DataError
         Unknown column, non-finite or non-increasing times (naming the line).
     """
-    table = read_columns(path, **kwargs)
+    return edge_times_of(read_columns(path, **kwargs), column, scale)
+
+
+def edge_times_of(table: Table, column: str | None = None, scale: float = 1.0) -> np.ndarray:
+    """The edge (or time-stamp) column of a table read already, checked as
+    :func:`read_edge_times` checks it.
+
+    Parameters
+    ----------
+    table : Table
+        From :func:`read_columns` or :func:`read_mat_columns`.
+    column : str, optional
+        Column holding the times; default the only column, or one named ``edge_time``,
+        ``edge_times``, ``time`` or ``t``.
+    scale : float
+        Factor to seconds [s per file unit]; a column in ``ms`` or ``us`` is scaled
+        automatically when ``scale`` is left at 1.
+
+    Returns
+    -------
+    ndarray
+        Times [s], strictly increasing.
+
+    Raises
+    ------
+    DataError
+        Unknown column, non-finite or non-increasing times (naming the line).
+    """
     if column is None:
         if len(table.names) == 1:
             column = table.names[0]
@@ -302,3 +333,56 @@ def read_edge_times(path, column: str | None = None, scale: float = 1.0, **kwarg
     if t.size < 3:
         raise DataError(table.path, column, f"only {t.size} edge times")
     return t
+
+
+def read_mat_columns(path, columns=None) -> Table:
+    """The vectors of a MATLAB MAT-file (version 4 to 7.2, read by ``scipy.io.loadmat``) as
+    a :class:`Table`: every numeric variable that is a vector (1×N, N×1 or N) is a column.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mat`` file.
+    columns : sequence of str, optional
+        Only these variables (each must exist and be a vector).
+
+    Returns
+    -------
+    Table
+        The vectors (float64) by variable name; ``units`` empty (a MAT-file states none);
+        ``lines`` the sample numbers 1, 2, … of the longest vector.
+
+    Raises
+    ------
+    DataError
+        Missing or unreadable file (a v7.3 HDF5 file is named as such), a requested
+        variable missing or not a numeric vector.
+    """
+    from scipy.io import loadmat  # scipy.io is imported on use only (it is slow to import)
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(p, None, "no such file")
+    try:
+        raw = loadmat(str(p), squeeze_me=True)
+    except NotImplementedError:
+        raise DataError(p, None, "a MATLAB v7.3 (HDF5) file: save it with -v7 (or -v6) to read it") from None
+    except Exception as e:  # scipy raises ValueError, TypeError … on a file that is not a MAT-file
+        raise DataError(p, None, f"not a readable MATLAB .mat file ({type(e).__name__}: {e})") from None
+    data = {}
+    for k, v in raw.items():
+        if k.startswith("__"):
+            continue
+        a = np.asarray(v)
+        if a.dtype.kind in "fiub" and a.ndim == 1 and a.size > 1:
+            data[k] = a.astype(float)
+    for c in columns or ():
+        if c not in raw:
+            names = ", ".join(sorted(data)) or "none"
+            raise DataError(p, c, f"no such variable (vector variables: {names})")
+        if c not in data:
+            raise DataError(p, c, f"not a numeric vector (shape {np.shape(raw[c])})")
+    if columns is not None:
+        data = {c: data[c] for c in columns}
+    n = max((a.size for a in data.values()), default=0)
+    return Table(str(p), tuple(data), {k: "" for k in data}, data, np.arange(1, n + 1))

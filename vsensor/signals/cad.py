@@ -473,8 +473,9 @@ def inductive_phase(bench, wheel: Wheel | None = None, spec: EngineSpec | None =
     -------
     dict
         ``cam_pulse_times`` [s], ``cam_pulse_deg`` [deg] and ``reference_deg`` [deg]
-        (cam), or ``reference_deg`` [deg] alone (the crank angle of the first edge), and
-        ``phase_from`` (str): which of the three fixed the phase.
+        (cam), or ``reference_deg`` [deg] alone (the crank angle of the first edge; for a
+        gapless encoder wheel also as ``first_edge_deg`` [deg]), and ``phase_from`` (str):
+        which of the three fixed the phase.
 
     Raises
     ------
@@ -487,24 +488,29 @@ def inductive_phase(bench, wheel: Wheel | None = None, spec: EngineSpec | None =
     w = wheel if isinstance(wheel, Wheel) else wheel_from_meta("inductive", bench.meta)
     ref = float(bench.pressure_angle_deg[0]) if len(bench.pressure_angle_deg) else 0.0
     sens = bench.meta.get("sensors", {})
-    if len(bench.cam_pulse_times):
+    first = (sens.get("inductive") or {}).get("first_edge_deg")
+    gapless = not w.missing  # an encoder (N-0): edges placed from the first one's angle
+    if len(bench.cam_pulse_times) and not (gapless and first is not None):
         try:
             cam_deg = float(sens["cam"]["pulse_deg"])
         except (KeyError, TypeError):
             raise DataError(file, "meta.sensors.cam.pulse_deg", "missing: needed to phase the "
                             "inductive wheel over 720° with the cam pulses") from None
-        return {"cam_pulse_times": bench.cam_pulse_times, "cam_pulse_deg": cam_deg,
-                "reference_deg": ref, "phase_from": "cam"}
-    first = (sens.get("inductive") or {}).get("first_edge_deg")
+        if not gapless:
+            return {"cam_pulse_times": bench.cam_pulse_times, "cam_pulse_deg": cam_deg,
+                    "reference_deg": ref, "phase_from": "cam"}
     if first is not None:
-        return {"reference_deg": float(first), "phase_from": "first_edge_deg ("
-                + str(sens["inductive"].get("phase_from", "given")) + ")"}
+        return {"reference_deg": float(first), **({"first_edge_deg": float(first)} if gapless else {}),
+                "phase_from": "first_edge_deg (" + str(sens["inductive"].get("phase_from", "given")) + ")"}
+    # a gapless encoder's gap_end_deg is its first edge's angle mod 360 (vsensor.io.raw.build_bench)
+    known = {"first_edge_deg": float(w.gap_end_deg)} if gapless else {}
     t, steps, _ = repair_edges(bench.inductive_edge_times, w, file=file, channel="inductive_edge_times")
     ang = edge_angles_from_times(t, w, reference_deg=ref, file=file, channel="inductive_edge_times",
-                                 steps=steps)
+                                 steps=steps, **known)
     shift = firing_revolution_from_speed(t, ang, spec.tdc_deg, file=file)
     first = math.degrees(ang[0]) + shift
-    return {"reference_deg": first, "phase_from": "speed (compression dip)"}
+    return {"reference_deg": first, **({"first_edge_deg": first} if gapless else {}),
+            "phase_from": "speed (compression dip)"}
 
 
 def crank_torque(bench, spec: EngineSpec | None = None, wheel: str | None = None,
