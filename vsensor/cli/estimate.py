@@ -16,7 +16,8 @@ with ``--scheduler``, as ``vsensor batch``) and ``-o NAME.csv`` gets one summary
 file and cylinder, a failed file one row with its error.
 
 ``vsensor score FILE OUT [--json]`` prints the errors of OUT against FILE's measured
-pressures (cylinders with a transducer) and, if FILE has a truth file beside it, against
+pressures (cylinders with a transducer; for a ``--per-cycle`` estimate also per cycle:
+IMEP, CA50, Pmax and its location against each firing of the recorded trace, pegged) and, if FILE has a truth file beside it, against
 the true pressures (RMSE in the compression 300–355° and expansion 370–490° windows of
 cylinder 6, shifted for other cylinders; peak pressure and its location) and the combustion
 errors (net IMEP in % and bar, CA50, Pmax in %, its location, RMSE −60…+120° in % of the
@@ -351,19 +352,23 @@ def cmd_score(args) -> int:
         print()
         return 0
     print(f"estimate {res['estimate']} (method {res['method']}) vs {res['bench']}")
-    if res.get("per_cycle"):
-        print("\nper-cycle IMEP against the truth (% of the true mean IMEP; COV in %)")
-        print(f"{'cyl':>3s} {'n':>4s} {'rms %':>6s} {'max %':>6s} {'COV est':>7s} {'COV true':>8s}")
-        for c, e in res["per_cycle"].items():
+    for key, ref, cov in (("per_cycle", "the truth", "COV true"),
+                          ("per_cycle_measured", "the measured pressure (pegged transducer)", "COV meas")):
+        if not res.get(key):
+            continue
+        print(f"\nper-cycle IMEP against {ref} (% of its mean IMEP; COV in %)")
+        print(f"{'cyl':>3s} {'n':>4s} {'rms %':>6s} {'max %':>6s} {'COV est':>7s} {cov:>8s}")
+        for c, e in res[key].items():
             print(f"{c:>3} {e['n']:4d} {e['rms_pct']:6.2f} {e['max_pct']:6.2f} {e['cov_est_pct']:7.2f} "
                   f"{e['cov_true_pct']:8.2f}")
-        rows = [(c, e) for c, e in res["per_cycle"].items() if "ca50_rms_deg" in e]
+        rows = [(c, e) for c, e in res[key].items() if "ca50_rms_deg" in e]
         if rows:  # the combustion path: CA50, peak pressure and its location per cycle too
-            print("\nper-cycle combustion against the truth (rms over the cycles)")
+            print(f"\nper-cycle combustion against {ref} (rms over the cycles)")
             print(f"{'cyl':>3s} {'CA50 [deg]':>10s} {'Pmax [%]':>9s} {'loc [deg]':>9s} {'r IMEP':>7s} {'r CA50':>7s}")
             for c, e in rows:
-                print(f"{c:>3} {e['ca50_rms_deg']:10.2f} {e['p_max_rms_pct']:9.2f} {e['theta_max_rms_deg']:9.2f} "
-                      f"{e['imep_corr']:7.2f} {e['ca50_corr']:7.2f}")
+                print(f"{c:>3} {e['ca50_rms_deg']:10.2f} {e.get('p_max_rms_pct', math.nan):9.2f} "
+                      f"{e.get('theta_max_rms_deg', math.nan):9.2f} {e.get('imep_corr', math.nan):7.2f} "
+                      f"{e['ca50_corr']:7.2f}")
     for ref in ("measured", "truth"):
         rows = [(f"cylinder {c}", r[ref]) for c, r in res["cylinders"].items() if r[ref] is not None]
         if rows:

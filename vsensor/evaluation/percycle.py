@@ -1,7 +1,8 @@
 """Per-cycle truth and errors: the true IMEP and combustion metrics of every firing from a
-truth file's pressures, and the per-cycle estimate's errors against them (IMEP and peak
-pressure in %, CA50 and the peak's location in deg), with the misfire and imbalance
-summaries. Metrics may read the truth; estimators never do."""
+truth file's pressures — or the measured ones from a recording's pegged transducer traces
+(:func:`measured_cycle_metrics`) — and the per-cycle estimate's errors against them (IMEP
+and peak pressure in %, CA50 and the peak's location in deg), with the misfire and
+imbalance summaries. Metrics may read the truth; estimators never do."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ from vsensor.estimators.combustion import METRIC_KEYS, PressureSettings, make_gr
 from vsensor.io.bench import load_bench, load_truth, truth_path_for
 from vsensor.pipeline.batch import per_cycle_bench
 from vsensor.pipeline.bench import estimate_bench
+from vsensor.signals.channels import pegged_pressure
 
-__all__ = ["true_cycle_imep", "true_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors",
+__all__ = ["true_cycle_imep", "true_cycle_metrics", "measured_cycle_metrics", "per_cycle_errors", "cycle_metric_errors", "flat_metric_errors",
            "per_cycle_accuracy_map", "PER_CYCLE_TARGETS", "per_cycle_target_summary",
            "detection_summary", "imbalance_summary"]
 
@@ -63,7 +65,42 @@ def true_cycle_metrics(truth, spec, cycles=None) -> dict:
 
     Computed in one batch by :func:`vsensor.estimators.combustion.metrics_batch` (the same
     definitions and discretisation, checked in the tests) on the truth's own grid."""
-    a = np.asarray(truth.pressure_angle_deg, float)
+    return _cycle_metrics(truth.pressure_angle_deg, {k + 1: row for k, row in enumerate(truth.pressures)},
+                          spec, cycles)
+
+
+def measured_cycle_metrics(bench, spec=None, cycles=None) -> dict:
+    """{key: (n_cyl, N) array} of the combustion metrics of every *measured* firing: each
+    instrumented cylinder's recorded trace pegged cycle by cycle to the intake pressure
+    (:func:`vsensor.signals.channels.pegged_pressure`), analysed as
+    :func:`true_cycle_metrics` analyses the truth; NaN rows for the cylinders without a
+    transducer. Also ``"cycles"`` and ``"cylinders"`` (the instrumented ones).
+
+    Parameters
+    ----------
+    bench : vsensor.io.bench.BenchData
+        The recording (its pressure channels, intake pressure and crank grid).
+    spec : vsensor.spec.EngineSpec, optional
+        The engine (firing TDCs, geometry); default ``bench.spec``.
+    cycles : array_like of int, optional
+        The engine cycles [-] (default every cycle that may lie inside the record).
+
+    Returns
+    -------
+    dict
+        Metric key (``METRIC_KEYS``: Pa, deg, J) → (n_cyl, N) array; ``"cycles"`` (N,) and
+        ``"cylinders"`` (list of int).
+    """
+    spec = spec or bench.spec
+    rows = {int(c): pegged_pressure(bench, int(c), spec) for c in sorted(int(k) for k in bench.pressure)}
+    out = _cycle_metrics(bench.pressure_angle_deg, rows, spec, cycles)
+    out["cylinders"] = sorted(rows)
+    return out
+
+
+def _cycle_metrics(angle_deg, rows: dict, spec, cycles=None) -> dict:
+    """The per-firing metrics of the traces ``rows`` {cylinder: trace [Pa]} on ``angle_deg``."""
+    a = np.asarray(angle_deg, float)
     step = float(a[1] - a[0])
     m = int(round(720.0 / step))
     if cycles is None:
@@ -72,13 +109,14 @@ def true_cycle_metrics(truth, spec, cycles=None) -> dict:
     grid = make_grid(spec, PressureSettings(step_deg=step))
     out = {k: np.full((spec.n_cyl, cycles.size), np.nan) for k in METRIC_KEYS}
     traces, where = [], []
-    for k in range(spec.n_cyl):
+    for cyl, trace in rows.items():
+        k = int(cyl) - 1
         tdc = float(spec.tdc_deg[k])
         for jj, j in enumerate(cycles):
             i0 = int(round((tdc + 720.0 * j - 360.0 - a[0]) / step))
             if i0 < 0 or i0 + m > a.size:
                 continue
-            traces.append(np.asarray(truth.pressures[k, i0:i0 + m], float))
+            traces.append(np.asarray(trace[i0:i0 + m], float))
             where.append((k, jj))
     if traces:
         mb = metrics_batch(np.array(traces), grid, spec)
@@ -133,6 +171,7 @@ def flat_metric_errors(est: dict, truth, spec, metrics: dict | None = None) -> d
     cyc = np.asarray(est["percycle_cycle"], int)
     cycles = np.unique(cyc)
     full = true_cycle_metrics(truth, spec) if metrics is None else metrics
+    full = {k: v for k, v in full.items() if k != "cylinders"}
     where = {int(c): j for j, c in enumerate(full["cycles"])}
     nan = np.full(spec.n_cyl, np.nan)  # a cycle outside the truth's record has no true value
     tm = {k: np.stack([v[:, where[c]] if c in where else nan for c in cycles], axis=1)

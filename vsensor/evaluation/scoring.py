@@ -26,7 +26,13 @@ from vsensor.analysis import imep
 from vsensor.conventions import cycle_average
 from vsensor.errors import DataError, VsensorError
 from vsensor.evaluation.metrics import combustion_errors, pressure_errors
-from vsensor.evaluation.percycle import flat_metric_errors, per_cycle_errors, true_cycle_imep, true_cycle_metrics
+from vsensor.evaluation.percycle import (
+    flat_metric_errors,
+    measured_cycle_metrics,
+    per_cycle_errors,
+    true_cycle_imep,
+    true_cycle_metrics,
+)
 from vsensor.io.bench import load_bench, load_truth, truth_path_for
 from vsensor.io.estimate import load_estimate
 from vsensor.pipeline.bench import estimate_bench
@@ -51,7 +57,12 @@ def score_estimate(bench_path, estimate_path) -> dict:
 
     Returns ``{"bench": path, "estimate": path, "truth": path | None, "method": ...,
     "cylinders": {N: {"measured": errors | None, "truth": errors | None,
-    "null_reasons": {...}}}}``: ``errors`` merges :func:`~vsensor.evaluation.metrics.pressure_errors`
+    "null_reasons": {...}}}}`` and, for a ``--per-cycle`` estimate, ``"per_cycle"`` (against
+    the truth) and ``"per_cycle_measured"`` (against each instrumented cylinder's recorded
+    trace pegged cycle by cycle, :func:`~vsensor.evaluation.percycle.measured_cycle_metrics`):
+    ``{N: {"n", "rms_pct", "max_pct", "cov_est_pct", "cov_true_pct", … "ca50_rms_deg",
+    "p_max_rms_pct", "theta_max_rms_deg", "imep_corr", "ca50_corr"}}`` (the reference's COV
+    under ``cov_true_pct``); ``errors`` merges :func:`~vsensor.evaluation.metrics.pressure_errors`
     (pressures in Pa, angles in deg) and, under ``"combustion"``,
     :func:`~vsensor.evaluation.metrics.combustion_errors` (IMEP in % and bar, CA10/50/90,
     burn duration, Pmax in %, its location, RMSE −60…+120° in % of the reference peak);
@@ -87,17 +98,30 @@ def score_estimate(bench_path, estimate_path) -> dict:
         else:
             res["null_reasons"]["truth"] = "no truth file beside the bench file"
         out["cylinders"][cyl] = res
-    if truth is not None and "percycle_imep_pa" in est:  # per-cycle errors
+    if "percycle_imep_pa" in est:
         bad = sorted({int(c) for c in est["percycle_cylinder"]} - set(range(1, spec.n_cyl + 1)))
         if bad:
             raise DataError(estimate_path, "percycle_cylinder", f"cylinder {bad[0]} does not exist on the "
                                                                 f"{spec.n_cyl}-cylinder engine of {bench_path}")
-        tm = true_cycle_metrics(truth, spec)  # every true firing, analysed once
-        out["per_cycle"] = per_cycle_errors(est["percycle_cylinder"], est["percycle_cycle"],
-                                            est["percycle_imep_pa"], true_cycle_imep(truth, spec, tm))
-        if "percycle_ca50_deg" in est:  # the combustion path: CA50, peak pressure and location too
-            for c, e in flat_metric_errors(est, truth, spec, tm).items():
-                out["per_cycle"].setdefault(c, {}).update(e)
+    if truth is not None and "percycle_imep_pa" in est:  # per-cycle errors
+        out["per_cycle"] = _per_cycle_against(est, true_cycle_metrics(truth, spec), spec)
+    if bench.pressure and "percycle_imep_pa" in est:  # … and against the measured, pegged traces
+        mm = measured_cycle_metrics(bench, spec)
+        per = _per_cycle_against(est, mm, spec)
+        out["per_cycle_measured"] = {c: e for c, e in per.items() if c in mm["cylinders"]}
+    return out
+
+
+def _per_cycle_against(est: dict, metrics: dict, spec) -> dict:
+    """Per-cycle errors of an estimate file's ``percycle_*`` arrays against per-firing
+    reference ``metrics`` (:func:`true_cycle_metrics` or :func:`measured_cycle_metrics`):
+    IMEP (:func:`per_cycle_errors`) and, on the combustion path, CA50, Pmax and its location
+    (:func:`flat_metric_errors`)."""
+    out = per_cycle_errors(est["percycle_cylinder"], est["percycle_cycle"], est["percycle_imep_pa"],
+                           true_cycle_imep(None, spec, metrics))
+    if "percycle_ca50_deg" in est:  # the combustion path: CA50, peak pressure and location too
+        for c, e in flat_metric_errors(est, None, spec, metrics).items():
+            out.setdefault(c, {}).update(e)
     return out
 
 
