@@ -404,6 +404,10 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                    "phase_from": inputs["crank_wheel"]["phase_from"], "others": "combustion model (all cylinders fitted)",
                    "reference_cylinder": None, "inputs_used": inputs, "assumed": assumed}
     quality = list(meas.quality) + not_used
+    if "intake_pressure" in assumptions["channels"]:  # never a silent 1 bar (a throttled engine sits far below)
+        quality.append({"flag": "intake_pressure_assumed", "count": 1,
+                        "detail": f"intake-manifold pressure not recorded: {meas.p_int:.6g} Pa assumed (p_IVC "
+                                  "and the pumping loop follow it); record it (vsensor import --intake COLUMN)"})
     for c, row in summ.items():  # the fit's residual says nothing of a recorded cylinder
         quality += uncertainty_flags({c: row}, fit.residual_rms if row["source"] == "model fit" else None)
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
