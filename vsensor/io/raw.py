@@ -185,7 +185,7 @@ class RawImport:
         How TDC and the firing revolution were decided, and any assumption made.
     channels : dict
         Recorded manifold pressures and brake torque put on the crank grid of
-        :attr:`pressure` (or of the record's complete cycles): ``intake_pressure`` and
+        ``pressure`` (or of the record's complete cycles): ``intake_pressure`` and
         ``exhaust_pressure`` [Pa] per grid point, ``brake_torque`` [N m] per cycle; only
         those recorded (:func:`decode_recording` fills them).
     """
@@ -696,7 +696,7 @@ def decode_edges(edge_times, wheel: Wheel, phase: PhaseOptions = PhaseOptions(),
     """Crank time stamps — a toothed wheel's edge times or an angle encoder's time per
     step — with their pressures and cam: phased, pressures pegged on the crank grid.
 
-    A wheel with a gap (``"60-2"``) is decoded at its gap (:func:`decode_wheel`), TDC from
+    A wheel with a gap (``"60-2"``) is decoded at its gap (``vsensor.signals.pickup.decode_wheel``), TDC from
     ``phase.gap_end_deg``. A gapless encoder (``"360-0"``, ``"720-0"``, …; or any step when
     ``angle_deg`` gives it) takes the angle of every time stamp from the recording's angle
     column, an index pulse or the count of steps (:func:`encoder_frame`) and TDC from the
