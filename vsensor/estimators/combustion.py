@@ -1334,8 +1334,10 @@ class Problem:
             bar; N m).
         """
         n = self.n
-        lo = np.concatenate([np.tile([-30.0, 15.0, 0.05, 0.0], n), [0.7, 1.25, 1.15, -1.0, -500.0]])
-        hi = np.concatenate([np.tile([25.0, 140.0, 4.0, 60.0], n), [1.4, 1.45, 1.45, 2.0, 1500.0]])
+        # wide enough for spark-ignition burns too (spark advance to -45 deg, 10-90 % in 20-40 deg: a
+        # Wiebe duration from 10 deg, shape to 6); on the diesel grid no bound is active
+        lo = np.concatenate([np.tile([-45.0, 10.0, 0.05, 0.0], n), [0.7, 1.25, 1.15, -1.0, -500.0]])
+        hi = np.concatenate([np.tile([25.0, 140.0, 6.0, 60.0], n), [1.4, 1.45, 1.45, 2.0, 1500.0]])
         return lo, hi
 
     def solve(self, x0=None, max_nfev=None):
