@@ -33,6 +33,7 @@ __all__ = [
     "dc13",
     "engine_with_load",
     "SOURCES",
+    "LAYOUT_DEFAULTS",
 ]
 
 
@@ -180,6 +181,30 @@ class EngineSpec:
     dynamic models that use it (:class:`vsensor.models.crankshaft.TorsionalModel` with
     ``with_load=True``, the combustion estimator, the mechanical calibration) append its
     nodes behind the flywheel.
+
+    **Layout** (beyond the thesis; the defaults describe an inline engine, one cylinder per
+    throw, and leave every inline result unchanged). A V engine has two banks, bank B
+    ``bank_angle_deg`` after bank A in the direction of rotation, and
+    ``cylinders_per_throw`` = 2 connecting rods on each crank throw (one per bank); split
+    pins put a throw's bank-B crank pin ``split_pin_deg`` behind its bank-A pin.
+    ``throw_angles_deg[t]`` is the crank angle [deg] at which throw ``t+1``'s (bank-A) pin
+    points along bank A's cylinder axis, throw 1 first. Cylinder ``c`` sits on throw
+    ``cylinder_throws[c-1]`` (1-based) in bank ``cylinder_banks[c-1]`` (0 = A, 1 = B);
+    left empty they follow the bank-by-bank numbering of ISO 1204 / DIN 73021: cylinders
+    1 … n/2 in bank A front to back, n/2 + 1 … n in bank B. Each cylinder's crank reaches
+    its own TDC at ``throw angle + bank × (bank_angle_deg + split_pin_deg)`` (mod 360);
+    the firing order decides the revolution. With ``tdc_deg`` empty the firing TDCs are
+    derived from that geometry and the firing order (each cylinder fires at the first
+    such angle after the one before it); given, they are checked against it. An inline
+    engine described by its ``tdc_deg`` alone (no ``throw_angles_deg``) keeps the rule
+    of equal spacing 720/n in the firing order. The torsional model has one node per
+    *throw* (``n_throws + 3`` nodes), each carrying its cylinders' torques.
+
+    ``pin_offset`` [m] is the piston-pin (wrist-pin) offset from the cylinder axis
+    (désaxé), positive towards the major thrust side (the side the piston is pressed
+    against during expansion); 0 = a centred pin. Each cylinder's own angle stays 0 at its
+    piston's TDC (crank and rod in line), which an offset moves off the cylinder axis by
+    asin(e/(l + r)).
     """
 
     name: str = "DC13-class inline six"
@@ -218,6 +243,13 @@ class EngineSpec:
     friction: FrictionCoefficients = field(default_factory=FrictionCoefficients)
     auxiliaries: AuxiliaryParameters = field(default_factory=AuxiliaryParameters)
     load: LoadSide | None = None
+    bank_angle_deg: float = 0.0  # deg, angle of bank B after bank A (0: inline)
+    cylinders_per_throw: int = 1  # connecting rods per crank throw (2: a V engine's pairs)
+    split_pin_deg: float = 0.0  # deg, bank-B crank pin behind the bank-A pin of its throw (0: common pin)
+    throw_angles_deg: tuple[float, ...] = ()  # deg, each throw's crank angle at bank A's TDC (empty: from tdc_deg)
+    cylinder_banks: tuple[int, ...] = ()  # bank of each cylinder, 0 = A, 1 = B (empty: bank-by-bank numbering)
+    cylinder_throws: tuple[int, ...] = ()  # 1-based throw of each cylinder (empty: bank-by-bank numbering)
+    pin_offset: float = 0.0  # m, piston-pin offset towards the major thrust side (desaxe)
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -250,7 +282,8 @@ class EngineSpec:
                 "firing_order",
                 f"{fo} is not a permutation of cylinders 1..{n}",
             )
-        for name in ("firing_order", "tdc_deg", "stiffness", "relative_damping", "absolute_damping"):
+        for name in ("firing_order", "tdc_deg", "stiffness", "relative_damping", "absolute_damping",
+                     "throw_angles_deg", "cylinder_banks", "cylinder_throws"):
             vals = getattr(self, name)
             if isinstance(vals, (str, bytes)) or not isinstance(vals, (tuple, list, np.ndarray)):
                 raise SpecError(name, f"must be a list of numbers, got {vals!r}")
@@ -269,24 +302,28 @@ class EngineSpec:
                 if not all(isinstance(x, (int, float, np.floating, np.integer))
                            and not isinstance(x, (bool, np.bool_)) and math.isfinite(x) for x in vals):
                     raise SpecError(f"{sub_name}.{f.name}", f"must be finite number(s), got {v!r}")
+        self._check_layout()
+        if self._geometric_layout():
+            self._check_geometric_tdc(fo)
         tdc = tuple(float(x) for x in self.tdc_deg)
         if len(tdc) != n:
             raise SpecError("tdc_deg", f"needs {n} angles (one per cylinder), got {len(tdc)}")
         if not all(math.isfinite(x) and 0.0 <= x < 720.0 for x in tdc):
             raise SpecError("tdc_deg", f"angles must lie in [0, 720) deg, got {tdc}")
-        # The TDC angles must follow the firing order at equal spacing 720/n.
-        spacing = 720.0 / n
-        first = tdc[fo[0] - 1]
-        for k, cyl in enumerate(fo):
-            expected = (first + k * spacing) % 720.0
-            got = tdc[cyl - 1]
-            if abs(((got - expected + 360.0) % 720.0) - 360.0) > 1e-6:
-                raise SpecError(
-                    "tdc_deg",
-                    f"cylinder {cyl} is {k + 1}. in the firing order {fo}, so its TDC should be "
-                    f"{expected:g} deg ({spacing:g} deg spacing), got {got:g} deg",
-                )
-        n_nodes = n + 3
+        if not self._geometric_layout():
+            # The TDC angles must follow the firing order at equal spacing 720/n.
+            spacing = 720.0 / n
+            first = tdc[fo[0] - 1]
+            for k, cyl in enumerate(fo):
+                expected = (first + k * spacing) % 720.0
+                got = tdc[cyl - 1]
+                if abs(((got - expected + 360.0) % 720.0) - 360.0) > 1e-6:
+                    raise SpecError(
+                        "tdc_deg",
+                        f"cylinder {cyl} is {k + 1}. in the firing order {fo}, so its TDC should be "
+                        f"{expected:g} deg ({spacing:g} deg spacing), got {got:g} deg",
+                    )
+        n_nodes = self.n_throws + 3
         if self.load is not None and not isinstance(self.load, LoadSide):
             raise SpecError("load", f"must be a LoadSide or None, got {type(self.load).__name__}")
         for name, length, check in (
@@ -302,6 +339,133 @@ class EngineSpec:
                     (_nonnegative if (name, i) == ("stiffness", 0) else check)(name, v)
                 except SpecError as e:
                     raise SpecError(f"{name}[{i}]", e.problem) from None
+
+    # ------------------------------------------------------------------ layout
+    def _geometric_layout(self) -> bool:
+        """True where the TDCs come from (or are checked against) the crank geometry: a V
+        engine, or an inline engine described by its throw angles."""
+        return bool(self.throw_angles_deg) or self.cylinders_per_throw != 1 or self.bank_angle_deg != 0.0
+
+    def _check_layout(self) -> None:
+        """Validate the layout fields (bank angle, rods per throw, split pins, throw angles,
+        cylinder positions, pin offset)."""
+        n = self.n_cyl
+        cpt = self.cylinders_per_throw
+        if not isinstance(cpt, (int, np.integer)) or isinstance(cpt, bool) or cpt not in (1, 2):
+            raise SpecError("cylinders_per_throw", f"must be 1 (inline) or 2 (a V engine's rod pair), got {cpt!r}")
+        if n % cpt:
+            raise SpecError("cylinders_per_throw", f"{n} cylinders do not share {cpt} to a throw")
+        for name, lo, hi in (("bank_angle_deg", 0.0, 180.0), ("split_pin_deg", -180.0, 180.0)):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(v) or not lo <= v < hi:
+                raise SpecError(name, f"must be a number in [{lo:g}, {hi:g}) deg, got {v!r}")
+        e = self.pin_offset
+        if isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(e):
+            raise SpecError("pin_offset", f"must be a finite number [m], got {self.pin_offset!r}")
+        if abs(self.pin_offset) >= self.conrod_length - self.crank_radius:
+            raise SpecError("pin_offset", f"{self.pin_offset} m is not smaller than conrod_length - stroke/2 = "
+                            f"{self.conrod_length - self.crank_radius:g} m: the crank-slider cannot turn")
+        if cpt == 2 and self.bank_angle_deg <= 0.0:
+            raise SpecError("bank_angle_deg", "two rods per throw need two banks: give the V angle (> 0 deg)")
+        if cpt == 1 and self.split_pin_deg != 0.0:
+            raise SpecError("split_pin_deg", "split pins need two rods per throw (cylinders_per_throw = 2)")
+        nt = n // cpt
+        if self._geometric_layout():
+            ta = tuple(self.throw_angles_deg)
+            if len(ta) != nt:
+                raise SpecError("throw_angles_deg", f"needs {nt} angles (one per crank throw) for this layout, "
+                                f"got {len(ta)}")
+            if not all(math.isfinite(float(x)) and 0.0 <= float(x) < 360.0 for x in ta):
+                raise SpecError("throw_angles_deg", f"angles must lie in [0, 360) deg, got {ta}")
+        for name, lo, hi in (("cylinder_banks", 0, cpt - 1), ("cylinder_throws", 1, nt)):
+            vals = tuple(getattr(self, name))
+            if not vals:
+                continue
+            if len(vals) != n:
+                raise SpecError(name, f"needs {n} entries (one per cylinder) or none, got {len(vals)}")
+            if not all(float(v) == int(v) and lo <= int(v) <= hi for v in vals):
+                raise SpecError(name, f"entries must be whole numbers in {lo}..{hi}, got {vals}")
+        if bool(self.cylinder_banks) != bool(self.cylinder_throws):
+            raise SpecError("cylinder_throws" if self.cylinder_banks else "cylinder_banks",
+                            "give cylinder_banks and cylinder_throws together (or neither)")
+        pairs = list(zip(self.bank_index.tolist(), self.throw_index.tolist()))
+        if len(set(pairs)) != n:
+            dup = sorted({p for p in pairs if pairs.count(p) > 1})[0]
+            raise SpecError("cylinder_throws", f"two cylinders sit on throw {dup[1] + 1} in bank {'AB'[dup[0]]}")
+
+    def geometric_tdc_deg(self) -> np.ndarray:
+        """Each cylinder's TDC angle [deg] modulo 360 from the crank geometry, cylinder 1 at 0.
+
+        Throw angle + bank × (bank angle + split-pin angle), relative to cylinder 1's
+        (see the class docstring). For an inline engine described by ``tdc_deg`` alone,
+        ``tdc_deg`` mod 360.
+
+        Returns
+        -------
+        ndarray, shape (n_cyl,)
+            Angles [deg] in [0, 360).
+        """
+        if not self._geometric_layout():
+            return np.mod(np.asarray(self.tdc_deg, float), 360.0)
+        ta = np.asarray(self.throw_angles_deg, float)
+        g = ta[self.throw_index] + self.bank_index * (float(self.bank_angle_deg) + float(self.split_pin_deg))
+        return np.mod(g - g[0], 360.0)
+
+    def _check_geometric_tdc(self, fo: tuple) -> None:
+        """Derive the firing TDCs from the geometry and the firing order (``tdc_deg`` empty)
+        or check the given ones against them."""
+        n = self.n_cyl
+        g = self.geometric_tdc_deg()
+        k1 = fo.index(1)
+        order = fo[k1:] + fo[:k1]  # the firing order from cylinder 1 (at 0 deg)
+        derived = np.zeros(n)
+        prev = 0.0
+        for k, cyl in enumerate(order[1:], start=1):
+            a = float(g[cyl - 1])
+            step = (a - prev) % 360.0
+            ang = prev + (step if step > 1e-9 else 360.0)  # the next time its crank reaches TDC
+            if ang >= 720.0 - 1e-9:
+                raise SpecError(
+                    "firing_order",
+                    f"{fo} does not match the crank geometry: cylinder {cyl} follows cylinder {order[k - 1]} "
+                    f"(TDC {prev:g} deg) but its crank reaches TDC at {a:g} deg (mod 360), so it would fire at "
+                    f"{ang:g} deg, beyond the 720 deg cycle (each cylinder's TDC = throw angle + bank x "
+                    f"(bank angle + split-pin angle), bank-by-bank numbering unless cylinder_throws are given)")
+            derived[cyl - 1] = prev = ang
+        if not tuple(self.tdc_deg):
+            object.__setattr__(self, "tdc_deg", tuple(float(round(x, 9)) for x in derived))
+            return
+        tdc = tuple(float(x) for x in self.tdc_deg)
+        if len(tdc) != n:
+            raise SpecError("tdc_deg", f"needs {n} angles (one per cylinder) or none (derived), got {len(tdc)}")
+        for c in range(n):
+            if abs(((tdc[c] - g[c] + 180.0) % 360.0) - 180.0) > 1e-6:
+                raise SpecError("tdc_deg", f"cylinder {c + 1} at {tdc[c]:g} deg does not match the crank geometry, "
+                                f"whose TDC for it lies at {g[c]:g} deg (mod 360); leave tdc_deg empty to derive it")
+        seq = [(tdc[c - 1] - tdc[0]) % 720.0 for c in order]
+        if any(b <= a for a, b in zip(seq, seq[1:])):
+            raise SpecError("tdc_deg", f"{tdc} does not follow the firing order {fo}")
+
+    @property
+    def n_throws(self) -> int:
+        """Number of crank throws [-] (n_cyl / cylinders_per_throw)."""
+        return self.n_cyl // self.cylinders_per_throw
+
+    @property
+    def throw_index(self) -> np.ndarray:
+        """0-based crank throw of each cylinder, shape (n_cyl,) (bank-by-bank numbering by default)."""
+        if self.cylinder_throws:
+            return np.asarray(self.cylinder_throws, int) - 1
+        return np.arange(self.n_cyl) % self.n_throws
+
+    @property
+    def bank_index(self) -> np.ndarray:
+        """Bank of each cylinder, shape (n_cyl,): 0 = bank A, 1 = bank B."""
+        if self.cylinder_banks:
+            return np.asarray(self.cylinder_banks, int)
+        return np.arange(self.n_cyl) // self.n_throws
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -349,23 +513,26 @@ class EngineSpec:
         """Constant inertia of one crank-throw node, Eq. (2.20) [kg m^2].
 
         J_i = J_osc_mean + m_rot/n_cyl * r^2 with J_osc_mean = m_osc r^2 / 2 (Eq. 2.14).
+        A throw carrying ``cylinders_per_throw`` rods has that many times this inertia.
         """
         r = self.crank_radius
-        return self.m_osc * r**2 / 2.0 + self.m_rot_per_cyl * r**2
+        j = self.m_osc * r**2 / 2.0 + self.m_rot_per_cyl * r**2
+        return j if self.cylinders_per_throw == 1 else self.cylinders_per_throw * j
 
     @property
     def node_names(self) -> tuple[str, ...]:
-        """Names of the torsional-model nodes, front to back (Fig. 2.6)."""
-        return ("damper", "front") + tuple(f"throw{i}" for i in range(1, self.n_cyl + 1)) + (
+        """Names of the torsional-model nodes, front to back (Fig. 2.6): one per throw."""
+        return ("damper", "front") + tuple(f"throw{i}" for i in range(1, self.n_throws + 1)) + (
             "flywheel",
         )
 
     @property
     def node_inertias(self) -> np.ndarray:
-        """Constant node inertias J_1..J_{n+3} of the torsional model [kg m^2] (Eq. 2.20)."""
+        """Constant node inertias J_1..J_{n+3} of the torsional model [kg m^2] (Eq. 2.20),
+        one node per throw."""
         return np.array(
             [self.damper_inertia, self.front_inertia]
-            + [self.throw_inertia] * self.n_cyl
+            + [self.throw_inertia] * self.n_throws
             + [self.flywheel_inertia]
         )
 
@@ -397,6 +564,9 @@ class EngineSpec:
         d = json.loads(json.dumps(dataclasses.asdict(self)))
         if d.get("load") is None:
             d.pop("load", None)
+        for key, default in LAYOUT_DEFAULTS.items():  # an inline engine's file reads as before
+            if d.get(key) == default:
+                d.pop(key, None)
         return d
 
     def without_load(self) -> "EngineSpec":
@@ -433,10 +603,17 @@ class EngineSpec:
                     if k not in sub_known:
                         raise SpecError(f"{key}.{k}", f"is not a field of {sub.__name__}")
                 data[key] = sub(**{k: tuple(v) if isinstance(v, list) else v for k, v in data[key].items()})
-        for key in ("firing_order", "tdc_deg", "stiffness", "relative_damping", "absolute_damping"):
+        for key in ("firing_order", "tdc_deg", "stiffness", "relative_damping", "absolute_damping",
+                    "throw_angles_deg", "cylinder_banks", "cylinder_throws"):
             if key in data:
                 data[key] = tuple(data[key])
         return cls(**data)
+
+
+#: The layout fields of :class:`EngineSpec` and their inline defaults (left out of
+#: :meth:`EngineSpec.to_dict` at these values).
+LAYOUT_DEFAULTS: dict = {"bank_angle_deg": 0.0, "cylinders_per_throw": 1, "split_pin_deg": 0.0,
+                         "throw_angles_deg": [], "cylinder_banks": [], "cylinder_throws": [], "pin_offset": 0.0}
 
 
 def dc13() -> EngineSpec:
@@ -502,6 +679,13 @@ SOURCES: dict[str, str] = {
     "absolute_damping": "assumed",
     "friction": "assumed coefficients of the MEP models Eq. 4.2-4.5 (Scania's are confidential)",
     "auxiliaries": "assumed coefficients of Eq. 4.6-4.13 and of the pulsating units",
+    "bank_angle_deg": "layout (0: inline)",
+    "cylinders_per_throw": "layout (1: inline)",
+    "split_pin_deg": "layout (0: a common crank pin)",
+    "throw_angles_deg": "layout (empty: the inline engine's throws from tdc_deg)",
+    "cylinder_banks": "layout (empty: bank-by-bank numbering, ISO 1204)",
+    "cylinder_throws": "layout (empty: bank-by-bank numbering, ISO 1204)",
+    "pin_offset": "assumed (0: a centred piston pin)",
     "load": "assumed data sheet of a test-cell driveline (rubber coupling at its catalogue static stiffness, "
             "cardan shaft, dyno rotor, controller gains); deliberately not the test cell's true values",
 }
@@ -515,6 +699,8 @@ FIELD_UNITS: dict[str, str] = {
     "m_piston": "kg", "m_rod": "kg", "rod_cg_to_big_end": "m", "crankshaft_inertia": "kg m^2",
     "damper_inertia": "kg m^2", "front_inertia": "kg m^2", "flywheel_inertia": "kg m^2",
     "stiffness": "N m/rad", "relative_damping": "N m s/rad", "absolute_damping": "N m s/rad",
+    "bank_angle_deg": "deg", "cylinders_per_throw": "-", "split_pin_deg": "deg", "throw_angles_deg": "deg",
+    "cylinder_banks": "-", "cylinder_throws": "-", "pin_offset": "m",
 }
 
 

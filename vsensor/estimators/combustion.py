@@ -185,8 +185,8 @@ def flywheel_response(spec: EngineSpec, f_hz) -> np.ndarray:
         G_i(j2πf) [rad/s per N m] of every throw.
     """
     J, C, K = torsional_matrices(spec, with_load=spec.load is not None)
-    fw = spec.n_cyl + 2  # the flywheel: the last node without a load side, else the load side follows
-    throws = np.arange(2, 2 + spec.n_cyl)
+    fw = spec.n_throws + 2  # the flywheel: the last node without a load side, else the load side follows
+    throws = 2 + spec.throw_index  # each cylinder's throw node (a V engine's pairs share one)
     w = 2.0 * math.pi * np.atleast_1d(np.asarray(f_hz, float))
     if np.any(w <= 0.0) and spec.load is None:
         raise VsensorError("flywheel_response: without a load side the shaft's rigid rotation has no "
@@ -396,7 +396,7 @@ def make_grid(spec: EngineSpec, settings: PressureSettings) -> Grid:
     Grid
         Own angle [deg], volume [m³], s' [m/rad], s'' [m/rad²] and the IVC/EVO indices.
     """
-    key = (spec.bore, spec.stroke, spec.conrod_length, spec.compression_ratio, settings)
+    key = (spec.bore, spec.stroke, spec.conrod_length, spec.compression_ratio, spec.pin_offset, settings)
     g = _GRIDS.get(key)
     if g is None:
         phi = np.arange(-360.0, 360.0 - 1e-9, settings.step_deg)

@@ -686,7 +686,7 @@ def _throw_to_flywheel_acceleration(spec: EngineSpec, f_hz: tuple, with_load: bo
     dynamic separation's main cost."""
 
     model = TorsionalModel(spec, with_load=with_load)
-    g = model.frequency_response(np.asarray(f_hz), input_rows=np.arange(2, 2 + spec.n_cyl),
+    g = model.frequency_response(np.asarray(f_hz), input_rows=2 + spec.throw_index,
                                  output="acceleration")[model.flywheel_index]
     g.setflags(write=False)
     return g, float(model.J_total)

@@ -1,7 +1,10 @@
 """Crankshaft models: the 9-DOF lumped torsional model (thesis §2.4–2.5, Eq. 2.20–2.30).
 
-The crankshaft is a chain of ``n_cyl + 3`` rigid nodes (Fig. 2.6): damper wheel, front end,
-one node per crank throw (cylinder 1 nearest the front), flywheel. Neighbouring nodes are
+The crankshaft is a chain of ``n_throws + 3`` rigid nodes (Fig. 2.6): damper wheel, front end,
+one node per crank throw (throw 1 nearest the front), flywheel. An inline engine has one
+cylinder per throw (``n_throws = n_cyl``); a V engine's throw carries the summed torques of
+its two cylinders (:attr:`vsensor.spec.EngineSpec.throw_index`). Per-cylinder results
+(inputs and throw responses) keep one row per cylinder: a cylinder's row is its throw's. Neighbouring nodes are
 joined by *relative* elements (spring ``spec.stiffness[k]`` [N m/rad] parallel to a damper
 ``spec.relative_damping[k]`` [N m s/rad] between node ``k`` and ``k+1``, 0-based); every node
 may have an *absolute* damper ``spec.absolute_damping[k]`` [N m s/rad] to the engine block
@@ -79,7 +82,7 @@ def _chain_matrix(element_values, n_nodes: int) -> np.ndarray:
 def chain_elements(spec: EngineSpec, with_load: bool = False) -> dict:
     """Element and node values of the lumped chain, front to back.
 
-    Without the load side the n = n_cyl + 3 nodes of Fig. 2.6; with ``with_load=True``
+    Without the load side the n = n_throws + 3 nodes of Fig. 2.6; with ``with_load=True``
     (needs ``spec.load``) two more behind the flywheel: the coupling flange and the
     dynamometer, whose PI speed controller is an absolute damper ``dyno_damping + kp`` and a
     spring ``ki`` to ground (``k_ground``).
@@ -129,7 +132,7 @@ def chain_elements(spec: EngineSpec, with_load: bool = False) -> dict:
 def torsional_matrices(spec: EngineSpec, with_load: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inertia, damping and stiffness matrices ``(J, C, K)`` of Eq. (2.26), each (n, n).
 
-    n = ``n_cyl + 3`` nodes (9 for the inline six, Fig. 2.6), front to back; with
+    n = ``n_throws + 3`` nodes (9 for the inline six, Fig. 2.6), front to back; with
     ``with_load=True`` the two load-side nodes of ``spec.load`` follow the flywheel
     (:func:`chain_elements`; the controller's integral gain adds ``ki`` to K's last
     diagonal entry).
@@ -254,8 +257,9 @@ def assemble_inputs(spec: EngineSpec, throws=None, damper=0.0, front=0.0, flywhe
                     n_samples: int | None = None) -> np.ndarray:
     """Stack node torques [N m] into the (n_nodes, N) input array of the model.
 
-    ``throws`` (n_cyl, N) are the per-throw torques T_i of Eq. (2.22) (gas + mass-torque
-    input); ``damper``, ``front`` (belt-side auxiliaries, T_2) and ``flywheel`` (load and
+    ``throws`` (n_cyl, N) are the per-cylinder torques T_i of Eq. (2.22) (gas + mass-torque
+    input), summed onto each cylinder's throw (or (n_throws, N) per throw; the same for an
+    inline engine); ``damper``, ``front`` (belt-side auxiliaries, T_2) and ``flywheel`` (load and
     transmission-side auxiliaries, T_9) are scalars or (N,) arrays. All are torques *on* the
     nodes (positive accelerates): resisting magnitudes must be passed negated.
 
@@ -263,8 +267,8 @@ def assemble_inputs(spec: EngineSpec, throws=None, damper=0.0, front=0.0, flywhe
     ----------
     spec : EngineSpec
         The engine (number of cylinders).
-    throws : ndarray, shape (n_cyl, N), optional
-        Per-throw torques T_i [N m]; default none (zero).
+    throws : ndarray, shape (n_cyl, N) or (n_throws, N), optional
+        Per-cylinder (or per-throw) torques T_i [N m]; default none (zero).
     damper : float or ndarray, shape (N,)
         Torque on the damper wheel [N m].
     front : float or ndarray, shape (N,)
@@ -276,19 +280,25 @@ def assemble_inputs(spec: EngineSpec, throws=None, damper=0.0, front=0.0, flywhe
 
     Returns
     -------
-    ndarray, shape (n_cyl + 3, N)
+    ndarray, shape (n_throws + 3, N)
         Node torques [N m], front to back.
 
     Raises
     ------
     vsensor.errors.VsensorError
-        ``throws`` has not n_cyl rows, or the inputs disagree on (or do not give) N.
+        ``throws`` has neither n_cyl nor n_throws rows, or the inputs disagree on (or do not
+        give) N.
     """
     parts = [np.asarray(damper, float), np.asarray(front, float), np.asarray(flywheel, float)]
     if throws is not None:
         throws = np.atleast_2d(np.asarray(throws, dtype=float))
-        if throws.shape[0] != spec.n_cyl:
-            raise VsensorError(f"assemble_inputs: throws needs {spec.n_cyl} rows, got {throws.shape[0]}")
+        if throws.shape[0] not in (spec.n_cyl, spec.n_throws):
+            raise VsensorError(f"assemble_inputs: throws needs {spec.n_cyl} rows (one per cylinder) or "
+                               f"{spec.n_throws} (one per throw), got {throws.shape[0]}")
+        if throws.shape[0] != spec.n_throws:  # per cylinder: each throw carries the sum of its cylinders'
+            per_throw = np.zeros((spec.n_throws, throws.shape[1]))
+            np.add.at(per_throw, spec.throw_index, throws)
+            throws = per_throw
     lengths = {p.shape[-1] for p in parts if p.ndim > 0}
     if throws is not None:
         lengths.add(throws.shape[1])
@@ -297,11 +307,11 @@ def assemble_inputs(spec: EngineSpec, throws=None, damper=0.0, front=0.0, flywhe
     if len(lengths) != 1:
         raise VsensorError(f"assemble_inputs: inconsistent or unknown number of samples {sorted(lengths)}")
     n = lengths.pop()
-    u = np.zeros((spec.n_cyl + 3, n))
+    u = np.zeros((spec.n_throws + 3, n))
     u[0] = parts[0]
     u[1] = parts[1]
     if throws is not None:
-        u[2:2 + spec.n_cyl] = throws
+        u[2:2 + spec.n_throws] = throws
     u[-1] = parts[2]
     return u
 
@@ -437,7 +447,7 @@ class TorsionalModel:
     with_load : bool
         Whether the load side is modelled.
     n_nodes : int
-        Number of nodes [-] (n_cyl + 3, or n_cyl + 5 with the load side).
+        Number of nodes [-] (n_throws + 3, or n_throws + 5 with the load side).
     n_states : int
         Number of states [-] (2 n_nodes − 1, plus the controller's integrator).
     node_names : tuple of str
@@ -473,11 +483,11 @@ class TorsionalModel:
     @property
     def flywheel_index(self) -> int:
         """Node index [-] of the flywheel (where the crank-angle sensor sits)."""
-        return self.spec.n_cyl + 2
+        return self.spec.n_throws + 2
 
     def _pad_inputs(self, u: np.ndarray) -> np.ndarray:
-        """Engine-only inputs (n_cyl + 3 rows) padded with zero torque on the load nodes."""
-        if u.ndim == 2 and u.shape[0] == self.spec.n_cyl + 3 and self.n_nodes > u.shape[0]:
+        """Engine-only inputs (n_throws + 3 rows) padded with zero torque on the load nodes."""
+        if u.ndim == 2 and u.shape[0] == self.spec.n_throws + 3 and self.n_nodes > u.shape[0]:
             u = np.vstack([u, np.zeros((self.n_nodes - u.shape[0], u.shape[1]))])
         return u
 
@@ -667,7 +677,8 @@ class TorsionalModel:
         return out
 
     def _throw_cols(self) -> np.ndarray:
-        return np.arange(2, 2 + self.spec.n_cyl)
+        """The node of each cylinder's throw (one entry per cylinder)."""
+        return 2 + self.spec.throw_index
 
     def throw_to_flywheel_frequency_response(self, f_hz) -> np.ndarray:
         """H_i(jω) from throw torque T_i to the equivalent flywheel torque, (n_cyl, len(f)).
@@ -872,7 +883,7 @@ class TorsionalModel:
             Uniform time grid [s].
         inputs : ndarray, shape (n_nodes, N)
             Node torques [N m] (:func:`assemble_inputs`); with the load side, engine-only
-            inputs (n_cyl + 3 rows) are padded with zero torque on the load nodes.
+            inputs (n_throws + 3 rows) are padded with zero torque on the load nodes.
         x0 : ndarray, shape (n_states,), optional
             Initial state in the Eq. (2.27) order (speeds [rad/s], twists [rad]); default
             :meth:`initial_state` of ``omega0``.

@@ -217,7 +217,7 @@ def rigid_body_model(bench, spec: EngineSpec | None = None, cad: CadTorque | Non
 def dynamic_model_inputs(bench, cad: CadTorque, spec: EngineSpec,
                          others="measured",
                          reference_cylinder: int | None = None) -> np.ndarray:
-    """The 9 node torques [N m] of the torsional model on the CAD grid, (n_cyl + 3, N).
+    """The 9 node torques [N m] of the torsional model on the CAD grid, (n_throws + 3, N).
 
     Damper: 0. Front end: −T_aux,2 (belt side + fan, §4.2.4). Throws: T_i = T_gas,i +
     T_p,i (Eq. 2.21–2.22, mass-torque input at the mean speed ω̄). Flywheel: −(T_load +
