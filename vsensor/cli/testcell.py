@@ -313,7 +313,7 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", default=None,
                    help="bench file NAME.npz (one point) or directory (--grid)")
     p.add_argument("--engine", metavar="NAME|FILE", default=None,
-                   help="simulate another engine: a preset (single-cylinder, four-cylinder) or an engine "
+                   help="simulate another engine: a preset (single-cylinder, four-cylinder, v8, v6) or an engine "
                         "file (.json, .toml); its true shaft, losses and test cell are generated from it "
                         "(default: the DC13-class engine)")
     p.add_argument("--without", action="append", default=[], metavar="CHANNEL",

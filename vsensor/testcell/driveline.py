@@ -58,7 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsensor.errors import VsensorError
-from vsensor.models.kinematics import piston_velocity
+from vsensor.models.kinematics import piston_acceleration, piston_velocity
 from vsensor.models.torques import auxiliary_torques
 from vsensor.spec import EngineSpec, dc13
 from vsensor.testcell import losses as _losses
@@ -118,22 +118,24 @@ class Driveline:
         self.loss = true_losses() if loss is None else loss
         sh = self.shaft
         n_cyl = spec.n_cyl
-        if len(sh.pins) != n_cyl:
-            raise VsensorError(f"driveline: the true shaft has {len(sh.pins)} crank pins, the engine {n_cyl} cylinders")
+        if len(sh.pins) != spec.n_throws:
+            raise VsensorError(f"driveline: the true shaft has {len(sh.pins)} crank pins, the engine {spec.n_throws} "
+                               "crank throws")
         self.n_cyl = n_cyl
         self.n_engine = len(sh.names)
         self.names = tuple(sh.names) + ("coupling", "dyno")
         self.n = n = self.n_engine + 2
         psi = np.linspace(0.0, 2 * np.pi, 4096, endpoint=False)
         self.j_osc_mean = float(spec.m_osc * np.mean(piston_velocity(psi, spec) ** 2))
-        self.i_pin = np.asarray(sh.pins, int)
+        self.i_pin = np.asarray(sh.pins, int)[spec.throw_index]  # each cylinder's crank pin (shared on a V)
+        self._shared_pins = len(set(self.i_pin.tolist())) < n_cyl
         self.i_main = np.asarray(sh.mains, int)
         self.i_fly = sh.flywheel
         self.i_coupling = self.n_engine
         self.i_dyno = self.n_engine + 1
         J = np.zeros(n)
         J[: self.n_engine] = sh.inertia
-        J[self.i_pin] += self.j_osc_mean
+        self._add_at_pins(J, self.j_osc_mean)
         J[self.i_coupling] = cell.coupling_inertia
         J[self.i_dyno] = cell.dyno_inertia
         self.J = J
@@ -318,7 +320,7 @@ class Driveline:
         f_nl = -(m_osc * ds * ds - self.j_osc_mean) * alpha[ip] - (m_osc * ds * d2s) * (w_pin * w_pin)
         losses = self._losses(theta, omega, psi, ds, p, oil_degC, parts=want_parts)
         loss_total = losses["total"]
-        F[ip] += tgas + f_nl
+        self._add_at_pins(F, tgas + f_nl)
         F -= loss_total
         aux = self._auxiliaries(theta, omega, oil_degC)
         F -= aux["total"]
@@ -345,7 +347,7 @@ class Driveline:
         pist = _losses.piston_friction(ds, omega[ip], p, oil_degC, spec.bore, spec.crankcase_pressure, lp,
                                        parts=parts)
         pist_total = (pist[0] + pist[1] + pist[2]) if parts else pist
-        out[ip] += big + pist_total
+        self._add_at_pins(out, big + pist_total)
         out[sh.nose] += lp.seal_front
         out[sh.crank_gear] += lp.seal_rear
         valve = _losses.valve_train_friction(theta[sh.camshaft], omega[sh.camshaft], oil_degC,
@@ -357,6 +359,14 @@ class Driveline:
                         "ring_gas": pist[2], "valve_train": valve,
                         "seals": np.full(T, lp.seal_front + lp.seal_rear)})
         return res
+
+    def _add_at_pins(self, out, values) -> None:
+        """Add per-cylinder values (n_cyl, …) to the rows of their crank pins in place (a V
+        engine's two cylinders of a throw onto the same pin)."""
+        if self._shared_pins:
+            np.add.at(out, self.i_pin, values)
+        else:
+            out[self.i_pin] += values
 
     def _auxiliaries(self, theta, omega, oil_degC):
         """Auxiliary torques (n, T) [N m, resisting]: mean-value models at the node's speed
@@ -380,7 +390,10 @@ class Driveline:
     _TABLE_N = 1 << 16  # points per revolution of the crank-slider tables
 
     def _slider_exact(self, psi):
-        """ds/dψ [m/rad] and d²s/dψ² [m/rad²] of Eq. (2.3)–(2.4) from one sin/cos evaluation."""
+        """ds/dψ [m/rad] and d²s/dψ² [m/rad²] of Eq. (2.3)–(2.4) from one sin/cos evaluation
+        (the offset crank-slider of :mod:`vsensor.models.kinematics` with a pin offset)."""
+        if self.spec.pin_offset:
+            return piston_velocity(psi, self.spec), piston_acceleration(psi, self.spec)
         r = self.spec.crank_radius
         lam = r / self.spec.conrod_length
         sn = np.sin(psi)
@@ -621,8 +634,7 @@ class Driveline:
             e = 0.0
             for i in range(nf):
                 Ji = self.J[i]
-                if i in ip:
-                    c = int(np.nonzero(ip == i)[0][0])
+                for c in np.nonzero(ip == i)[0]:  # the cylinders on this pin
                     ds = piston_velocity(res.theta[i, j] - self.spec.tdc_rad[c], self.spec)
                     Ji = Ji - self.j_osc_mean + self.spec.m_osc * ds**2
                 e += 0.5 * Ji * res.omega[i, j] ** 2

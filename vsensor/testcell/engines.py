@@ -68,6 +68,8 @@ __all__ = [
     "TestCellEngine",
     "single_cylinder",
     "four_cylinder",
+    "v8",
+    "v6",
     "PRESETS",
     "testcell_engine",
     "engine_from_file",
@@ -233,12 +235,13 @@ def generic_true_shaft(nominal: EngineSpec) -> TrueShaft:
     / 0.45 % of the flywheel's, mesh stiffnesses for 3.5, 2.5, 2.7 kHz (the DC13's).
     """
     true = as_built(nominal)
-    n = true.n_cyl
+    n = true.n_throws  # one crank pin per throw; a V engine's two rods share it
     r = true.crank_radius
     k = tuple(float(x) for x in nominal.stiffness)
     j_fly = true.flywheel_inertia
     j_cs_throw = true.crankshaft_inertia / n
-    j_rod_rot = true.m_rod * (true.conrod_length - true.rod_cg_to_big_end) / true.conrod_length * r**2
+    j_rod_rot = true.cylinders_per_throw * true.m_rod * (true.conrod_length - true.rod_cg_to_big_end) \
+        / true.conrod_length * r**2
     c_bear = float(np.mean(nominal.absolute_damping[2:2 + n]))
     names, inertia, absd = [], [], []
 
@@ -382,8 +385,66 @@ def four_cylinder() -> TestCellEngine:
         grid_rpm=(1000.0, 1800.0, 2600.0, 3400.0))
 
 
+def v8() -> TestCellEngine:
+    """A heavy-duty 16.4 l V8 diesel (130 × 154 mm), 90° between the banks, two connecting
+    rods side by side on each of four throws, a cross-plane crank (throws at 0°, 270°,
+    90°, 180°), firing order 1-5-4-2-6-3-7-8 (bank-by-bank numbering: 1–4 in bank A, 5–8 in
+    bank B), even firing every 90°; 800–1900 RPM, a viscous-rubber damper at the front, a
+    60−2 wheel, transducers in cylinders 1 (bank A) and 5 (bank B, the same throw), an
+    asynchronous dyno. The data sheet's shaft has four throw nodes (7 nodes), the true
+    shaft 17 (:func:`generic_true_shaft`). All values assumed (class of the 16-litre truck
+    and marine V8s)."""
+    spec = EngineSpec(
+        name="V8 16.4 l diesel (test cell)", n_cyl=8, bore=0.130, stroke=0.154, conrod_length=0.255,
+        compression_ratio=17.5, bank_angle_deg=90.0, cylinders_per_throw=2, throw_angles_deg=(0.0, 270.0, 90.0, 180.0),
+        firing_order=(1, 5, 4, 2, 6, 3, 7, 8), tdc_deg=(), m_piston=4.4, m_rod=3.9, rod_cg_to_big_end=0.080,
+        crankshaft_inertia=0.50, damper_inertia=0.12, front_inertia=0.07, flywheel_inertia=2.6,
+        stiffness=(0.35e6, 4.5e6, 3.2e6, 3.2e6, 3.2e6, 6.0e6), relative_damping=(230.0, 4.0, 4.0, 4.0, 4.0, 4.0),
+        absolute_damping=(0.0, 0.05, 0.22, 0.22, 0.22, 0.22, 0.10),
+        load=LoadSide(coupling_stiffness=1.2e4, coupling_damping=22.0, coupling_inertia=0.35, shaft_stiffness=3.0e5,
+                      shaft_damping=5.0, dyno_inertia=4.2, dyno_damping=0.35, kp=290.0, ki=1750.0),
+    )
+    return TestCellEngine(
+        name="v8", spec=spec, rpm_range=(800.0, 1900.0),
+        full_load_rpm=(600.0, 1000.0, 1300.0, 1600.0, 2100.0), full_load_bmep=(14e5, 24e5, 24e5, 21e5, 15e5),
+        air=AirPath(boost_max=2.3e5, spool_rpm=(800.0, 1200.0), map_rpm=(800.0, 1900.0), back_pressure=0.30e5),
+        wheel=(60, 2, 84.0), cam_pulse_deg=650.0, pressure_cylinders=(1, 5),
+        grid_rpm=(800.0, 1170.0, 1530.0, 1900.0))
+
+
+def v6() -> TestCellEngine:
+    """A 6.0 l V6 diesel (112 × 100 mm) with 90° between the banks and split crank pins: the
+    bank-B pin of each of the three throws (0°, 240°, 120°) trails its bank-A pin by 30°, so
+    the engine fires evenly every 120° (firing order 1-4-2-5-3-6, bank-by-bank numbering);
+    900–2500 RPM, a rubber damper, a 60−2 wheel, transducers in cylinders 1 and 4, an
+    asynchronous dyno. Data sheet 6 nodes, true shaft 15. All values assumed (class of the
+    off-highway and medium-duty V6 diesels)."""
+    spec = EngineSpec(
+        name="V6 6.0 l diesel (test cell)", n_cyl=6, bore=0.112, stroke=0.100, conrod_length=0.185,
+        compression_ratio=17.0, bank_angle_deg=90.0, cylinders_per_throw=2, split_pin_deg=30.0,
+        throw_angles_deg=(0.0, 240.0, 120.0), firing_order=(1, 4, 2, 5, 3, 6), tdc_deg=(),
+        m_piston=1.9, m_rod=1.7, rod_cg_to_big_end=0.058, crankshaft_inertia=0.11, damper_inertia=0.04,
+        front_inertia=0.02, flywheel_inertia=0.95,
+        stiffness=(0.15e6, 2.2e6, 1.6e6, 1.6e6, 3.0e6), relative_damping=(90.0, 2.0, 2.0, 2.0, 2.0),
+        absolute_damping=(0.0, 0.02, 0.08, 0.08, 0.08, 0.05),
+        auxiliaries=AuxiliaryParameters(
+            alternator_torque_crank=3.0, ac_torque_crank=1.0, coolant=(0.5, 8e-4, 6e-7), fan=(1.0, 0.0, 7e-6),
+            oil_pump_volume=0.03, air=(0.01, 5e-6, 1e-9), fuel_pump_mean_torque=4.0, fuel_pump_amplitude=5.0,
+            fuel_pump_pulses_per_rev=3, camshaft_mean_torque=3.0, camshaft_amplitude=12.0,
+            air_compressor_amplitude=2.0, hydraulic_torque_crank=1.5),
+        load=LoadSide(coupling_stiffness=5.0e3, coupling_damping=10.0, coupling_inertia=0.15, shaft_stiffness=1.5e5,
+                      shaft_damping=2.5, dyno_inertia=1.8, dyno_damping=0.10, kp=120.0, ki=720.0),
+    )
+    return TestCellEngine(
+        name="v6", spec=spec, rpm_range=(900.0, 2500.0),
+        full_load_rpm=(700.0, 1200.0, 1600.0, 2000.0, 2700.0), full_load_bmep=(12e5, 20e5, 20e5, 18e5, 14e5),
+        air=AirPath(boost_max=1.9e5, spool_rpm=(900.0, 1400.0), map_rpm=(900.0, 2500.0), back_pressure=0.28e5),
+        wheel=(60, 2, 84.0), cam_pulse_deg=650.0, pressure_cylinders=(1, 4),
+        grid_rpm=(900.0, 1430.0, 1970.0, 2500.0))
+
+
 #: The preset test-cell engines by name.
-PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder}
+PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder, "v8": v8, "v6": v6}
 
 
 def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
@@ -417,7 +478,8 @@ def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
 
 
 def testcell_engine(name_or_path) -> TestCellEngine:
-    """A preset by name (``single-cylinder``, ``four-cylinder``) or an engine file's description."""
+    """A preset by name (``single-cylinder``, ``four-cylinder``, ``v8``, ``v6``, ...; :data:`PRESETS`)
+    or an engine file's description."""
     key = str(name_or_path)
     if key in PRESETS:
         return PRESETS[key]()
