@@ -96,6 +96,7 @@ from vsensor.errors import VsensorError
 from vsensor.models.crankshaft import torsional_matrices
 from vsensor.models.kinematics import cylinder_volume, piston_acceleration, piston_velocity
 from vsensor.models.torques import auxiliary_torque, friction_torque
+from vsensor.estimators.energy import fit_speed_harmonics
 from vsensor.signals.cad import cycle_speed_harmonics, default_wheel, inductive_phase
 from vsensor.signals.channels import bench_cycle_channels, complete_channels
 from vsensor.signals.wheel import OPTICAL, Wheel, speed_from_edges_repaired, wheel_from_meta
@@ -862,6 +863,12 @@ class FitOptions:
         ``identified.loss_map``): the loss-torque prior's mean [N m] and 1-σ [N m] then come
         from it at the record's speed and brake torque (:func:`loss_map_prior`) in place of
         the nominal models and ``sigma_loss``; None: the nominal models.
+    speed_form : {"linear", "energy", "auto"}
+        The speed harmonics fitted (:func:`vsensor.estimators.energy.fit_speed_harmonics`):
+        the measured ones (small-swing linearisation), those of the rigid shaft's
+        energy-equivalent speed (exact at any swing), or the energy form where the mean
+        cycle's swing is at least ``energy.LARGE_SWING`` (3 %) of the mean speed on an
+        engine of at most ``energy.AUTO_MAX_CYLINDERS`` (3) cylinders.
     """
 
     n_harm: int = 24  # harmonics m = 1..n_harm of the 720 deg cycle (orders 0.5..12)
@@ -898,6 +905,7 @@ class FitOptions:
     settings: PressureSettings = field(default_factory=PressureSettings)
     metrics_step_deg: float = 0.5  # grid of the reported traces and metrics
     loss_map: dict | None = None  # identified.loss_map of an engine file: the loss-torque prior (loss_map_prior)
+    speed_form: str = "auto"  # "linear" | "energy" | "auto" (energy: swing >= 3 % on <= 3 cylinders)
 
 
 @dataclass
@@ -1028,14 +1036,16 @@ class Problem:
         m = np.arange(1, opt.n_harm + 1)
         self.w = 2 * math.pi * m * meas.omega_mean / (4 * math.pi)
         self.J_tot = float(np.sum(spec.node_inertias))
-        eq_meas = np.abs(meas.speed_harm[1:opt.n_harm + 1] * self.w * self.J_tot)
+        # the harmonics fitted: the energy form where the swing is large (vsensor.estimators.energy)
+        speed_harm, self.speed_form = fit_speed_harmonics(meas.speed_harm, spec, meas.omega_mean, opt.speed_form)
+        eq_meas = np.abs(speed_harm[1:opt.n_harm + 1] * self.w * self.J_tot)
         noise = 0.0 if meas.speed_harm_sigma is None else \
             np.asarray(meas.speed_harm_sigma)[1:opt.n_harm + 1] * self.w * self.J_tot  # measured, equivalent torque
         self.sig_m = np.sqrt(opt.sigma_harm**2 + (opt.rel_harm * eq_meas) ** 2 + noise ** 2)
         self.scale = 1j * self.w * self.J_tot / self.sig_m
         if opt.f_max_hz is not None:
             self.scale = np.where(self.w / (2 * math.pi) <= opt.f_max_hz, self.scale, 0.0)
-        self.meas_h = meas.speed_harm[1:opt.n_harm + 1]
+        self.meas_h = speed_harm[1:opt.n_harm + 1]
         self.loss_prior = None  # loss_map_prior's result where the map gives the prior
         if loss_nominal is None and opt.loss_map is not None:
             self.loss_prior = loss_map_prior(opt.loss_map, meas.rpm, meas.brake_torque, meas.oil_degC)
