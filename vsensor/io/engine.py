@@ -295,6 +295,9 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
 
     default("name", Path(source).stem if source != "dict" else "user engine")
     default("firing_order", list(_COMMON_FIRING.get(n, tuple(range(1, n + 1)))))
+    v_layout = int(d.get("cylinders_per_throw", 1)) != 1 or bool(d.get("throw_angles_deg"))
+    if v_layout:  # the layout gives the TDCs (EngineSpec derives them from the geometry)
+        d.setdefault("tdc_deg", [])
     if "tdc_deg" not in d:
         tdc = [0.0] * n
         fo = list(d["firing_order"])
@@ -334,7 +337,7 @@ def engine_from_dict(data: dict, source: str = "dict") -> EngineFile:
         for k in ("crankshaft_inertia", "damper_inertia", "front_inertia"):
             if k in defaulted:
                 defaulted[k] = defaulted[k].replace("total_inertia", "flywheel_inertia")
-    n_nodes = n + 3
+    n_nodes = n // max(int(d.get("cylinders_per_throw", 1)), 1) + 3  # one node per crank throw
     j_rot = d["damper_inertia"] + d["front_inertia"] + d["flywheel_inertia"] + d["crankshaft_inertia"]
     k_stiff = j_rot * (2 * math.pi * 600.0) ** 2
     default("stiffness", [k_stiff] * (n_nodes - 1))
