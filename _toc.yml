@@ -16,6 +16,7 @@ parts:
       - file: notebooks/ch3_test_cell
       - file: book/data
       - file: book/recordings
+      - file: book/engines
       - file: book/rerun_other_engine
   - caption: From crank-angle data to torque
     numbered: true

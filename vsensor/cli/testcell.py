@@ -11,7 +11,7 @@ book's working point;
 that is checked before the (slow) simulation starts.
 
 ``--engine NAME|FILE`` simulates another engine (issue 10): a preset (``single-cylinder``,
-``four-cylinder``) or an engine file, whose true shaft, losses and test cell the test cell
+``four-cylinder``, ``v8``, ``v6``) or an engine file, whose true shaft, losses and test cell the test cell
 generates from the description (:mod:`vsensor.testcell.engines`); ``--grid`` then runs that
 engine's own working points, and ``--save-engine FILE`` writes its data sheet as an engine
 file (what a user of that engine would have) for ``vsensor import`` / ``estimate --engine``.
