@@ -321,7 +321,7 @@ def test_simulate_engine_options(tmp_path, capsys):
     capsys.readouterr()
     assert main(["simulate", "--save-engine", str(tmp_path / "x.json"), "-o", str(tmp_path / "a.npz")]) == 2
     assert "give --engine" in capsys.readouterr().err
-    assert main(["simulate", "--engine", "v8", "--rpm", "1000", "--load", "0.5", "-o", str(tmp_path / "a.npz")]) == 2
+    assert main(["simulate", "--engine", "w16", "--rpm", "1000", "--load", "0.5", "-o", str(tmp_path / "a.npz")]) == 2
     assert "not a preset" in capsys.readouterr().err
     assert main(["simulate", "--engine", "four-cylinder", "--rpm", "9000", "--load", "0.5",
                  "-o", str(tmp_path / "a.npz")]) == 2

@@ -96,7 +96,7 @@ def test_description_from_an_engine_file_follows_the_rules():
     f = math.sqrt(e.spec.load.coupling_stiffness * (j_e + j_d) / (j_e * j_d)) / (2 * math.pi)
     assert f == pytest.approx(0.3 * 1.5 * 1160.0 / 60.0, rel=1e-9)
     with pytest.raises(Exception, match="not a preset"):
-        lookup_engine("v8")
+        lookup_engine("w16")
 
 
 def test_speed_phase_observability():

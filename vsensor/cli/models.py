@@ -63,8 +63,9 @@ def spec_report(spec=None, engine_file=None) -> dict:
         "clearance_volume": "m^3", "m_osc": "kg (Eq. 2.8)", "m_rot_per_cyl": "kg (Eq. 2.9-2.10)",
         "throw_inertia": "kg m^2 (Eq. 2.20)", "node_inertias": "kg m^2", "total_inertia": "kg m^2",
     }
-    rep = {"spec": spec.to_dict(), "derived": derived, "units": units,
-           "sources": dict(SOURCES) if defaulted is None else sources}
+    rep_spec = spec.to_dict()  # the layout fields at their inline defaults are left out
+    rep = {"spec": rep_spec, "derived": derived, "units": units,
+           "sources": {k: v for k, v in SOURCES.items() if k in rep_spec} if defaulted is None else sources}
     if defaulted is not None:
         rep["defaulted"] = defaulted
         rep["engine_file"] = str(ef.source)

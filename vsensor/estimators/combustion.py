@@ -397,7 +397,7 @@ def make_grid(spec: EngineSpec, settings: PressureSettings) -> Grid:
     Grid
         Own angle [deg], volume [m³], s' [m/rad], s'' [m/rad²] and the IVC/EVO indices.
     """
-    key = (spec.bore, spec.stroke, spec.conrod_length, spec.compression_ratio, spec.pin_offset, settings)
+    key = (spec.bore, spec.stroke, spec.conrod_length, spec.compression_ratio, getattr(spec, "pin_offset", 0.0), settings)
     g = _GRIDS.get(key)
     if g is None:
         phi = np.arange(-360.0, 360.0 - 1e-9, settings.step_deg)

@@ -50,6 +50,7 @@ from vsensor.spec import (
     AuxiliaryParameters,
     EngineSpec,
     FrictionCoefficients,
+    LAYOUT_DEFAULTS,
     SpecError,
     dc13,
 )
@@ -386,7 +387,8 @@ def _from_mapping(data: dict, source: str) -> EngineFile:
     identified = data.get("identified") if isinstance(data.get("identified"), dict) else None
     if isinstance(data.get("engine"), dict):  # vsensor calibrate: the engine beside its report
         data = data["engine"]
-    if set(data) == _SPEC_FIELDS:  # every field and nothing else: nothing to fill in
+    if _SPEC_FIELDS - set(LAYOUT_DEFAULTS) <= set(data) <= _SPEC_FIELDS:  # every field (the layout's may be
+        # left at their inline defaults) and nothing else: nothing to fill in
         try:
             spec = EngineSpec.from_dict(data)
         except (SpecError, TypeError) as e:

@@ -72,7 +72,7 @@ def piston_position(theta, spec: EngineSpec) -> np.ndarray:
     """
     th = np.asarray(theta, dtype=float)
     r, lam = spec.crank_radius, _lam(spec)
-    if spec.pin_offset:  # offset crank-slider (module docstring)
+    if getattr(spec, "pin_offset", 0.0):  # offset crank-slider (module docstring)
         phi, q, root = _offset_slider(th, spec)
         return math.sqrt((spec.conrod_length + r) ** 2 - spec.pin_offset**2) - r * np.cos(phi) - root
     root = np.sqrt(1.0 - lam**2 * np.sin(th) ** 2)
@@ -99,7 +99,7 @@ def piston_velocity(theta, spec: EngineSpec) -> np.ndarray:
     """
     th = np.asarray(theta, dtype=float)
     r, lam = spec.crank_radius, _lam(spec)
-    if spec.pin_offset:  # offset crank-slider (module docstring)
+    if getattr(spec, "pin_offset", 0.0):  # offset crank-slider (module docstring)
         phi, q, root = _offset_slider(th, spec)
         return r * np.sin(phi) + q * r * np.cos(phi) / root
     s, c = np.sin(th), np.cos(th)
@@ -130,7 +130,7 @@ def piston_acceleration(theta, spec: EngineSpec) -> np.ndarray:
     """
     th = np.asarray(theta, dtype=float)
     r, lam = spec.crank_radius, _lam(spec)
-    if spec.pin_offset:  # offset crank-slider (module docstring)
+    if getattr(spec, "pin_offset", 0.0):  # offset crank-slider (module docstring)
         phi, q, root = _offset_slider(th, spec)
         c = np.cos(phi)
         return r * c + (r * r * c * c - q * r * np.sin(phi)) / root + (q * r * c) ** 2 / root**3
