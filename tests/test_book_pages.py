@@ -1,19 +1,17 @@
 """Every code block of the book's Markdown pages runs as shown: each ```python block (in a
-scratch folder, in order, a fresh namespace per block) and each line of each ```bash block
-(in a scratch folder shared by the page's blocks, run from the repository's notebooks for
-``papermill``). The pages are the Markdown files of ``_toc.yml``."""
+scratch folder, in order, a fresh namespace per block) and each command of each ```bash block and
+each ``$ `` line of each ```console block (in a scratch folder shared by the page's blocks, as
+from the repository root: :mod:`vsensor._book.commands`). The pages are the Markdown files of ``_toc.yml``."""
 
 from __future__ import annotations
 
-import os
 import re
-import shlex
-import subprocess
 import sys
 import types
 
 import pytest
 
+from vsensor._book.commands import command_lines, run_command
 from vsensor._book.runner import repo_root, toc_files
 
 ROOT = repo_root()
@@ -38,23 +36,13 @@ def test_page_python_block_runs(page, code, tmp_path, monkeypatch):
     exec(compile(code, str(page), "exec", dont_inherit=True), module.__dict__)
 
 
-def _run_bash(page, code, cwd):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    for line in code.splitlines():
-        cmd = line.split("  #")[0].strip()
-        if not cmd:
-            continue
-        argv = shlex.split(cmd)
-        if argv[0] == "vsensor":  # the installed entry point, or this checkout's package
-            argv = [sys.executable, "-m", "vsensor", *argv[1:]]
-        elif argv[0] == "papermill":
-            argv = [sys.executable, "-m", "papermill", *[str(ROOT / a) if a.startswith("notebooks/") else a
-                                                        for a in argv[1:]]]
-        r = subprocess.run(argv, cwd=cwd, env=env, capture_output=True, text=True, timeout=1800)
+def _run_bash(page, code, cwd, console=False):
+    for cmd in command_lines(code, console=console):
+        r = run_command(cmd, cwd, ROOT)
         assert r.returncode == 0, f"{page.name}: `{cmd}` failed:\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
 
 
-PAGES_WITH_BASH = [p for p in PAGES if "```bash" in p.read_text()]
+PAGES_WITH_BASH = [p for p in PAGES if "```bash" in p.read_text() or "\n$ " in p.read_text()]
 
 
 @pytest.mark.slow  # runs the test cell (vsensor simulate)
@@ -63,8 +51,8 @@ def test_page_blocks_run_in_order(page, tmp_path, monkeypatch):
     """A page's python and bash blocks in the order of the page, in one scratch folder: a
     command may use the files an earlier block wrote (as a reader following the page does)."""
     monkeypatch.chdir(tmp_path)
-    for lang, code in re.findall(r"^```(python|bash)\n(.*?)^```", page.read_text(), flags=re.S | re.M):
+    for lang, code in re.findall(r"^```(python|bash|console)\n(.*?)^```", page.read_text(), flags=re.S | re.M):
         if lang == "python":
             exec(compile(code, str(page), "exec"), {"__name__": "__book__"})
         else:
-            _run_bash(page, code, tmp_path)
+            _run_bash(page, code, tmp_path, console=lang == "console")

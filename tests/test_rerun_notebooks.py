@@ -47,7 +47,7 @@ def test_engine_file_replaces_the_bench_engine(tmp_path):
 
 @pytest.mark.slow
 def test_pressure_chapters_rerun_on_bench_files_alone(tmp_path):
-    """ch5_pressure_estimation and ch5_torque_comparison on a four-cylinder engine: one
+    """ch6_pressure_estimation and ch5_torque_comparison on a four-cylinder engine: one
     working point, one load, no truth file, the engine given as an engine file."""
     from vsensor._book.runner import execute_notebook, repo_root
     from vsensor.cli import main
@@ -61,7 +61,7 @@ def test_pressure_chapters_rerun_on_bench_files_alone(tmp_path):
     eng = tmp_path / "four.json"
     assert main(["simulate", "--engine", "four-cylinder", "--save-engine", str(eng)]) == 0
     root = repo_root()
-    for nb, extra in (("ch5_pressure_estimation", {"rpms": None, "loads": [0.75]}),
+    for nb, extra in (("ch6_pressure_estimation", {"rpms": None, "loads": [0.75]}),
                       ("ch5_torque_comparison", {"speeds": None, "loads": [0.75]})):
         params = {"data_dir": str(data), "engine_file": str(eng), **extra}
         execute_notebook(root / "notebooks" / f"{nb}.ipynb", tmp_path / "out", parameters=params)
@@ -72,7 +72,7 @@ def test_pressure_chapters_rerun_on_bench_files_alone(tmp_path):
                        for o in outs)
         assert not any(o.get("output_type") == "error" for o in outs)
         assert "2000 RPM" in text
-        if nb == "ch5_pressure_estimation":
+        if nb == "ch6_pressure_estimation":
             assert "no truth file for 2000 RPM 75 %" in text
             assert "using cylinder 4" in text  # cylinder 6 does not exist: the highest measured
         else:

@@ -183,9 +183,9 @@ _DATA_PATH_STAGES = (
     ("speed and θ̈", "edges → ω, filtered θ̈\n(Eq. 4.14)", "notebooks/ch4_torque_modelling"),
     ("crank torque", "$T_{CAD} = J(\\theta)\\ddot\\theta$\nmass, friction, aux.", "notebooks/ch2_engine_torque"),
     ("crankshaft models", "rigid body vs\n9-DOF torsional", "notebooks/ch5_torque_comparison"),
-    ("cylinder separation", "one cylinder's\n$\\hat T_{gas,k}$ (Eq. 5.3)", "notebooks/ch5_pressure_estimation"),
-    ("pressure", "inverse crank-slider,\nKalman + RTS", "notebooks/ch5_pressure_estimation"),
-    ("combustion", "IMEP, peak pressure\nand its location", "notebooks/ch6_beyond_the_thesis"),
+    ("cylinder separation", "one cylinder's\n$\\hat T_{gas,k}$ (Eq. 5.3)", "notebooks/ch6_pressure_estimation"),
+    ("pressure", "inverse crank-slider,\nKalman + RTS", "notebooks/ch6_pressure_estimation"),
+    ("combustion", "IMEP, peak pressure\nand its location", "notebooks/ch7_beyond_the_thesis"),
 )
 
 
@@ -377,7 +377,7 @@ def accuracy_heatmap(ax, rpms, loads, values, label: str, fmt: str = "{:.2f}", c
 
 
 def per_cycle_series(ax, cycles, est, sigma, true=None, label: str = "", scale: float = 1.0, color: str = "C0"):
-    """One cylinder's per-cycle estimate with its 1-σ band against the truth (issue 12):
+    """One cylinder's per-cycle estimate with its 1-σ band against the truth:
     ``cycles`` (N,), ``est``, ``sigma`` and ``true`` (N,) in SI units, shown × ``scale``
     (e.g. 1e-5 for bar); ``label`` the quantity with its unit."""
     c = np.asarray(cycles)

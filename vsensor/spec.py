@@ -120,7 +120,7 @@ class AuxiliaryParameters:
 
 @dataclass(frozen=True)
 class LoadSide:
-    """What the flywheel drives (beyond the thesis, issue 9): a flexible coupling, an
+    """What the flywheel drives (beyond the thesis): a flexible coupling, an
     intermediate flange, a shaft and a dynamometer (or a driveline inertia) under a PI speed
     controller. Units: kg m^2, N m/rad, N m s/rad.
 

@@ -47,6 +47,7 @@ from vsensor.io.engine import load_engine, save_engine_file
 from vsensor.io.plausibility import MIN_CYCLES, require_processable
 from vsensor.testcell import grid as testcell_grid
 from vsensor.testcell.engines import testcell_engine
+from vsensor.testcell.examples import EXAMPLES, write_example
 from vsensor.testcell.pickup import write_raw_recording
 
 __all__ = [
@@ -185,6 +186,9 @@ def _write_raw(args, bench, truth) -> None:
 
 def cmd_simulate(args) -> int:
     """Handler of ``vsensor simulate``."""
+    if getattr(args, "example", None):  # the README's and the book's sample files
+        write_example(args.example, args.output or ".", force=args.force)
+        return 0
     if getattr(args, "raw_pickup", None) and (not getattr(args, "engine", None) or args.grid):
         raise VsensorError("--raw-pickup writes one working point of --engine; give --engine, --rpm and --load")
     if getattr(args, "save_engine", None) and not getattr(args, "engine", None):
@@ -328,6 +332,9 @@ def register(subparsers) -> None:
     p.add_argument("--save-engine", metavar="FILE", default=None,
                    help="with --engine: also write that engine's data sheet as an engine file")
     p.add_argument("--grid", action="store_true", help="simulate all 36 working points into -o DIR")
+    p.add_argument("--example", choices=[*EXAMPLES, "all"], default=None, metavar="NAME",
+                   help="write the sample files the README's and the book's commands use into the current "
+                        f"folder (or -o DIR): {', '.join([*EXAMPLES, 'all'])} (vsensor.testcell.examples)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--workers", type=int, default=2, help="parallel processes for --grid (default 2)")
     p.set_defaults(func=cmd_simulate)

@@ -92,7 +92,7 @@ def separation_errors(theta_deg, t_est, t_true, tdc_deg: float, exclude_deg: flo
 
 
 def combustion_errors(theta_deg, p_est, p_ref, spec, tdc_deg: float) -> dict:
-    """Combustion-metric errors of an estimate against a reference trace (issue 9).
+    """Combustion-metric errors of an estimate against a reference trace.
 
     Both traces [Pa] on ``theta_deg`` [deg] (one 720° cycle, the cylinder's firing TDC at
     ``tdc_deg``) go through the same analysis (:func:`vsensor.analysis.combustion_metrics`).

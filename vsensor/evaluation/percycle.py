@@ -161,7 +161,7 @@ def flat_metric_errors(est: dict, truth, spec, metrics: dict | None = None) -> d
     return out
 
 
-#: Issue 12's per-cycle targets (optical disk, 800–1900 RPM, worst cylinder): the
+#: The book's per-cycle targets (optical disk, 800–1900 RPM, worst cylinder): the
 #: :func:`per_cycle_accuracy_map` key, the limit and its unit.
 PER_CYCLE_TARGETS = (
     ("per-cycle IMEP error (rms)", "imep_rms_pct", 3.0, "%"),
@@ -172,7 +172,7 @@ PER_CYCLE_TARGETS = (
 
 def per_cycle_accuracy_map(paths, transducers=False, wheel: str | None = "optical", engine=None,
                            cycle_options=None, progress: bool = True) -> list[dict]:
-    """Per-cycle accuracy of every cylinder at every working point (issue 12).
+    """Per-cycle accuracy of every cylinder at every working point.
 
     For each bench file: the combustion fit (:func:`vsensor.pipeline.bench.estimate_bench`,
     ``method="combustion"``; ``transducers`` whether the recorded cylinders' pressures enter
