@@ -7,7 +7,8 @@ only_build_toc_files: true
 exclude_patterns: ["_build", "**.ipynb_checkpoints", ".pytest_cache", "tests", "benchmarks", "vsensor", ".ci", "README.md"]
 
 execute:
-  execute_notebooks: force      # every notebook is run on the built-in synthetic test cell
+  execute_notebooks: cache      # every notebook is run on the built-in synthetic test cell, once: its outputs
+                                # are kept in _build/.jupyter_cache until its code cells change (README)
   timeout: 1200
   allow_errors: false           # a failing cell fails the build
   exclude_patterns: []

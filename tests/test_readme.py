@@ -53,7 +53,9 @@ def test_readme_names_only_files_that_its_commands_make():
                 made.update(example_files(argv[argv.index("--example") + 1]))
             for flag in ("-o", "--save-engine", "--raw-pickup"):
                 if flag in argv:
-                    made.add(argv[argv.index(flag) + 1].rstrip("/"))
+                    out = argv[argv.index(flag) + 1].rstrip("/")
+                    assert out not in made or "--force" in argv, f"README: `{cmd}` writes {out} a second time"
+                    made.add(out)
             if argv[0] == "vsensor" and argv[1] in ("check", "torque", "estimate", "score", "import", "identify",
                                                      "calibrate"):
                 inputs = [a for a in argv[2:] if re.search(r"\.(npz|tsv|csv|mf4|toml|json)$|/$", a)
