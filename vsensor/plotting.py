@@ -287,7 +287,7 @@ def shade_masked(ax, theta_deg, valid, label: str | None = "masked", **kw):
 
 
 def pressure_band(ax, theta_deg, p, sigma, label: str, n_sigma: float = 2.0, color=None, **kw):
-    """Plot a pressure trace [Pa] in bar with a ±``n_sigma``·σ band."""
+    """Plot a pressure trace [Pa] in bar with a ± ``n_sigma`` ·σ band."""
     th = np.asarray(theta_deg, float)
     line, = ax.plot(th, np.asarray(p) / 1e5, label=label, color=color, **kw)
     ax.fill_between(th, (np.asarray(p) - n_sigma * np.asarray(sigma)) / 1e5,

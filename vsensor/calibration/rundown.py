@@ -581,7 +581,7 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     tdc_guess_deg : float
         Start value of TDC [deg] (mod ``period_deg``), within a few degrees.
     window_deg : float
-        Fitted window ±``window_deg`` around the guess [deg] (valves closed).
+        Fitted window ± ``window_deg`` around the guess [deg] (valves closed).
     fit_offset : bool
         Fit the transducer offset Δp too (else 0: a pegged or absolute trace).
     period_deg : float

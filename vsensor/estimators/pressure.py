@@ -158,7 +158,7 @@ def lever(theta_i, spec: EngineSpec) -> np.ndarray:
 
 
 def dead_centre_mask(theta_i, mask_deg: float = MASK_DEG) -> np.ndarray:
-    """True within ±``mask_deg`` [deg] of any dead centre (TDC or BDC) of own angle ``theta_i`` [rad].
+    """True within ± ``mask_deg`` [deg] of any dead centre (TDC or BDC) of own angle ``theta_i`` [rad].
 
     Parameters
     ----------
@@ -341,7 +341,7 @@ def process_noise_profile(theta_i, q: float, open_factor: float = 1.0, ivc_deg: 
                           evo_deg: float = 140.0) -> np.ndarray:
     """Angle-dependent process noise [bar²/rad³]: ``q`` while the valves are closed (own
     angle IVC…EVO, deg; thesis §2.1.1 values, as in :class:`vsensor.models.pressure.PressureModel`)
-    and ``open_factor``·q during gas exchange, where the pressure follows the manifold
+    and ``open_factor`` ·q during gas exchange, where the pressure follows the manifold
     pressure the prior already holds (``open_factor`` < 1 trusts that prior more).
 
     Parameters

@@ -75,7 +75,7 @@ def pressure_errors(theta_deg, p_est, p_ref, windows=None, tdc_deg: float = 360.
 def separation_errors(theta_deg, t_est, t_true, tdc_deg: float, exclude_deg: float = 10.0,
                       span_deg=(-180.0, 180.0)) -> dict:
     """Errors of a separated gas torque [N m] against the true one, on the cylinder's own
-    angles ``span_deg`` (default its compression and expansion) outside ±``exclude_deg`` of
+    angles ``span_deg`` (default its compression and expansion) outside ± ``exclude_deg`` of
     its firing TDC: ``rmse_nm``, ``max_abs_nm`` [N m], ``rmse_pct`` (% of max abs(T_true)),
     ``peak_est_nm``, ``peak_true_nm`` [N m], ``theta_peak_est_deg``, ``theta_peak_true_deg`` (deg aTDC)."""
 

@@ -11,7 +11,7 @@ into what the rest of vsensor uses:
 
    * ``kind="bipolar"`` (raw inductive coil voltage, amplitude ∝ speed): the edge is the
      zero crossing (``edge="falling"`` by default: the tooth centre) of the signal minus its
-     baseline, armed when the signal leaves ±``rel_hysteresis``·envelope;
+     baseline, armed when the signal leaves ± ``rel_hysteresis`` ·envelope;
    * ``kind="pulse"`` (conditioned pulse train): a pulse is detected between the
      ``rel_high`` and ``rel_low`` fractions of the envelope (above the baseline), and its
      edge is where the pulse crosses *half its own height* (``edge="rising"`` by default),
@@ -243,7 +243,7 @@ def pulse_threshold(t, s, env=None, floor_v: float | None = None, noise_sigmas: 
     """The detection threshold of a conditioned pulse train, found from the signal.
 
     1. Noise: the baseline noise σ [V] from the signal's lower tail (:func:`_noise_sigma`);
-       the noise floor is ``noise_sigmas``·σ above the low level (and at least
+       the noise floor is ``noise_sigmas`` ·σ above the low level (and at least
        ``floor_v``).
     2. Every excursion above the floor (with hysteresis, reset at half of it) is a
        candidate pulse; its normalised peak is its maximum over the envelope [-].
@@ -255,7 +255,7 @@ def pulse_threshold(t, s, env=None, floor_v: float | None = None, noise_sigmas: 
     4. ``rel_high`` is half the lowest peak of the weakest consistent class — or, when
        irregular excursions (glitches) reach above that, the geometric mean of their
        highest peak and the class's lowest (between the two classes) — and ``rel_low`` =
-       ``rel_high``·8/15 (the hysteresis of the former fixed 0.15/0.08). In the detector
+       ``rel_high`` ·8/15 (the hysteresis of the former fixed 0.15/0.08). In the detector
        the threshold never drops below the floor.
 
     Parameters
@@ -360,9 +360,9 @@ def detect_edges(t, v, kind: str = "pulse", edge: str | None = None, rel_high: f
         below 6 σ of the baseline noise); given, it is used as it is (above ``floor_v``).
     rel_low : float, optional
         Reset threshold [-]: the signal must drop below it before the next pulse counts;
-        default ``rel_high``·8/15 (0.08 for 0.15).
+        default ``rel_high`` ·8/15 (0.08 for 0.15).
     rel_hysteresis : float
-        Bipolar arming level ±``rel_hysteresis``·envelope [-].
+        Bipolar arming level ± ``rel_hysteresis`` ·envelope [-].
     envelope_tau : float
         Decay time constant of the envelope's peak hold [s]; longer than the gap at the
         lowest speed of interest (20 ms: a 60−2 gap down to about 90 RPM), shorter than the
@@ -680,7 +680,7 @@ def phase_from_pressure(dec: WheelDecode, sample_times, pressure, tdc_deg: float
                         channel: str = "pressure") -> float:
     """Shift [deg] (0 or 360) that puts the cylinder's high-pressure TDC at ``tdc_deg``
     mod 720: of the two candidate TDCs 360° apart, firing TDC is the one with the higher
-    mean pressure within ±``half_width_deg`` (compression), the other is gas exchange.
+    mean pressure within ± ``half_width_deg`` (compression), the other is gas exchange.
 
     Parameters
     ----------
@@ -800,7 +800,7 @@ def tdc_from_motored_peak(angle_deg, pressure, loss_angle_deg: float = DEFAULT_L
                           channel: str = "pressure") -> float:
     """TDC [deg] of a motored cylinder from its pressure peak, corrected by the loss angle.
 
-    Each cycle's peak is located by a least-squares parabola over ±``fit_half_width_deg``
+    Each cycle's peak is located by a least-squares parabola over ± ``fit_half_width_deg``
     around its highest sample (sub-sample accuracy); TDC = mean peak angle +
     ``loss_angle_deg`` (the peak comes before TDC, see :data:`DEFAULT_LOSS_ANGLE_DEG`).
 
