@@ -16,6 +16,9 @@ example            files written
                    pressure transducer ``p_cyl`` [V] at 10 bar/V with an amplifier offset
 ``edges``          ``engine.toml`` and ``teeth.csv``: the same run's tooth edge times [s], one
                    ``edge_time`` column
+``encoder``        ``engine.toml`` and ``encoder.csv``: the same run on a 1° angle encoder — angle
+                   [deg] (0 at firing TDC, wrapping at 720), time [s], ``p_cyl1``, ``p_int`` [bar],
+                   ``torque`` [N m], one row per degree
 ``mdf``            ``engine.toml``, ``run.mf4`` (ASAM MDF4: ``Crank_V``, ``P1_V``; needs
                    ``asammdf``) and ``channels.toml``, the channel map naming them
 ``motored``        ``engine.toml`` and ``motored.tsv``: the engine motored (no fuel), the same
@@ -43,6 +46,7 @@ from vsensor.io.engine import engine_file_text
 from vsensor.models.kinematics import cylinder_volume
 from vsensor.models.torques import inertia, inertia_derivative_factor
 from vsensor.signals.wheel import Wheel, edge_angles
+from vsensor.testcell.encoder import write_encoder_recording
 from vsensor.testcell.engines import testcell_engine
 from vsensor.testcell.grid import working_point_seed
 from vsensor.testcell.pickup import PickupModel, pickup_voltage
@@ -63,6 +67,7 @@ CALIBRATION_POINTS = {(800.0, 1.0): "wp1.npz", (1900.0, 0.1): "wp2.npz"}
 EXAMPLES = {
     "recording": ("engine.toml", "run.tsv"),
     "edges": ("engine.toml", "teeth.csv"),
+    "encoder": ("engine.toml", "encoder.csv"),
     "mdf": ("engine.toml", "run.mf4", "channels.toml"),
     "motored": ("engine.toml", "motored.tsv"),
     "rundown": ("engine_geometry.toml", "rundown.csv"),
@@ -210,10 +215,10 @@ def write_example(name: str, out_dir=".", force: bool = False, progress=print) -
         written.append(p)
         say(f"{p}: {what}")
 
-    if set(files) & {"engine.toml", "run.tsv", "teeth.csv", "run.mf4", "motored.tsv"}:
+    if set(files) & {"engine.toml", "run.tsv", "teeth.csv", "run.mf4", "motored.tsv", "encoder.csv"}:
         put("engine.toml", fixed["engine.toml"],
             f"engine file of {spec.name!r} (its data sheet)")
-    if set(files) & {"run.tsv", "teeth.csv", "run.mf4"}:
+    if set(files) & {"run.tsv", "teeth.csv", "run.mf4", "encoder.csv"}:
         bench, ts, volts, ang = _run(engine)
         p = np.interp(ang, bench.pressure_angle_deg, np.asarray(bench.pressure[1], float))
         if "run.tsv" in files:
@@ -223,6 +228,10 @@ def write_example(name: str, out_dir=".", force: bool = False, progress=print) -
             e = np.asarray(bench.inductive_edge_times, float)
             put("teeth.csv", "edge_time\n" + "\n".join(f"{x:.9f}" for x in e) + "\n",
                 f"{e.size} tooth edge times [s] of the 36-1 wheel")
+        if "encoder.csv" in files:
+            write_encoder_recording(bench, d / "encoder.csv", step_deg=1.0, overwrite=True)
+            written.append(d / "encoder.csv")
+            say(f"{d / 'encoder.csv'}: 1° angle encoder: angle [deg], time [s], p_cyl1, p_int [bar], torque [N m]")
         if "run.mf4" in files:
             _write_mdf(d / "run.mf4", ts, volts, p / GAIN + OFFSET_V)
             written.append(d / "run.mf4")
