@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PchipInterpolator
 
 from vsensor.errors import DataError, VsensorError
 from vsensor.io.bench import FORMAT_VERSION, BenchData
@@ -672,6 +671,8 @@ def _sample_angles(dec: WheelDecode, ts, values, file: str, channel: str):
     inside = (ts >= dec.edge_times[0]) & (ts <= dec.edge_times[-1])
     if inside.sum() < 2:
         raise DataError(file, channel, "samples do not overlap the crank record")
+    from scipy.interpolate import CubicSpline, PchipInterpolator  # only an import needs it
+
     th = CubicSpline(dec.edge_times, dec.angle)(ts[inside])
     if np.any(np.diff(th) <= 0):
         th = PchipInterpolator(dec.edge_times, dec.angle)(ts[inside])
@@ -685,6 +686,8 @@ def _on_grid(absang, th_deg, v, cubic: bool, file: str, channel: str) -> np.ndar
                                        f"less than the record's complete cycles "
                                        f"({absang[0]:.1f}…{absang[-1]:.1f} deg)")
     if cubic:
+        from scipy.interpolate import CubicSpline  # only an import needs it
+
         return CubicSpline(th_deg, v)(absang)
     return np.interp(absang, th_deg, v)
 
