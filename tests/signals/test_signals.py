@@ -248,3 +248,63 @@ def test_inductive_pitch_calibration_against_optical_reference():
         bound = _speed_bound(m2, dt, np.diff(ang)) + 2 * np.radians(2e-3) / dt
         within = np.all(np.abs(om - m2.omega(t_mid)) <= bound)
         assert within == ok
+
+
+def test_teach_in_does_not_copy_the_reference_encoders_own_mark_errors():
+    """The optical disk's marks sit a few thousandths of a degree off (the same marks beside
+    the same teeth in every revolution, so averaging revolutions cannot remove them). Read
+    through an interpolating spline they are copied onto the taught wheel; smoothed over a
+    short window first (:func:`vsensor.calibration.wheel.smooth_reference_times`) they
+    average out, and the teeth are learned several times better."""
+    from vsensor.calibration.wheel import calibrate_wheel
+    from vsensor.signals.wheel import edge_angles_from_times
+
+    wheel = INDUCTIVE.with_gap_end(84.0)
+    rng = np.random.default_rng(11)
+    err = rng.normal(0.0, 0.05, 60)
+    err -= err[:58].mean()
+    marks = rng.normal(0.0, 0.005, 720)  # the optical disk's own mark errors [deg]
+    m = Motion(1200.0, HARM)
+    nom = edge_angles(wheel, 0.0, 720.0 * 6)
+    t = m.times_of(np.radians(nom + err[wheel.slots(np.radians(nom))]))
+    cam = m.times_of(np.radians(650.0 + 720.0 * np.arange(6)))
+    opt_nom = np.arange(0.0, 720.0 * 6, 0.5)
+    t_opt = m.times_of(np.radians(opt_nom + marks[np.arange(opt_nom.size) % 720]))
+    ref = edge_angles_from_times(t_opt, OPTICAL, first_edge_deg=0.0)
+
+    def learned_error(smoothing_deg):
+        cal = calibrate_wheel(t, wheel, t_opt, ref, cam_pulse_times=cam, cam_pulse_deg=650.0,
+                              smoothing_deg=smoothing_deg)
+        e = np.array(cal.tooth_offsets_deg)[:58] - err[:58]
+        return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
+
+    raw, smoothed = learned_error(0.0), learned_error(12.0)
+    assert raw > 0.6 * 0.005  # the spline hands the mark errors on (about their full rms)
+    assert smoothed < 0.35 * raw  # 24 marks averaged: about 1/√24 of them is left
+
+
+@pytest.mark.parametrize("phase", [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+def test_learned_gap_edges_hold_under_a_large_speed_swing(phase):
+    """The edges beside the gap sit 0.2 pitch early and 0.35 pitch late on the wheel. With the
+    learned offsets they are explained at every phase of a large firing-order swing (the
+    shaft's own speed change across the gap repeats at every gap too, and is taken off);
+    with the nominal wheel they are flagged."""
+    from vsensor.signals.wheel import repair_edges
+
+    wheel = INDUCTIVE.with_gap_end(84.0)
+    err = np.zeros(60)
+    err[57], err[0] = -0.2 * 6.0, 0.35 * 6.0
+    err -= err[:58].mean()
+    m = Motion(800.0, [(3.0, 0.012, phase), (6.0, 0.002, 0.5)])  # a 3.6 % swing at order 3
+    nom = edge_angles(wheel, 0.0, 720.0 * 20)
+    t = m.times_of(np.radians(nom + err[wheel.slots(np.radians(nom))]))
+    t = np.round(t * 1e6) / 1e6
+
+    def flags(w):
+        return [q["flag"] for q in repair_edges(t, w)[2]]
+
+    assert "displaced_teeth" not in flags(wheel.with_offsets(err))
+    assert "displaced_teeth" in flags(wheel)
+    wrong = err.copy()
+    wrong[0] = 0.0  # a wheel learned elsewhere: its first edge after the gap not displaced
+    assert "displaced_teeth" in flags(wheel.with_offsets(wrong - wrong[:58].mean()))

@@ -11,6 +11,15 @@ angle record; :func:`calibrate_inductive` for a bench's inductive wheel against 
 optical disk. The result is a :class:`vsensor.signals.wheel.Wheel` with
 ``tooth_offsets_deg`` set, which the signal chain
 (:func:`vsensor.signals.wheel.edge_angles_from_times`) then applies.
+
+The reference encoder has edge errors of its own (an optical disk's marks sit a few
+thousandths of a degree off, and the same marks fall beside the same teeth at every
+working point, so averaging over revolutions or recordings does not remove them). Read
+through an interpolating spline they would be copied onto the taught wheel, where 0.005°
+on a 6° pitch is a 0.1 % speed error at exactly the integer crank orders the cylinders'
+combustion excites. The reference's edge times are therefore smoothed over a short angle
+window first (:func:`smooth_reference_times`): its edge errors are independent from edge to
+edge and average out, while the engine's motion, smooth over a few degrees, passes.
 """
 
 from __future__ import annotations
@@ -27,20 +36,71 @@ from vsensor.signals.wheel import (
 )
 
 __all__ = [
+    "REFERENCE_SMOOTHING_DEG",
+    "smooth_reference_times",
     "calibrate_wheel",
     "calibrate_inductive",
 ]
 
 
 # ----------------------------------------------------------------------------- calibration
+#: Angle window [deg] over which a reference encoder's edge times are smoothed before the
+#: teach-in (:func:`smooth_reference_times`): long enough to average a few dozen optical
+#: marks, short against the period of the highest engine order the estimators use (order 12,
+#: 30°).
+REFERENCE_SMOOTHING_DEG = 12.0
+
+
+def smooth_reference_times(reference_times, reference_angles, window_deg: float = REFERENCE_SMOOTHING_DEG):
+    """A reference encoder's edge times with its own edge errors averaged out.
+
+    Each edge time is replaced by a local cubic in angle fitted over ``window_deg`` of edges
+    around it (a Savitzky–Golay filter over the edges, which are equally spaced in nominal
+    angle). An edge that sits ε off its nominal angle is read ε/ω late or early; over a
+    window of n edges these independent errors shrink by about √n, while the shaft's motion,
+    a smooth function of angle over a few degrees, is kept (the filter is exact for a cubic).
+
+    Parameters
+    ----------
+    reference_times : array_like, shape (R,)
+        Edge times [s] of the reference encoder.
+    reference_angles : array_like, shape (R,)
+        Their unwrapped nominal crank angles [rad], equally spaced.
+    window_deg : float
+        Smoothing window [deg]; 0 (or a window of fewer than five edges) leaves the times as
+        they are.
+
+    Returns
+    -------
+    ndarray, shape (R,)
+        Smoothed edge times [s].
+    """
+    t = np.asarray(reference_times, float)
+    a = np.asarray(reference_angles, float)
+    if t.size < 8:
+        return t
+    pitch = float(np.degrees(np.median(np.diff(a))))
+    n = int(round(window_deg / pitch)) if pitch > 0 else 0
+    n += 1 - n % 2  # odd
+    n = min(n, t.size - (1 - t.size % 2))
+    if n < 5:
+        return t
+    from scipy.signal import savgol_filter  # only the teach-in needs it
+
+    return savgol_filter(t, n, 3, mode="interp")
+
+
 def calibrate_wheel(edge_times, wheel: Wheel, reference_times, reference_angles,
                     cam_pulse_times=None, cam_pulse_deg: float | None = None,
-                    first_edge_deg: float | None = None, reference_deg: float = 0.0) -> Wheel:
+                    first_edge_deg: float | None = None, reference_deg: float = 0.0,
+                    smoothing_deg: float = REFERENCE_SMOOTHING_DEG) -> Wheel:
     """Learn a wheel's tooth-angle deviations against a reference angle measurement
     (beyond the thesis; an end-of-line "teach-in" of the production wheel on the bench).
 
-    The reference angle at each edge's time (cubic spline) minus the edge's nominal angle,
-    averaged per tooth position over all revolutions, is the tooth's deviation; the mean
+    The reference angle at each edge's time (cubic spline through the reference's edges,
+    their own edge errors first smoothed out over ``smoothing_deg``,
+    :func:`smooth_reference_times`) minus the edge's nominal angle, averaged per tooth
+    position over all revolutions, is the tooth's deviation; the mean
     deviation is removed (it is a synchronisation offset, not a pitch error). Only edges
     inside the reference record are used.
 
@@ -63,6 +123,9 @@ def calibrate_wheel(edge_times, wheel: Wheel, reference_times, reference_angles,
         Crank angle [deg] of the first edge (a wheel without a gap).
     reference_deg : float
         The recording's nominal start angle [deg], the same as for the reference angles.
+    smoothing_deg : float
+        Window [deg] over which the reference's edge times are smoothed
+        (:data:`REFERENCE_SMOOTHING_DEG`; 0: the reference's edges taken as exact).
 
     Returns
     -------
@@ -73,7 +136,8 @@ def calibrate_wheel(edge_times, wheel: Wheel, reference_times, reference_angles,
     t = np.asarray(edge_times, dtype=float)
     nominal = nominal_edge_angles(t, wheel.with_offsets(None), first_edge_deg, cam_pulse_times,
                                   cam_pulse_deg, reference_deg, "calibration", None)
-    ref = CubicSpline(np.asarray(reference_times, float), np.asarray(reference_angles, float))
+    ref_t = smooth_reference_times(reference_times, reference_angles, smoothing_deg)
+    ref = CubicSpline(ref_t, np.asarray(reference_angles, float))
     inside = (t > reference_times[0]) & (t < reference_times[-1])
     dev = np.degrees(ref(t[inside]) - nominal[inside])
     slots = wheel.slots(nominal[inside])

@@ -680,7 +680,9 @@ def _unless_displaced_teeth(r, off, k, wheel: Wheel, quality, shifts=None):
     displaced teeth. They are rounded to whole pitches (the gap to ``missing + 1``, ``k``
     set in place) and reported as a quality flag ``displaced_teeth``, unless the wheel's
     learned tooth offsets (:mod:`vsensor.calibration.teeth`) already explain them within
-    0.1 pitch. Where they do not, the displaced edges are found from the pattern (the
+    0.1 pitch once the shaft's own speed change there (:func:`_motion_beside_gap`, from the
+    ordinary teeth on either side) is taken off, the tolerance widened by that change's size.
+    Where they do not, the displaced edges are found from the pattern (the
     running sum of the intervals' deviations across the gap) and their shift [pitch] is
     put in ``shifts`` ({edge index: shift}) for the caller to re-time them. Returns the
     remaining faults (``off`` without the displaced teeth)."""
@@ -707,7 +709,18 @@ def _unless_displaced_teeth(r, off, k, wheel: Wheel, quality, shifts=None):
     if not found:
         return off
     expected = _learned_interval_deviations(wheel)
-    explained = expected is not None and all(abs(d - expected.get(j, 0.0)) < 0.1 for j, d in found)
+    motion = _motion_beside_gap(r, anchors, wheel.missing + 1)
+    # the engine's own motion repeats at every gap too (an even-firing engine whose firing
+    # interval divides 360° meets the gap at the same phase of its cycle every revolution):
+    # it is taken off before the learned offsets are compared, and it widens the tolerance
+    # by its own size (a straight line through the neighbouring teeth is only an estimate).
+    # The gap's own interval spans several pitches of that motion; where both its
+    # neighbours are judged, it adds nothing (its deviation is the difference of the two
+    # displaced edges they measure) and is left out.
+    places = {j for j, _ in found}
+    judged = [(j, d) for j, d in found if not (j == 0 and {-1, 1} <= places)]
+    explained = expected is not None and all(
+        abs(d - motion.get(j, 0.0) - expected.get(j, 0.0)) < 0.1 + abs(motion.get(j, 0.0)) for j, d in judged)
     if not explained and shifts is not None:
         dev = dict(found)
         x = 0.0
@@ -727,6 +740,34 @@ def _unless_displaced_teeth(r, off, k, wheel: Wheel, quality, shifts=None):
                                   + ("; the displaced edges re-timed by their mean shift" if shifts is not None else "")
                                   + "; learn the wheel (vsensor.calibration.teeth, vsensor calibrate) for every tooth"})
     return off & ~systematic
+
+
+#: Places relative to the gap whose intervals show the engine's own motion there (outside
+#: :data:`DISPLACED_NEAR_GAP`, where no tooth is displaced).
+MOTION_NEAR_GAP = (-5, -4, -3, 3, 4, 5)
+
+
+def _motion_beside_gap(r, anchors, gap: int) -> dict:
+    """{place relative to the gap: the interval's deviation from whole pitches [pitch] that
+    the shaft's own speed change explains}: a straight line in angle through the median
+    deviation per pitch of the ordinary intervals at :data:`MOTION_NEAR_GAP`, integrated
+    over each interval of :data:`DISPLACED_NEAR_GAP` (the gap ``gap`` pitches long)."""
+    x, y = [], []
+    for j in MOTION_NEAR_GAP:
+        idx = anchors + j
+        idx = idx[(idx >= 0) & (idx < r.size)]
+        idx = idx[r[idx] < 2.0]
+        if idx.size >= 2:
+            x.append(j + 0.5 if j < 0 else gap + j - 0.5)  # interval centre [pitch from the gap's start]
+            y.append(float(np.median(r[idx])) - 1.0)
+    if len(x) < 4 or min(x) > 0 or max(x) < gap:
+        return {}
+    slope, icept = np.polyfit(x, y, 1)
+    out = {}
+    for j in DISPLACED_NEAR_GAP:
+        centre, width = (j + 0.5, 1.0) if j < 0 else ((gap / 2, float(gap)) if j == 0 else (gap + j - 0.5, 1.0))
+        out[j] = float((icept + slope * centre) * width)
+    return out
 
 
 def _learned_interval_deviations(wheel: Wheel) -> dict | None:
