@@ -41,3 +41,33 @@ def test_calibration_learns_the_wheel_and_estimates_apply_it(tmp_path):
     # a bench that brings its own learned offsets keeps them
     own = apply_learned_wheel(field, {**wheel, "tooth_offsets_deg": [0.0] * 60})
     assert apply_learned_wheel(own, wheel) is own
+
+
+def test_production_configuration_meets_its_targets_on_held_out_points():
+    """The production configuration — the 60−2 wheel, crank only, after a calibration on four
+    instrumented points spread over the map — meets the book's production targets at the
+    median of held-out points (worst cylinder): the taught wheel is as good as the optical
+    disk it was taught against (the disk's own mark errors not copied onto it), and the
+    learned edges beside the gap are kept at low speed and full load."""
+    from vsensor.evaluation.metrics import combustion_errors
+    from vsensor.evaluation.scoring import PRODUCTION_TARGETS, true_cycle_averages
+    from vsensor.io.bench import load_truth, truth_path_for
+
+    cal_points = [(800, 1.0), (1200, 0.1), (1400, 1.0), (1900, 0.1)]
+    cal = calibrate_engine([load_bench(bench_path(r, l)) for r, l in cal_points])
+    ef = cal.engine_file()
+    keys = ("imep_error_pct", "ca50_error_deg", "p_max_error_pct", "theta_max_error_deg")
+    worst = []
+    for rpm, load in ((800, 0.9), (1200, 0.5), (1600, 0.75)):
+        path = bench_path(rpm, load)
+        bench = load_bench(path)
+        res = estimate_bench(bench, engine=ef, wheel="inductive", transducers=False)
+        assert res.assumptions.get("wheel") == "inductive"
+        assert not any(q["flag"] == "displaced_teeth" for q in res.assumptions.get("quality") or [])
+        p_true = true_cycle_averages(load_truth(truth_path_for(path)), res.grid_deg)[0]
+        errs = [combustion_errors(res.grid_deg, est.pressure, p_true[c - 1], bench.spec, bench.spec.tdc_deg[c - 1])
+                for c, est in res.estimates.items()]
+        worst.append([max(abs(e[k]) for e in errs) for k in keys])
+    median = np.median(np.array(worst), axis=0)
+    for k, m in zip(keys, median):
+        assert m <= PRODUCTION_TARGETS[k][2], (k, m, worst)
