@@ -71,3 +71,34 @@ def test_production_configuration_meets_its_targets_on_held_out_points():
     median = np.median(np.array(worst), axis=0)
     for k, m in zip(keys, median):
         assert m <= PRODUCTION_TARGETS[k][2], (k, m, worst)
+
+
+def test_an_engine_without_a_load_side_is_calibrated_and_its_wheel_applied(tmp_path):
+    """The four-cylinder test-cell engine is described without a load side: `calibrate`
+    identifies only the engine's own mechanics (the shaft ends at the flywheel), and the engine
+    file it writes carries the taught wheel to the crank-only estimate — which then follows the
+    engine far better than the nominal wheel does."""
+    from vsensor.calibration.mechanics import LOAD_PARAMS
+    from vsensor.evaluation.metrics import combustion_errors
+    from vsensor.evaluation.scoring import true_cycle_averages
+    from vsensor.testcell import simulate_working_point
+
+    benches = [simulate_working_point(r, l, n_cycles=16, seed=s, engine="four-cylinder")
+               for r, l, s in ((1200, 0.5, 1), (1800, 1.0, 2), (1500, 0.75, 3))]
+    (b1, _), (b2, _), (field, truth) = benches
+    assert b1.spec.load is None
+    cal = calibrate_engine([b1, b2])
+    assert cal.mechanics.names and not set(cal.mechanics.names) & set(LOAD_PARAMS)
+    path = tmp_path / "engine.json"
+    path.write_text(json.dumps(cal.document([b1, b2])))
+    ef = load_engine(path)
+    assert learned_wheel(ef) is not None and loss_map(ef) is not None
+
+    def worst_ca50(engine):
+        res = estimate_bench(field, engine=engine, wheel="inductive", transducers=False)
+        p_true = true_cycle_averages(truth, res.grid_deg)[0]
+        return max(abs(combustion_errors(res.grid_deg, est.pressure, p_true[c - 1], field.spec,
+                                         field.spec.tdc_deg[c - 1])["ca50_error_deg"])
+                   for c, est in res.estimates.items())
+
+    assert worst_ca50(ef) < 0.6 * worst_ca50(ef.spec)

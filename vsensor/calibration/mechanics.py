@@ -45,12 +45,16 @@ from vsensor.models.crankshaft import TorsionalModel
 from vsensor.models.torques import friction_torque
 from vsensor.spec import EngineSpec, engine_with_load
 
-__all__ = ["MECH_PARAMS", "LOSS_MAP_ORDER", "MechanicsCalibration", "apply_factors", "calibrate_mechanics",
+__all__ = ["MECH_PARAMS", "LOAD_PARAMS", "LOSS_MAP_ORDER", "MechanicsCalibration", "apply_factors", "calibrate_mechanics",
            "fit_loss_map", "loss_map_size"]
 
 #: The identifiable mechanical parameters (log factors), in vector order.
 MECH_PARAMS = ("stiffness_scale", "damper_stiffness", "damper_damping", "coupling_stiffness",
                "coupling_damping", "dyno_inertia", "flywheel_inertia", "shaft_damping")
+
+#: The parameters of :data:`MECH_PARAMS` (and the extra scalable ones) that belong to the load
+#: side; an engine described without one identifies only the others.
+LOAD_PARAMS = ("coupling_stiffness", "coupling_damping", "dyno_inertia", "coupling_inertia", "shaft_stiffness")
 
 
 def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:
@@ -63,7 +67,8 @@ def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:
     Parameters
     ----------
     spec : vsensor.spec.EngineSpec
-        Base engine (without a load side the DC13 data sheet's is used).
+        Base engine (without a load side: the DC13 preset gets its data sheet's, any other engine
+        keeps none and only its own parameters are scaled).
     names : sequence of str
         Parameters to scale (of :data:`MECH_PARAMS`, or the load side's
         ``coupling_inertia`` and ``shaft_stiffness``).
@@ -96,12 +101,16 @@ def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:
             c[0] *= f
         elif name == "flywheel_inertia":
             kw["flywheel_inertia"] = spec.flywheel_inertia * f
-        elif name in ("coupling_stiffness", "coupling_damping", "dyno_inertia", "coupling_inertia", "shaft_stiffness"):
+        elif name in LOAD_PARAMS:
+            if spec.load is None:
+                raise VsensorError(f"mechanical parameter {name!r} belongs to the load side, which this "
+                                   "engine description does not have")
             lkw[name] = getattr(spec.load, name) * f
         else:
             raise VsensorError(f"unknown mechanical parameter {name!r}: one of {', '.join(MECH_PARAMS)}")
-    return spec.replace(stiffness=tuple(k), relative_damping=tuple(c),
-                        load=dataclasses.replace(spec.load, **lkw), **kw)
+    if lkw:
+        kw["load"] = dataclasses.replace(spec.load, **lkw)
+    return spec.replace(stiffness=tuple(k), relative_damping=tuple(c), **kw)
 
 
 @dataclass
@@ -212,14 +221,18 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
     if not measurements:
         raise VsensorError("calibrate_mechanics needs at least one measurement")
     base, _ = engine_with_load(spec)
-    names = tuple(names)
+    # without a load side the shaft ends at the flywheel: only the engine's own parameters
+    names = tuple(n for n in names if base.load is not None or n not in LOAD_PARAMS)
+    if not names:
+        raise VsensorError("no mechanical parameter left to identify: every one asked for belongs to the "
+                           "load side, which this engine description does not have")
     nm = len(names)
     opt = dataclasses.replace(opt, uncertainty=False)
     probs = [Problem(m, base, opt) for m in measurements]
     # start: per-working-point fits on the harmonics well below the first torsional mode
     # (where a stiffness error barely matters), then refined on all harmonics (a fit on all
     # harmonics with wrong mechanics lands in a distant local minimum near the mode)
-    f1 = TorsionalModel(base, with_load=True).modes().frequencies_hz
+    f1 = TorsionalModel(base, with_load=base.load is not None).modes().frequencies_hz
     f1 = float(f1[f1 > 50.0][0])
     low = dataclasses.replace(opt, f_max_hz=low_band * f1)
     xs = [Problem(m, base, low).solve().x for m in measurements]

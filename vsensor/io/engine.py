@@ -392,7 +392,11 @@ def _from_mapping(data: dict, source: str) -> EngineFile:
         if identified is not None:  # what calibrate identified beside the engine (e.g. the wheel)
             out["identified"] = identified
         return EngineFile(spec, {}, source, None, out)
-    return engine_from_dict(data, source=source)
+    ef = engine_from_dict(data, source=source)
+    if identified is not None and "identified" not in (ef.data or {}):  # kept for every engine, not
+        # only one written field for field (an engine without a load side has no `load` entry)
+        ef = dataclasses.replace(ef, data={**(ef.data or {}), "identified": identified})
+    return ef
 
 
 def learned_wheel(engine: EngineFile) -> dict | None:
