@@ -287,3 +287,31 @@ def test_motored_exponent_out_of_range_is_refused():
         fit_motored(th, p + 10e5, GEOM, fit_offset=False, loss_model="constant")
     ok = fit_motored(th, p, GEOM, fit_offset=False, loss_model="constant")
     assert ok.exponent == pytest.approx(1.33, abs=0.01)
+
+
+def test_motored_fit_states_an_honest_one_sigma():
+    """The motored fit's 1-σ of TDC and exponent describe its scatter over noise draws —
+    including a transducer noise correlated over ten samples, which a white-noise covariance
+    would understate several-fold — and shrink with more cycles."""
+    th3 = np.arange(0.0, 3 * 720.0, 0.1)
+    vb = cylinder_volume(-math.pi, GEOM)
+
+    def trace(th, seed):
+        phi = _own(th, 1.7)
+        p = np.where(np.abs(phi) < 180.0, 1e5 * (vb / cylinder_volume(np.radians(phi), GEOM)) ** 1.33
+                     * np.exp(-0.05 * np.radians(phi + 180.0)), 1e5)
+        noise = np.convolve(np.random.default_rng(seed).normal(0.0, 3000.0, p.size), np.ones(10) / np.sqrt(10),
+                            mode="same")
+        return p + 3e4 + noise
+
+    fits = [fit_motored(th3, trace(th3, s), GEOM, tdc_guess_deg=0.0, loss_model="constant") for s in range(16)]
+    tdc_err = np.array([f.tdc_deg - 1.7 for f in fits])
+    n_err = np.array([f.exponent - 1.33 for f in fits])
+    tdc_sig = np.median([f.tdc_sigma_deg for f in fits])
+    n_sig = np.median([f.exponent_sigma for f in fits])
+    assert 0.6 < tdc_sig / tdc_err.std() < 2.0
+    assert 0.6 < n_sig / n_err.std() < 2.0
+    assert all(f.samples > 1000 for f in fits)
+    th12 = np.arange(0.0, 12 * 720.0, 0.1)
+    longer = fit_motored(th12, trace(th12, 99), GEOM, tdc_guess_deg=0.0, loss_model="constant")
+    assert longer.tdc_sigma_deg < 0.7 * tdc_sig

@@ -514,6 +514,15 @@ class MotoredFit:
         Apparent exponent of expansion [-], likewise.
     rms_residual : float
         Rms of the fit's pressure residual [Pa].
+    tdc_sigma_deg : float
+        1-σ of the TDC [deg] (:func:`fit_motored`: from the fit's Jacobian, the residual's
+        variance and its correlation from sample to sample).
+    exponent_sigma : float
+        1-σ of the polytropic exponent [-], likewise.
+    offset_sigma_pa : float
+        1-σ of the transducer offset [Pa] (0 where it was not fitted).
+    samples : int
+        Samples inside the fitted window [-].
     """
 
     tdc_deg: float
@@ -524,6 +533,10 @@ class MotoredFit:
     n_compression: float
     n_expansion: float
     rms_residual: float
+    tdc_sigma_deg: float = float("nan")
+    exponent_sigma: float = float("nan")
+    offset_sigma_pa: float = float("nan")
+    samples: int = 0
 
 
 def _lnV(phi_deg, geom):
@@ -597,7 +610,8 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     -------
     MotoredFit
         TDC [deg], polytropic exponent [-], loss rates [1/rad], transducer offset [Pa],
-        loss angle [deg] and the apparent exponents [-].
+        loss angle [deg], the apparent exponents [-], and the 1-σ of TDC [deg], exponent [-]
+        and offset [Pa].
 
     Raises
     ------
@@ -660,7 +674,47 @@ def fit_motored(angle_deg, pressure, geometry, tdc_guess_deg: float = 0.0,
     loss = -float(phi[i])
     nc, ne = polytropic_exponents(x - delta, y - dp, geometry)
     tdc = float(np.mod(tdc_guess_deg + delta, period_deg))
-    return MotoredFit(tdc, n, k, dp, loss, nc, ne, float(np.sqrt(np.mean(sol.fun**2)) * scale))
+    sig = _motored_sigma(x, y, geometry, loss_model, delta, dp / scale if fit_offset else None, coef, scale)
+    return MotoredFit(tdc, n, k, dp, loss, nc, ne, float(np.sqrt(np.mean(sol.fun**2)) * scale),
+                      tdc_sigma_deg=sig[0], exponent_sigma=sig[2],
+                      offset_sigma_pa=sig[1] * scale if fit_offset else 0.0, samples=int(y.size))
+
+
+def _motored_sigma(x, y, geometry, loss_model, delta, dp_scaled, coef, scale):
+    """1-σ of (TDC shift [deg], offset [Pa/scale], ln C, n, loss rates…) of the motored fit:
+    the Gauss–Newton covariance s²(JᵀJ)⁻¹ of every parameter jointly (central differences),
+    s² the residual variance, inflated by (1 + ρ)/(1 − ρ) for the residual's correlation ρ
+    from one sample to the next (a trace sampled finely is not as many independent
+    samples as it has). NaN where the Jacobian is singular."""
+    fit_offset = dp_scaled is not None
+    theta0 = np.concatenate([[delta], [dp_scaled] if fit_offset else [], coef])
+
+    def resid(theta):
+        d = theta[0]
+        off = theta[1] * scale if fit_offset else 0.0
+        c = theta[2:] if fit_offset else theta[1:]
+        phi = x - d
+        A = np.column_stack([np.ones_like(phi), -_lnV(phi, geometry)]
+                            + [-G for G in _loss_integrals(phi, geometry, loss_model)])
+        return (np.exp(A @ c) + off - y) / scale
+
+    r0 = resid(theta0)
+    steps = np.maximum(1e-6, 1e-4 * np.abs(theta0))
+    steps[0] = 1e-3  # deg
+    J = np.column_stack([(resid(theta0 + h * e) - resid(theta0 - h * e)) / (2 * h)
+                         for h, e in zip(steps, np.eye(theta0.size))])
+    dof = max(1, r0.size - theta0.size)
+    s2 = float(r0 @ r0) / dof
+    rho = float(np.clip(np.corrcoef(r0[:-1], r0[1:])[0, 1], 0.0, 0.99)) if r0.size > 3 else 0.0
+    try:
+        cov = np.linalg.inv(J.T @ J) * s2 * (1.0 + rho) / (1.0 - rho)
+    except np.linalg.LinAlgError:
+        nan = float("nan")
+        return (nan, nan, nan)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    # (TDC, offset, exponent): the exponent is the second coefficient
+    i_n = 3 if fit_offset else 2
+    return (float(sd[0]), float(sd[1]) if fit_offset else 0.0, float(sd[i_n]))
 
 
 def polytropic_exponents(phi_deg, pressure, geometry, compression_deg=(-60.0, -20.0),

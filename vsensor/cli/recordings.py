@@ -353,7 +353,11 @@ def _identify_motored(args, rec, crank, edges, wheel, geom, layout) -> dict:
                      "tdc_guess": f"pressure peak + the default loss angle {DEFAULT_LOSS_ANGLE_DEG:g} deg",
                      "window_deg": 40.0, "loss_model": "wall (Newton heat transfer, flat head assumed)",
                      "exponent_range": [1.1, 1.45], "firing_tdc_of_cylinder_deg": tdc_c},
-            "sigma": "not computed (fit_motored reports the rms residual only)"}
+            "samples": fit.samples,
+            "sigma": {"tdc_deg": fit.tdc_sigma_deg, "gap_end_deg": fit.tdc_sigma_deg,
+                      "polytropic_exponent": fit.exponent_sigma, "pressure_offset_pa": fit.offset_sigma_pa,
+                      "meaning": "1-sigma from the fit's Jacobian and residual, widened for the residual's "
+                                 "sample-to-sample correlation"}}
 
 
 def _identify_rundown_reference(curve, ref, layout, new, src) -> dict:
