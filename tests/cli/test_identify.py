@@ -113,6 +113,9 @@ def test_rundown_without_inertia_recovers_it(name, six, one, tmp_path, capsys):
     r = doc["identified"]["rundown"]
     assert r["inertia_kg_m2"] == pytest.approx(spec.rotating_inertia, rel=0.05)
     assert r["m_osc_kg"] == pytest.approx(spec.m_osc, rel=0.15)
+    # a well-determined oscillating mass is written (as the piston mass of Eq. 2.8)
+    assert r["m_osc_written"]["written"] and r["m_osc_sigma_kg"] < 0.25 * r["m_osc_kg"]
+    assert load_engine(out).spec.m_osc == pytest.approx(r["m_osc_kg"], rel=1e-9)
     # the written engine's rotating inertia is the identified J_rot (total_inertia is the mean)
     ef = load_engine(out)
     assert ef.spec.rotating_inertia == pytest.approx(r["inertia_kg_m2"], rel=1e-9)

@@ -421,9 +421,7 @@ def _identify_unfired_cli(args, rec, crank, edges, seg, wheel, gap, gap_from, ge
            "inertia_kg_m2": fit.inertia, "inertia_sigma_kg_m2": fit.inertia_sigma,
            "inertia_meaning": "J_rot: the angle-independent inertia, EngineSpec.rotating_inertia",
            "m_osc_kg": fit.m_osc, "m_osc_sigma_kg": fit.m_osc_sigma,
-           "m_osc_meaning": "oscillating mass per cylinder (piston + the rod's oscillating share); no "
-                            "engine-file field holds it (EngineSpec has m_piston, m_rod, rod_cg_to_big_end): "
-                            "recorded here only",
+           "m_osc_meaning": "oscillating mass per cylinder (piston + the rod's oscillating share, Eq. 2.8)",
            "engine_file_m_osc_kg": layout.m_osc,
            "mean_inertia_kg_m2": fit.mean_inertia,
            "friction_torque_coefficients_si": [float(c) for c in fit.coefficients],
@@ -440,8 +438,34 @@ def _identify_unfired_cli(args, rec, crank, edges, seg, wheel, gap, gap_from, ge
            "sigma": "statistical only: the assumed kappa and intake pressure are not in it "
                     "(J scales about with p_im; kappa_sensitivity gives the kappa part)",
            "used": used}
+    layout, out["m_osc_written"] = _set_oscillating_mass(new, layout, fit.m_osc, fit.m_osc_sigma)
     out["written"] = _set_inertia(new, layout, src, rotating=fit.inertia)
     return out, fit.coefficients
+
+
+#: Largest relative 1-σ [-] of an identified oscillating mass that ``identify`` writes into
+#: the engine file (a less certain one is reported only).
+M_OSC_MAX_REL_SIGMA = 0.25
+
+
+def _set_oscillating_mass(new: dict, layout, m_osc: float, sigma: float):
+    """Write an identified oscillating mass per cylinder [kg] into ``new`` (in place) as the
+    piston mass that gives it with the file's rod (Eq. 2.8: m_osc = m_piston + m_rod l_osc/l),
+    where it is certain enough (1-σ within :data:`M_OSC_MAX_REL_SIGMA`) and leaves a positive
+    piston mass. Returns the engine layout with it and what was done (for ``identified``)."""
+    share = layout.m_rod * layout.rod_cg_to_big_end / layout.conrod_length  # [kg] the rod's oscillating share
+    m_piston = float(m_osc) - share
+    if not (np.isfinite(m_osc) and np.isfinite(sigma) and sigma <= M_OSC_MAX_REL_SIGMA * abs(m_osc)):
+        return layout, {"written": False, "why": f"1-sigma {sigma:.3g} kg is more than "
+                                                  f"{100 * M_OSC_MAX_REL_SIGMA:.0f} % of {m_osc:.4g} kg: reported only"}
+    if m_piston <= 0.0:
+        return layout, {"written": False, "why": f"{m_osc:.4g} kg is less than the file's rod share "
+                                                  f"{share:.4g} kg (m_rod l_osc/l): reported only"}
+    new["m_piston"] = m_piston
+    new["m_rod"] = layout.m_rod  # kept as it was (a defaulted rod mass would follow the piston's)
+    return layout.replace(m_piston=m_piston), {
+        "written": True, "m_piston_kg": m_piston,
+        "meaning": f"m_piston = m_osc - m_rod l_osc/l with the file's rod share {share:.4g} kg (Eq. 2.8)"}
 
 
 def _print_identified(report: dict, out: Path) -> None:
