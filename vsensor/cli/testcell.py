@@ -173,14 +173,8 @@ def _simulate_engine(args, engine) -> int:
                 bench = testcell.without_channels(bench, args.without)
             bp, _ = save_working_point(bench, truth, bench_path, overwrite=plan)
             print(summary(load_bench(bp)))
-            if args.raw_pickup:
-                raw = Path(args.raw_pickup)
-                if plan.existed(raw):  # --force: the old file goes (if unchanged), the new one is created exclusively
-                    plan.verify([raw])
-                    raw.unlink()
-                    plan.forget(raw)
-                _write_raw(args, bench, truth)
-                plan.placed.append(raw)
+            if args.raw_pickup:  # placed by the plan: an unchanged old file replaced in one step
+                _write_raw(args, bench, truth, plan)
         if args.save_engine:
             save_engine_file(args.save_engine, engine.spec.to_dict(), overwrite=plan)
             print(f"{args.save_engine}: engine file of {engine.spec.name!r} (the data sheet)")
@@ -190,9 +184,9 @@ def _simulate_engine(args, engine) -> int:
     return 0
 
 
-def _write_raw(args, bench, truth) -> None:
+def _write_raw(args, bench, truth, plan) -> None:
 
-    info = write_raw_recording(bench, truth, args.raw_pickup, seed=int(args.seed))
+    info = write_raw_recording(bench, truth, args.raw_pickup, seed=int(args.seed), overwrite=plan)
     press = " ".join(f"--pressure {c}:{c[1:]}" for c in info["columns"][2:])
     print(f"{info['path']}: raw logger file, 100 kHz, columns {', '.join(info['columns'])}; import it with "
           f"vsensor import {info['path']} --engine ENGINE {press} --gain {info['gain']:g} "

@@ -236,7 +236,8 @@ def _pulse_train(model: PickupModel, t, ang, t_sim, th_sim) -> np.ndarray:
 
 
 def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6,
-                        offset_v: float = -0.04, seed: int = 0, model: PickupModel | None = None) -> dict:
+                        offset_v: float = -0.04, seed: int = 0, model: PickupModel | None = None,
+                        overwrite=False) -> dict:
     """Write a simulated working point as a data logger's raw text file (issue 10): the
     conditioned crank pickup sampled at ``fs`` [Hz] from the flywheel's true motion (the
     truth's decimated node angle; the wheel's teeth, gap and weak tooth after the gap as
@@ -248,10 +249,12 @@ def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6
     Columns ``time`` [s], ``pickup`` [V], ``p1`` … [V], tab-separated with a two-line
     header (names, units). Returns ``{"path", "columns", "gap_end_deg", "wheel", "gain"}``
     (what ``vsensor import`` needs: ``--wheel N-M --gap-end-deg G --gain GAIN``).
-    Writes atomically; never over an existing file (:class:`FileExistsError`).
+    Writes atomically; never over an existing file (:class:`FileExistsError`) unless
+    ``overwrite`` (True, or an :class:`~vsensor.io.atomic.OutputPlan`, which places it by the
+    command line's write rule: an unchanged old file replaced in one step).
     """
     p = Path(path)
-    if p.exists():
+    if p.exists() and not overwrite:
         raise FileExistsError(f"{p} already exists; refusing to overwrite")
     ind = bench.meta["sensors"]["inductive"]
     teeth, missing, gap = int(ind["teeth"]), int(ind["missing"]), float(ind["gap_end_deg"])
@@ -274,5 +277,5 @@ def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6
     lines = ["# vsensor test cell: raw logger file of " + str(bench.meta.get("source", "")),
              "\t".join(cols), "\t".join(["s"] + ["V"] * (len(cols) - 1))]
     body = "\n".join("\t".join(f"{x:.7f}" for x in row) for row in np.column_stack(data))
-    atomic_write_text(p, "\n".join(lines) + "\n" + body + "\n")
+    atomic_write_text(p, "\n".join(lines) + "\n" + body + "\n", overwrite=overwrite)
     return {"path": str(p), "columns": cols, "gap_end_deg": gap, "wheel": f"{teeth}-{missing}", "gain": gain}
