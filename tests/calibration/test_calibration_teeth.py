@@ -150,3 +150,20 @@ def test_learned_offsets_travel_in_the_bench_metadata():
     meta["sensors"]["inductive"]["tooth_offsets_deg"] = [9.0] * 60
     with pytest.raises(DataError, match="three quarters of a pitch"):
         wheel_from_meta("inductive", meta)
+
+
+def test_the_amplitude_left_at_unidentified_orders_is_that_of_the_identified_ones():
+    """White pitch errors of rms σ on the 58 teeth have a sinusoid of expected amplitude
+    2σ/√58 at every crank order; judged from the orders that were identified, that is the
+    amplitude expected at the ones that were not. A wheel with every order identified has
+    none left."""
+    from vsensor.calibration.teeth import ToothCalibration, unidentified_order_amplitude
+
+    sigma, amps = 0.05, []
+    for seed in range(40):
+        e = np.zeros(60)
+        e[:58] = np.random.default_rng(seed).normal(0.0, sigma, 58)
+        cal = ToothCalibration(WHEEL.with_offsets(e), e, np.zeros(60), (0, 3, 6, 9, 12))
+        amps.append(unidentified_order_amplitude(cal))
+    assert np.sqrt(np.mean(np.square(amps))) == pytest.approx(2 * sigma / np.sqrt(58), rel=0.1)
+    assert unidentified_order_amplitude(ToothCalibration(WHEEL.with_offsets(e), e, np.zeros(60), (0,))) == 0.0

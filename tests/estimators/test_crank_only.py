@@ -192,3 +192,29 @@ def test_the_test_cell_is_flagged_only_where_the_estimate_is_uncertain(tmp_path,
     assert meta["inputs_used"]["crank_wheel"]["kind"] == "optical"
     assert any(a["what"] == "load side" for a in meta["assumed"])
     assert [q["cylinder"] for q in meta["quality"] if q["flag"] == "uncertain"] == [1, 2, 3, 4, 5, 6]
+
+
+def test_orders_the_wheel_could_not_learn_are_weighed_as_unknown():
+    """A wheel learned from its own edges leaves its tooth errors at the balanced orders in
+    the speed: the fit's 1-σ of exactly those harmonics (m = 2k) grows by ω̄ k A / 2 for the
+    pattern's expected amplitude A there, in quadrature; every other harmonic keeps its own."""
+    import copy
+    import math
+
+    from vsensor.estimators.combustion import measure
+
+    bench = load_bench(bench_path(1400, 0.5))
+    meta = copy.deepcopy(bench.meta)
+    meta["sensors"]["inductive"].update(unidentified_orders=[3, 6, 9, 12], unidentified_order_amplitude_deg=0.05)
+    plain = measure(bench, wheel="inductive")
+    told = measure(dataclasses.replace(bench, meta=meta), wheel="inductive")
+    np.testing.assert_array_equal(told.speed_harm, plain.speed_harm)
+    unknown = [6, 12, 18, 24]
+    widened = np.hypot(plain.speed_harm_sigma[unknown],
+                       0.5 * plain.omega_mean * np.array([3, 6, 9, 12]) * math.radians(0.05))
+    np.testing.assert_allclose(told.speed_harm_sigma[unknown], widened, rtol=1e-12)
+    others = [m for m in range(1, plain.speed_harm_sigma.size) if m not in unknown]
+    np.testing.assert_array_equal(told.speed_harm_sigma[others], plain.speed_harm_sigma[others])
+    # the optical disk's harmonics are not the inductive wheel's concern
+    np.testing.assert_array_equal(measure(dataclasses.replace(bench, meta=meta), wheel="optical").speed_harm_sigma,
+                                  measure(bench, wheel="optical").speed_harm_sigma)

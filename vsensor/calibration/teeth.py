@@ -41,6 +41,7 @@ from vsensor.signals.wheel import Wheel, edge_angles_from_times, repair_edges, w
 __all__ = [
     "ToothCalibration",
     "balanced_orders",
+    "unidentified_order_amplitude",
     "learn_tooth_offsets",
     "learn_wheel_from_benches",
 ]
@@ -109,6 +110,41 @@ def balanced_orders(tdc_deg, max_order: float, tol: float = 1e-6) -> tuple[int, 
         if abs(np.exp(1j * o * th).sum()) > tol * th.size:
             out.append(o)
     return tuple(out)
+
+
+def unidentified_order_amplitude(cal: "ToothCalibration") -> float:
+    """How large the tooth pattern probably is at each order the data could not identify [deg].
+
+    A wheel's tooth errors (pitch errors, run-out, the displaced edges beside the gap) spread
+    over every integer crank order alike, so the rms amplitude of the learned pattern over
+    the orders it *did* identify is the expected amplitude at each of its
+    ``unidentified_orders`` too — the part of the tooth errors left in the speed there. The
+    combustion fit widens the 1-σ of those speed harmonics by it
+    (:func:`vsensor.estimators.combustion.measure`).
+
+    Parameters
+    ----------
+    cal : ToothCalibration
+        A learned wheel (:func:`learn_tooth_offsets`).
+
+    Returns
+    -------
+    float
+        Rms amplitude [deg] of one order's sinusoid, ε(θ) = A cos(kθ + φ), over the identified
+        orders; 0 where every order but the mean was identified or none was.
+    """
+    unknown = {int(o) for o in cal.unidentified_orders if int(o) > 0}
+    w = cal.wheel
+    n = w.positions_per_rev
+    present = np.arange(n - w.missing)
+    q, orders = _order_basis(n, present, set(unknown))
+    if not unknown or q.shape[1] == 0:
+        return 0.0
+    coef = q.T @ np.asarray(cal.offsets_deg, float)[present]
+    # an order's two columns hold A²·N/2 of the pattern's energy (A its amplitude)
+    k = np.unique(orders)
+    energy = np.array([np.sum(coef[orders == o] ** 2) for o in k])
+    return float(np.sqrt(2.0 * np.mean(energy) / present.size))
 
 
 def _drift_basis(phi: np.ndarray, knot_rad: float) -> np.ndarray:

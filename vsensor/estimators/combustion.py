@@ -764,12 +764,38 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
     ch = bench_cycle_channels(bench, grid)
     nb = len(bench.brake_torque)
     om_mean = float(np.real(c[0]))
+    if name == "inductive":
+        c_sigma = _with_unknown_teeth(c_sigma, om_mean, bench.meta)
     return Measurement(rpm=om_mean * 60 / (2 * math.pi), omega_mean=om_mean, speed_harm=c,
                        p_int=float(np.mean(ch.intake)), p_exh=float(np.mean(ch.exhaust)),
                        brake_torque=float(np.mean(np.asarray(bench.brake_torque, float)[1:nb - 1])),
                        oil_degC=float(np.mean(bench.oil_temp_degC)), grid_deg=grid, p_meas=dict(ch.pressure),
                        n_cycles=int(cycles.size), wheel=name, channels=ch, quality=quality,
                        speed=(th, om, float(w.pitch_deg)), speed_harm_sigma=c_sigma)
+
+
+def _with_unknown_teeth(c_sigma, omega_mean: float, meta) -> np.ndarray:
+    """The speed harmonics' 1-σ [rad/s] widened where the wheel's tooth pattern is unknown.
+
+    A learned wheel whose tooth errors could not be identified at some integer crank orders
+    k (``sensors.inductive.unidentified_orders``, e.g. a six's balanced orders 3, 6, 9, 12
+    when the wheel learned itself from fired records) leaves those errors in the speed: an
+    angle error A cos(kθ + φ) reads as a speed error ω̄ k A at order k, i.e. ω̄ k A / 2 in
+    the harmonic c_m, m = 2k, of the 720° cycle. With A the pattern's expected amplitude there
+    (``unidentified_order_amplitude_deg``, :func:`vsensor.calibration.teeth.unidentified_order_amplitude`)
+    it is added to the harmonic's noise in quadrature, so the fit leans on what the wheel
+    does tell and the estimate's 1-σ says what it does not."""
+    ind = ((meta or {}).get("sensors") or {}).get("inductive") or {}
+    orders, amp = ind.get("unidentified_orders"), ind.get("unidentified_order_amplitude_deg")
+    if not orders or not amp:
+        return c_sigma
+    out = np.array(c_sigma, float)
+    a = math.radians(float(amp))
+    for k in orders:
+        m = 2 * int(k)
+        if 1 <= m < out.size:
+            out[m] = math.hypot(out[m], 0.5 * omega_mean * int(k) * a)
+    return out
 
 
 # ============================================================================ the fit

@@ -670,7 +670,8 @@ def apply_learned_wheel(bench, learned: dict, source: str = "the learned wheel")
         The recording (never modified).
     learned : dict
         ``{"teeth", "missing", "tooth_offsets_deg"}`` (offsets [deg] per tooth position),
-        as :func:`learned_wheel` returns.
+        as :func:`learned_wheel` returns; its ``unidentified_orders`` and
+        ``unidentified_order_amplitude_deg`` [deg], where given, go along.
     source : str
         Where it was learned (named in messages).
 
@@ -694,6 +695,12 @@ def apply_learned_wheel(bench, learned: dict, source: str = "the learned wheel")
                            f"the bench {bench.path or ''} has a {teeth}-{missing} wheel")
     meta = json.loads(json.dumps(bench.meta))
     meta["sensors"]["inductive"]["tooth_offsets_deg"] = [float(x) for x in learned["tooth_offsets_deg"]]
+    unknown = [int(o) for o in learned.get("unidentified_orders") or [] if int(o) > 0]
+    amp = learned.get("unidentified_order_amplitude_deg")
+    if unknown and amp is not None and math.isfinite(float(amp)) and float(amp) > 0:
+        # what the learning could not tell, for the fit to weigh (vsensor.estimators.combustion.measure)
+        meta["sensors"]["inductive"]["unidentified_orders"] = unknown
+        meta["sensors"]["inductive"]["unidentified_order_amplitude_deg"] = float(amp)
     return dataclasses.replace(bench, meta=meta)
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, calibrate_mechanics
-from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches
+from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches, unidentified_order_amplitude
 from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import FitOptions, measure
@@ -79,7 +79,9 @@ class EngineCalibration:
         -------
         dict or None
             ``teeth``, ``missing``, ``gap_end_deg`` [deg], ``tooth_offsets_deg`` and
-            ``sigma_deg`` [deg] per tooth position, ``unidentified_orders``, ``files``,
+            ``sigma_deg`` [deg] per tooth position, ``unidentified_orders`` with the tooth
+            pattern's expected amplitude there, ``unidentified_order_amplitude_deg`` [deg]
+            (:func:`vsensor.calibration.teeth.unidentified_order_amplitude`), ``files``,
             ``quality`` and ``reference``; None when no wheel was learned.
         """
         if self.teeth is None:
@@ -89,6 +91,7 @@ class EngineCalibration:
                 "tooth_offsets_deg": [round(float(x), 6) for x in self.teeth.offsets_deg],
                 "sigma_deg": [round(float(x), 6) for x in self.teeth.sigma_deg],
                 "unidentified_orders": [int(o) for o in self.teeth.unidentified_orders],
+                "unidentified_order_amplitude_deg": round(unidentified_order_amplitude(self.teeth), 6),
                 "files": list(self.sources), "quality": list(self.teeth.quality),
                 "reference": self.wheel_reference,
                 "note": ("tooth angle errors of the inductive wheel taught against the optical disk"
