@@ -205,7 +205,7 @@ def test_orders_the_wheel_could_not_learn_are_weighed_as_unknown():
 
     bench = load_bench(bench_path(1400, 0.5))
     meta = copy.deepcopy(bench.meta)
-    meta["sensors"]["inductive"].update(unidentified_orders=[3, 6, 9, 12], unidentified_order_amplitude_deg=0.05)
+    meta["sensors"]["inductive"]["order_sigma_deg"] = {"3": 0.05, "6": 0.05, "9": 0.05, "12": 0.05}
     plain = measure(bench, wheel="inductive")
     told = measure(dataclasses.replace(bench, meta=meta), wheel="inductive")
     np.testing.assert_array_equal(told.speed_harm, plain.speed_harm)

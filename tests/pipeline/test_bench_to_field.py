@@ -102,3 +102,34 @@ def test_an_engine_without_a_load_side_is_calibrated_and_its_wheel_applied(tmp_p
                    for c, est in res.estimates.items())
 
     assert worst_ca50(ef) < 0.6 * worst_ca50(ef.spec)
+
+
+def test_a_bench_without_an_optical_disk_learns_the_balanced_orders_through_the_model():
+    """Without an optical disk the wheel's own edges cannot tell its tooth errors at a six's
+    balanced orders (3, 6, 9, 12) from the firing. The recordings' transducers pin the
+    combustion, so what the combustion fit leaves at those orders is the wheel's: learned so,
+    the pattern agrees with the optical teach-in (which the calibration is not given) at every
+    balanced order within 0.01°, where it was off by 0.05-0.12°, and each order's 1-σ is kept."""
+    from vsensor.calibration.teeth import _order_basis
+    from vsensor.pipeline.calibrate import learn_production_wheel, order_sigmas
+    from vsensor.testcell import without_channels
+
+    full = [load_bench(bench_path(r, l)) for r, l in ((800, 1.0), (1200, 0.1), (1900, 0.1))]
+    taught, _ = learn_production_wheel(full, reference="optical")
+    cal = calibrate_engine([without_channels(b, ["optical"]) for b in full])
+    assert cal.wheel == "inductive" and "balanced" in cal.wheel_reference
+    assert tuple(cal.teeth.unidentified_orders) == (0,)
+    q, orders = _order_basis(60, np.arange(58), set())
+
+    def per_order(offs):
+        c = q.T @ np.asarray(offs, float)[:58]
+        return {k: np.sqrt(2 * np.sum(c[orders == k] ** 2) / 58) for k in (3, 6, 9, 12)}
+
+    err = per_order(np.asarray(cal.teeth.offsets_deg) - np.asarray(taught.offsets_deg))
+    size = per_order(taught.offsets_deg)
+    assert all(err[k] < 0.01 for k in err), err
+    assert all(size[k] > 0.04 for k in size), size
+    sig = order_sigmas(cal.teeth)
+    assert set(sig) == {3, 6, 9, 12} and all(0 < s < 0.01 for s in sig.values())
+    doc = cal.document()
+    assert doc["identified"]["wheel"]["order_sigma_deg"].keys() == {"3", "6", "9", "12"}

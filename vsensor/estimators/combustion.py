@@ -777,24 +777,23 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
 def _with_unknown_teeth(c_sigma, omega_mean: float, meta) -> np.ndarray:
     """The speed harmonics' 1-σ [rad/s] widened where the wheel's tooth pattern is unknown.
 
-    A learned wheel whose tooth errors could not be identified at some integer crank orders
-    k (``sensors.inductive.unidentified_orders``, e.g. a six's balanced orders 3, 6, 9, 12
-    when the wheel learned itself from fired records) leaves those errors in the speed: an
-    angle error A cos(kθ + φ) reads as a speed error ω̄ k A at order k, i.e. ω̄ k A / 2 in
-    the harmonic c_m, m = 2k, of the 720° cycle. With A the pattern's expected amplitude there
-    (``unidentified_order_amplitude_deg``, :func:`vsensor.calibration.teeth.unidentified_order_amplitude`)
-    it is added to the harmonic's noise in quadrature, so the fit leans on what the wheel
-    does tell and the estimate's 1-σ says what it does not."""
+    A learned wheel whose tooth errors are unknown, or known only roughly, at some integer
+    crank orders k (``sensors.inductive.order_sigma_deg``, {k: σ_k [deg]}, e.g. a six's
+    balanced orders 3, 6, 9, 12 when the wheel learned itself from fired records,
+    :func:`vsensor.pipeline.calibrate.order_sigmas`) leaves those errors in the speed: an angle
+    error A cos(kθ + φ) reads as a speed error ω̄ k A at order k, i.e. ω̄ k A / 2 in the
+    harmonic c_m, m = 2k, of the 720° cycle. With A = σ_k it is added to the harmonic's
+    noise in quadrature, so the fit leans on what the wheel does tell and the estimate's
+    1-σ says what it does not."""
     ind = ((meta or {}).get("sensors") or {}).get("inductive") or {}
-    orders, amp = ind.get("unidentified_orders"), ind.get("unidentified_order_amplitude_deg")
-    if not orders or not amp:
+    sig = ind.get("order_sigma_deg")
+    if not sig:
         return c_sigma
     out = np.array(c_sigma, float)
-    a = math.radians(float(amp))
-    for k in orders:
+    for k, s_deg in sig.items():
         m = 2 * int(k)
         if 1 <= m < out.size:
-            out[m] = math.hypot(out[m], 0.5 * omega_mean * int(k) * a)
+            out[m] = math.hypot(out[m], 0.5 * omega_mean * int(k) * math.radians(float(s_deg)))
     return out
 
 

@@ -670,8 +670,8 @@ def apply_learned_wheel(bench, learned: dict, source: str = "the learned wheel")
         The recording (never modified).
     learned : dict
         ``{"teeth", "missing", "tooth_offsets_deg"}`` (offsets [deg] per tooth position),
-        as :func:`learned_wheel` returns; its ``unidentified_orders`` and
-        ``unidentified_order_amplitude_deg`` [deg], where given, go along.
+        as :func:`learned_wheel` returns; its ``order_sigma_deg`` ({order: 1-σ [deg]} of
+        the orders it knows only that well), where given, goes along.
     source : str
         Where it was learned (named in messages).
 
@@ -695,12 +695,16 @@ def apply_learned_wheel(bench, learned: dict, source: str = "the learned wheel")
                            f"the bench {bench.path or ''} has a {teeth}-{missing} wheel")
     meta = json.loads(json.dumps(bench.meta))
     meta["sensors"]["inductive"]["tooth_offsets_deg"] = [float(x) for x in learned["tooth_offsets_deg"]]
-    unknown = [int(o) for o in learned.get("unidentified_orders") or [] if int(o) > 0]
-    amp = learned.get("unidentified_order_amplitude_deg")
-    if unknown and amp is not None and math.isfinite(float(amp)) and float(amp) > 0:
-        # what the learning could not tell, for the fit to weigh (vsensor.estimators.combustion.measure)
-        meta["sensors"]["inductive"]["unidentified_orders"] = unknown
-        meta["sensors"]["inductive"]["unidentified_order_amplitude_deg"] = float(amp)
+    sig = learned.get("order_sigma_deg") or {}
+    if not isinstance(sig, dict):
+        raise VsensorError(f"{source}: identified.wheel.order_sigma_deg must be a table of order: 1-sigma [deg]")
+    try:
+        sig = {str(int(k)): float(v) for k, v in sig.items()}
+    except (TypeError, ValueError):
+        raise VsensorError(f"{source}: identified.wheel.order_sigma_deg must map integer orders to numbers [deg]") from None
+    sig = {k: v for k, v in sig.items() if int(k) > 0 and math.isfinite(v) and v > 0}
+    if sig:  # what the learning could not tell (well), for the fit to weigh (combustion.measure)
+        meta["sensors"]["inductive"]["order_sigma_deg"] = sig
     return dataclasses.replace(bench, meta=meta)
 
 

@@ -8,7 +8,9 @@ of one engine it learns
   bench's optical disk where every file has it (an end-of-line teach-in, every crank
   order), else from the inductive wheel's own edge times at every file together
   (:func:`vsensor.calibration.teeth.learn_wheel_from_benches`, no reference encoder; the
-  orders it cannot tell from the engine's motion stay unknown and are listed);
+  orders it cannot tell from the engine's motion stay unknown and are listed, and where the
+  files have pressure transducers those orders are then learned through the combustion
+  model, :func:`learn_balanced_orders`);
 * the mechanics of the engine + load-side chain (:func:`vsensor.calibration.mechanics.calibrate_mechanics`)
   from the speed of the wheel the files have, with or without their pressure transducers;
 * a loss map, the identified loss torque [N m] over speed and brake torque
@@ -25,6 +27,7 @@ from which inputs under ``"calibration"``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,11 +38,13 @@ from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, cal
 from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches, unidentified_order_amplitude
 from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
-from vsensor.estimators.combustion import FitOptions, measure
+from vsensor.estimators.combustion import FitOptions, Problem, measure
 from vsensor.io.engine import EngineFile, apply_learned_wheel, load_engine
+from vsensor.spec import engine_with_load
 from vsensor.signals.cad import default_wheel
 
-__all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "calibrate_engine", "spread_points"]
+__all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
+           "calibrate_engine", "spread_points"]
 
 
 @dataclass
@@ -81,7 +86,8 @@ class EngineCalibration:
             ``teeth``, ``missing``, ``gap_end_deg`` [deg], ``tooth_offsets_deg`` and
             ``sigma_deg`` [deg] per tooth position, ``unidentified_orders`` with the tooth
             pattern's expected amplitude there, ``unidentified_order_amplitude_deg`` [deg]
-            (:func:`vsensor.calibration.teeth.unidentified_order_amplitude`), ``files``,
+            (:func:`vsensor.calibration.teeth.unidentified_order_amplitude`), the 1-σ [deg] of
+            the orders known only that well, ``order_sigma_deg`` (:func:`order_sigmas`), ``files``,
             ``quality`` and ``reference``; None when no wheel was learned.
         """
         if self.teeth is None:
@@ -92,12 +98,17 @@ class EngineCalibration:
                 "sigma_deg": [round(float(x), 6) for x in self.teeth.sigma_deg],
                 "unidentified_orders": [int(o) for o in self.teeth.unidentified_orders],
                 "unidentified_order_amplitude_deg": round(unidentified_order_amplitude(self.teeth), 6),
+                "order_sigma_deg": {str(k): round(v, 6) for k, v in order_sigmas(self.teeth).items()},
                 "files": list(self.sources), "quality": list(self.teeth.quality),
                 "reference": self.wheel_reference,
                 "note": ("tooth angle errors of the inductive wheel taught against the optical disk"
                          if self.wheel_reference == "optical" else
                          "tooth angle errors of the inductive wheel learned from its own edge times "
-                         "(vsensor.calibration.teeth)") + "; applied by vsensor estimate --engine"}
+                         "(vsensor.calibration.teeth)"
+                         + (", the balanced orders through the combustion model of the recordings with "
+                            "their transducers (vsensor.pipeline.calibrate.learn_balanced_orders)"
+                            if "balanced" in str(self.wheel_reference) else ""))
+                        + "; applied by vsensor estimate --engine"}
 
     def document(self, benches=None) -> dict:
         """The engine file's content (JSON-ready).
@@ -233,6 +244,135 @@ def learn_production_wheel(benches, reference: str | None = None) -> tuple[Tooth
                             unidentified_orders=(0,), records=records, quality=quality), "optical"
 
 
+def order_sigmas(cal: ToothCalibration) -> dict:
+    """How uncertain a learned wheel still is at the integer crank orders where that matters.
+
+    Parameters
+    ----------
+    cal : vsensor.calibration.teeth.ToothCalibration
+        A learned wheel.
+
+    Returns
+    -------
+    dict
+        {order k [-]: 1-σ [deg] of the tooth pattern's amplitude at k}: at each unidentified
+        order k > 0 the pattern's expected amplitude there
+        (:func:`vsensor.calibration.teeth.unidentified_order_amplitude`), at each order learned
+        through the combustion model (:func:`learn_balanced_orders`) that estimate's 1-σ;
+        the combustion fit widens those speed harmonics' 1-σ by it
+        (:func:`vsensor.estimators.combustion.measure`).
+    """
+    out = {int(r["order"]): float(r["sigma_deg"]) for r in cal.records if "order" in r and "sigma_deg" in r}
+    unknown = [int(o) for o in cal.unidentified_orders if int(o) > 0]
+    if unknown:
+        amp = unidentified_order_amplitude(cal)
+        out.update({k: amp for k in unknown})
+    return dict(sorted(out.items()))
+
+
+def _as_learned(cal: ToothCalibration) -> dict:
+    """A tooth calibration as :func:`vsensor.io.engine.apply_learned_wheel` takes it."""
+    w = cal.wheel
+    return {"teeth": w.positions_per_rev, "missing": w.missing,
+            "tooth_offsets_deg": [float(x) for x in cal.offsets_deg],
+            "order_sigma_deg": {str(k): v for k, v in order_sigmas(cal).items()}}
+
+
+def learn_balanced_orders(benches, cal: ToothCalibration, spec, opt: FitOptions | None = None,
+                          iterations: int = 2) -> ToothCalibration:
+    """The tooth pattern at the orders a wheel could not learn from its own edges, learned
+    through the combustion model of recordings with pressure transducers (beyond the thesis).
+
+    At a balanced order k (:func:`vsensor.calibration.teeth.balanced_orders`) the cylinders'
+    firing and a tooth error both move the speed, once per revolution alike. The recorded
+    cylinder pressures pin the combustion, so the combustion fit of each recording
+    (:class:`vsensor.estimators.combustion.Problem`, with its transducers, the wheel's
+    unknown orders weighed as unknown) models the engine's own motion there, and what it
+    leaves is the wheel's: an angle error ε(θ) = Re(E_k e^{jkθ}) [rad] reads as the speed
+    harmonic error Δc_{2k} = −j k ω̄ E_k / 2 of the 720° cycle (ω̄ the mean speed
+    [rad/s]), the same E_k at every working point. E_k is the inverse-variance weighted
+    least-squares estimate over the recordings; the fit is repeated with the wheel so
+    corrected (``iterations`` times), as the corrected wheel lets the combustion fit closer.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        Recordings of the engine with the inductive wheel and at least one pressure
+        transducer each.
+    cal : vsensor.calibration.teeth.ToothCalibration
+        The wheel learned from its own edges (:func:`vsensor.calibration.teeth.learn_tooth_offsets`),
+        its ``unidentified_orders`` to be learned.
+    spec : vsensor.spec.EngineSpec
+        The engine (the data sheet, or calibrated mechanics).
+    opt : FitOptions, optional
+        The combustion fit's options (default: with the transducers).
+    iterations : int
+        Fit-and-correct rounds [-].
+
+    Returns
+    -------
+    vsensor.calibration.teeth.ToothCalibration
+        ``cal`` with the balanced orders' content added to ``offsets_deg`` [deg], only the
+        mean left in ``unidentified_orders``, and ``records`` extended by the per-order
+        estimates (``order``, ``amplitude_deg``, ``sigma_deg``: the scatter over the
+        recordings, or the harmonics' noise for one recording).
+
+    Raises
+    ------
+    VsensorError
+        A recording without a pressure transducer.
+    """
+    benches = list(benches)
+    if any(not b.pressure for b in benches):
+        raise VsensorError("learning the balanced orders needs a pressure transducer in every recording")
+    opt = opt or FitOptions(use_transducers=True)
+    orders = [int(k) for k in cal.unidentified_orders if int(k) > 0]
+    if not orders:
+        return cal
+    spec, _ = engine_with_load(spec)
+    w = cal.wheel
+    n = w.positions_per_rev
+    present = np.arange(n - w.missing)
+    theta = np.radians(w.gap_end_deg) + 2 * np.pi * present / n  # crank angle of each tooth [rad]
+    offs = np.asarray(cal.offsets_deg, float).copy()
+    estimates: dict = {}
+    for _ in range(max(1, int(iterations))):
+        cur = dataclasses.replace(cal, offsets_deg=offs.copy(), wheel=w.with_offsets(offs.copy()))
+        learned = _as_learned(cur)
+        resid = []  # per recording: (ω̄ [rad/s], meas − model of every harmonic [rad/s], its noise [rad/s])
+        for b in benches:
+            meas = measure(apply_learned_wheel(b, learned), wheel="inductive")
+            pr = Problem(meas, spec, opt)
+            r = pr.residual(pr.solve().x)
+            nh = opt.n_harm
+            d = r[:nh] + 1j * r[nh:2 * nh]
+            resid.append((meas.omega_mean, -d / np.where(pr.scale == 0, np.inf, pr.scale),
+                          np.asarray(meas.speed_harm_sigma, float)))
+        for k in orders:
+            m = 2 * k
+            if m > opt.n_harm:
+                continue
+            om = np.array([x[0] for x in resid])
+            rk = np.array([x[1][m - 1] for x in resid])
+            sk = np.maximum(np.array([x[2][m] for x in resid]), 1e-12)
+            a = -0.5j * k * om
+            e = np.sum(np.conj(a) * rk / sk ** 2) / np.sum(np.abs(a) ** 2 / sk ** 2)  # [rad]
+            offs[present] += np.degrees(np.real(e * np.exp(1j * k * theta)))
+            each = rk / a  # each recording's own estimate [rad]
+            spread = (float(np.degrees(np.sqrt(np.mean(np.abs(each - e) ** 2) / (len(each) - 1))))
+                      if len(each) > 1 else float(np.degrees(sk[0] / abs(a[0]))))
+            total = estimates.get(k, 0.0) + e
+            estimates[k] = total
+            estimates[(k, "sigma")] = spread
+    records = list(cal.records) + [{"order": k, "amplitude_deg": float(np.degrees(abs(estimates[k]))),
+                                    "sigma_deg": float(estimates[(k, "sigma")]),
+                                    "from": f"the combustion fit of {len(benches)} recording(s) with their transducers"}
+                                   for k in orders if k in estimates]
+    left = tuple(o for o in cal.unidentified_orders if int(o) == 0 or int(o) not in estimates)
+    return dataclasses.replace(cal, wheel=w.with_offsets(offs), offsets_deg=offs, unidentified_orders=left,
+                               records=records)
+
+
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
                      names=MECH_PARAMS, learn_wheel: bool = True, sources=None) -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
@@ -283,9 +423,11 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     teeth, reference = None, None
     if learn_wheel and all(len(b.inductive_edge_times) for b in benches):
         teeth, reference = learn_production_wheel(benches)
-        w = teeth.wheel
-        learned = {"teeth": w.positions_per_rev, "missing": w.missing, "tooth_offsets_deg": list(teeth.offsets_deg)}
-        benches = [apply_learned_wheel(b, learned, "the recordings") for b in benches]
+        if reference == "crank" and transducers and all(b.pressure for b in benches):
+            # the orders the edges alone cannot tell, through the combustion model (data sheet)
+            teeth = learn_balanced_orders(benches, teeth, spec)
+            reference = "crank, balanced orders through the combustion model"
+        benches = [apply_learned_wheel(b, _as_learned(teeth), "the recordings") for b in benches]
     meas = [measure(b, wheel=wheel) for b in benches]
     mech = calibrate_mechanics(meas, spec, FitOptions(use_transducers=transducers), names=tuple(names))
     dt = time.perf_counter() - t0
