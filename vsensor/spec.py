@@ -34,6 +34,7 @@ __all__ = [
     "engine_with_load",
     "SOURCES",
     "LAYOUT_DEFAULTS",
+    "IGNITION_KINDS",
 ]
 
 
@@ -205,6 +206,11 @@ class EngineSpec:
     against during expansion); 0 = a centred pin. Each cylinder's own angle stays 0 at its
     piston's TDC (crank and rod in line), which an offset moves off the cylinder axis by
     asin(e/(l + r)).
+
+    ``ignition`` is ``"compression"`` (a diesel, the default) or ``"spark"`` (a
+    spark-ignition engine): the model-based combustion estimator then centres its Wiebe
+    priors on a premixed flame's burn (shorter, later-peaking, later start) instead of a
+    diesel's (:func:`vsensor.estimators.combustion.ignition_priors`).
     """
 
     name: str = "DC13-class inline six"
@@ -250,6 +256,7 @@ class EngineSpec:
     cylinder_banks: tuple[int, ...] = ()  # bank of each cylinder, 0 = A, 1 = B (empty: bank-by-bank numbering)
     cylinder_throws: tuple[int, ...] = ()  # 1-based throw of each cylinder (empty: bank-by-bank numbering)
     pin_offset: float = 0.0  # m, piston-pin offset towards the major thrust side (desaxe)
+    ignition: str = "compression"  # "compression" (diesel) or "spark": the combustion fit's Wiebe priors
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -302,6 +309,8 @@ class EngineSpec:
                 if not all(isinstance(x, (int, float, np.floating, np.integer))
                            and not isinstance(x, (bool, np.bool_)) and math.isfinite(x) for x in vals):
                     raise SpecError(f"{sub_name}.{f.name}", f"must be finite number(s), got {v!r}")
+        if self.ignition not in IGNITION_KINDS:
+            raise SpecError("ignition", f"must be one of {', '.join(map(repr, IGNITION_KINDS))}, got {self.ignition!r}")
         self._check_layout()
         if self._geometric_layout():
             self._check_geometric_tdc(fo)
@@ -613,7 +622,11 @@ class EngineSpec:
 #: The layout fields of :class:`EngineSpec` and their inline defaults (left out of
 #: :meth:`EngineSpec.to_dict` at these values).
 LAYOUT_DEFAULTS: dict = {"bank_angle_deg": 0.0, "cylinders_per_throw": 1, "split_pin_deg": 0.0,
-                         "throw_angles_deg": [], "cylinder_banks": [], "cylinder_throws": [], "pin_offset": 0.0}
+                         "throw_angles_deg": [], "cylinder_banks": [], "cylinder_throws": [], "pin_offset": 0.0,
+                         "ignition": "compression"}
+
+#: The kinds of ignition an engine description names (:attr:`EngineSpec.ignition`).
+IGNITION_KINDS = ("compression", "spark")
 
 
 def dc13() -> EngineSpec:
@@ -686,6 +699,7 @@ SOURCES: dict[str, str] = {
     "cylinder_banks": "layout (empty: bank-by-bank numbering, ISO 1204)",
     "cylinder_throws": "layout (empty: bank-by-bank numbering, ISO 1204)",
     "pin_offset": "assumed (0: a centred piston pin)",
+    "ignition": "Table 3.1 (a diesel: compression ignition)",
     "load": "assumed data sheet of a test-cell driveline (rubber coupling at its catalogue static stiffness, "
             "cardan shaft, dyno rotor, controller gains); deliberately not the test cell's true values",
 }
@@ -700,7 +714,7 @@ FIELD_UNITS: dict[str, str] = {
     "damper_inertia": "kg m^2", "front_inertia": "kg m^2", "flywheel_inertia": "kg m^2",
     "stiffness": "N m/rad", "relative_damping": "N m s/rad", "absolute_damping": "N m s/rad",
     "bank_angle_deg": "deg", "cylinders_per_throw": "-", "split_pin_deg": "deg", "throw_angles_deg": "deg",
-    "cylinder_banks": "-", "cylinder_throws": "-", "pin_offset": "m",
+    "cylinder_banks": "-", "cylinder_throws": "-", "pin_offset": "m", "ignition": "-",
 }
 
 

@@ -13,7 +13,7 @@ that is checked before the (slow) simulation starts; no output may be an input (
 refused at its final step removes the files it had created.
 
 ``--engine NAME|FILE`` simulates another engine (issue 10): a preset (``single-cylinder``,
-``four-cylinder``, ``v8``, ``v6``) or an engine file, whose true shaft, losses and test cell the test cell
+``four-cylinder``, ``v8``, ``v6``, ``spark-four``) or an engine file, whose true shaft, losses and test cell the test cell
 generates from the description (:mod:`vsensor.testcell.engines`); ``--grid`` then runs that
 engine's own working points, and ``--save-engine FILE`` writes its data sheet as an engine
 file (what a user of that engine would have) for ``vsensor import`` / ``estimate --engine``.
@@ -285,7 +285,7 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", default=None,
                    help="bench file NAME.npz (one point) or directory (--grid)")
     p.add_argument("--engine", metavar="NAME|FILE", default=None,
-                   help="simulate another engine: a preset (single-cylinder, four-cylinder, v8, v6) or an engine "
+                   help="simulate another engine: a preset (single-cylinder, four-cylinder, v8, v6, spark-four) or an engine "
                         "file (.json, .toml); its true shaft, losses and test cell are generated from it "
                         "(default: the DC13-class engine)")
     p.add_argument("--without", action="append", default=[], metavar="CHANNEL",

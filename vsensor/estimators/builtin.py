@@ -42,6 +42,7 @@ from vsensor.estimators.combustion import (
     FitOptions,
     PressureSettings,
     fit_working_point,
+    intake_from_compression,
     make_grid,
     measure,
     metrics_batch,
@@ -358,7 +359,16 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
             bench.meta["assumed_channels"]["brake_torque"] = NO_BALANCE
             extra_assumed.append(assumed_entry("torque balance", "left out", "", NO_BALANCE))
     meas = measure(bench, n_harm=opt.n_harm, wheel=context.wheel)
+    intake = None  # the intake pressure where the recording has no intake channel
+    if "intake_pressure" in (bench.meta.get("assumed_channels") or {}):
+        meas, opt, intake = _unrecorded_intake(meas, spec, opt)
     fit = fit_working_point(meas, spec, opt)
+    if intake is not None and intake["from"] == "compression (crank speed)":
+        intake.update(value_pa=fit.p_int, sigma_pa=fit.p_int_sigma, prior_pa=list(fit.p_int_prior))
+        meas = dataclasses.replace(meas, p_int=float(fit.p_int))  # the traces' intake pressure (fit.glob's c_ivc = 1)
+    if intake is not None:
+        intake["identified"] = bool(intake["sigma_pa"] is not None and math.isfinite(intake["sigma_pa"])
+                                    and intake["sigma_pa"] <= INTAKE_IDENTIFIED_RATIO * intake["prior_pa"][1])
     grid = meas.grid_deg
     p_eng, s_eng = traces_on_engine_grid(fit, spec, grid)
     ch = meas.channels if meas.channels is not None else bench_cycle_channels(bench, grid)
@@ -370,6 +380,7 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
         row = _summary_row(fit.metrics[i], fit.sigma[i])
         row["wiebe"] = {k: float(v) for k, v in zip(PARAM_NAMES, fit.params[i])}
         row["wiebe_sigma"] = {k: _finite_or_none(v) for k, v in zip(PARAM_NAMES, fit.params_sigma[i])}
+        _intake_row(row, meas, intake)
         fit_rows[c] = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in row.items()}
         summ[c] = {"source": "model fit", **fit_rows[c]}
     # an instrumented cylinder is its own recording (the transducers used), the fit kept beside it
@@ -397,6 +408,9 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                 f"the transducer of cylinder {c} ({rm['n_cycles']} cycles averaged, pegged to the intake pressure "
                 f"over own angle {PEGGING_WINDOW_DEG[0]:g}..{PEGGING_WINDOW_DEG[1]:g} deg, assumed procedure); "
                 f"1-sigma: {RECORDING_SIGMA}; the model fit's values under summary[{c}]['fit']"))
+    for c, row in summ.items():  # the engine's intake pressure [Pa] beside every cylinder's result
+        if row["source"] == "recording":
+            _intake_row(row, meas, intake)
     calib = {
         "engine": context.engine_source,
         "load_side": ("from the engine description" if not load_assumed else
@@ -404,7 +418,11 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                       else NO_LOAD_SIDE),
         "identified_from_this_recording": {
             "loss_torque_nm": fit.loss_torque, "loss_torque_nominal_nm": fit.loss_torque_nominal,
-            **{k: float(v) for k, v in zip(GLOBAL_NAMES, fit.glob)}},
+            **{k: float(v) for k, v in zip(GLOBAL_NAMES, fit.glob)},
+            **({} if intake is None else {"intake_pressure_pa": float(meas.p_int),
+                                         "intake_pressure_sigma_pa": _finite_or_none(intake["sigma_pa"]),
+                                         "intake_pressure_from": intake["from"],
+                                         "intake_pressure_identified": intake["identified"]})},
         "inputs": ("flywheel speed harmonics" + (", brake torque" if opt.use_balance else "") + ", manifold pressures"
                    + (f", measured cylinders {list(fit.transducers)} as known input" if fit.transducers else
                       "; no cylinder-pressure transducer used")),
@@ -454,15 +472,89 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                    "phase_from": inputs["crank_wheel"]["phase_from"], "others": "combustion model (all cylinders fitted)",
                    "reference_cylinder": None, "inputs_used": inputs, "assumed": assumed}
     quality = list(meas.quality) + not_used
-    if "intake_pressure" in assumptions["channels"]:  # never a silent 1 bar (a throttled engine sits far below)
+    if intake is not None and intake["identified"]:  # never a silent 1 bar (a throttled engine sits far below)
+        assumptions["channels"]["intake_pressure"] = (
+            f"intake pressure = {meas.p_int:.6g} Pa (1-sigma {intake['sigma_pa']:.3g} Pa) identified from the "
+            f"{intake['from']}; not recorded (the assumed reference was {intake['reference_pa']:.6g} Pa)")
+        quality.append({"flag": "intake_pressure_identified", "count": 1,
+                        "detail": f"intake-manifold pressure not recorded: {meas.p_int:.6g} Pa, 1-sigma "
+                                  f"{intake['sigma_pa']:.3g} Pa, identified from the {intake['from']} (p_IVC and "
+                                  "the pumping loop follow it); record it for a direct value (vsensor import --intake COLUMN)"})
+    elif "intake_pressure" in assumptions["channels"]:
         quality.append({"flag": "intake_pressure_assumed", "count": 1,
-                        "detail": f"intake-manifold pressure not recorded: {meas.p_int:.6g} Pa assumed (p_IVC "
-                                  "and the pumping loop follow it); record it (vsensor import --intake COLUMN)"})
+                        "detail": f"intake-manifold pressure not recorded and not identifiable from the "
+                                  f"{'data' if intake is None else intake['from']}: {meas.p_int:.6g} Pa"
+                                  + ("" if intake is None or intake["sigma_pa"] is None else
+                                     f" (1-sigma {intake['sigma_pa']:.3g} Pa, prior-dominated)")
+                                  + " (p_IVC and the pumping loop follow it); record it (vsensor import --intake COLUMN)"})
     for c, row in summ.items():  # the fit's residual says nothing of a recorded cylinder
         quality += uncertainty_flags({c: row}, fit.residual_rms if row["source"] == "model fit" else None)
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,
                          assumptions=assumptions, combustion=fit, calibration=calib, measurement=meas,
                          quality=quality, options=options)
+
+
+def _intake_row(row: dict, meas, intake: dict | None) -> None:
+    """Put the intake-manifold pressure [Pa], its 1-σ [Pa] (None where recorded) and where it
+    comes from into a summary row."""
+    row["intake_pressure_pa"] = float(meas.p_int)
+    row["sigma"]["intake_pressure_pa"] = None if intake is None else _finite_or_none(intake["sigma_pa"])
+    row["intake_pressure_from"] = "recorded" if intake is None else (
+        f"identified from the {intake['from']}" if intake["identified"] else
+        f"assumed (not identifiable from the {intake['from']})")
+
+
+#: An intake pressure counts as identified (not assumed) where its posterior 1-σ is at most
+#: this fraction of its prior's: the data then carry at least three quarters of what is
+#: known of it (1 − 0.5²).
+INTAKE_IDENTIFIED_RATIO = 0.5
+
+
+def _unrecorded_intake(meas, spec: EngineSpec, opt: FitOptions):
+    """What stands in for an intake channel the recording lacks (``meas.p_int`` is then
+    the assumed reference).
+
+    With pegged transducers fitted: the polytropic compression of the recorded cylinders
+    gives the pegging's offset (:func:`vsensor.estimators.combustion.intake_from_compression`);
+    the traces, the cycle channels and ``p_int`` move by it. Crank only: the fit identifies
+    the intake pressure from the compression torque (``FitOptions.identify_intake``).
+
+    Parameters
+    ----------
+    meas : Measurement
+        The measurement, its ``p_int`` [Pa] the assumed reference.
+    spec : EngineSpec
+        The engine (volumes [m³]).
+    opt : FitOptions
+        The fit's options.
+
+    Returns
+    -------
+    meas : Measurement
+        The measurement (re-pegged where the transducers give the intake pressure).
+    opt : FitOptions
+        The options (``identify_intake`` set when crank only).
+    intake : dict
+        ``from`` (what identifies it), ``reference_pa`` [Pa] (the assumed value), and with
+        transducers ``value_pa``, ``sigma_pa`` [Pa] and ``prior_pa`` (mean, σ) [Pa].
+    """
+    ref = float(meas.p_int)
+    if opt.use_transducers and meas.p_meas:
+        pc = intake_from_compression(meas.p_meas, meas.grid_deg, spec, (opt.prior_gamma_c[0], 0.02))
+        d = pc["offset_pa"]
+        ch = meas.channels
+        p_meas = {c: np.asarray(p, float) + d for c, p in meas.p_meas.items()}
+        if ch is not None:
+            ch = dataclasses.replace(
+                ch, intake=np.asarray(ch.intake, float) + d, pressure=dict(p_meas),
+                intake_cycles=None if ch.intake_cycles is None else np.asarray(ch.intake_cycles, float) + d)
+        meas = dataclasses.replace(meas, p_int=ref + d, p_meas=p_meas, channels=ch)
+        return meas, opt, {"from": "pegged compression of the recorded cylinders", "reference_pa": ref,
+                           "value_pa": ref + d, "sigma_pa": pc["sigma_pa"],
+                           "prior_pa": [ref, float(opt.prior_intake_pa[1])]}
+    opt = dataclasses.replace(opt, identify_intake=True)
+    return meas, opt, {"from": "compression (crank speed)", "reference_pa": ref, "value_pa": ref,
+                       "sigma_pa": None, "prior_pa": list(opt.prior_intake_pa)}
 
 
 def _combustion_meta(result) -> dict:

@@ -119,6 +119,12 @@ __all__ = [
     "dp_pump_prior",
     "wiebe",
     "pressure_traces",
+    "intake_inputs",
+    "intake_from_compression",
+    "COMPRESSION_WINDOW_DEG",
+    "ignition_priors",
+    "SPARK_PRIORS",
+    "INTAKE_BOUNDS_PA",
     "throw_torque",
     "engine_harmonics",
     "measure",
@@ -495,8 +501,11 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
     glob : array_like, shape (4,) or (B, 4)
         c_ivc [-] (p_IVC = c_ivc p_int), γ_c [-], γ_e [-], dp_pump [bar] (valve-flow pressure
         drop at peak piston speed).
-    p_int, p_exh : float
-        Mean intake- and exhaust-manifold pressures [Pa].
+    p_int : float or array_like, shape (B,)
+        Mean intake-manifold pressure [Pa], one for all traces or one per trace
+        (:func:`intake_inputs`).
+    p_exh : float
+        Mean exhaust-manifold pressure [Pa].
     spec : EngineSpec
         The engine (geometry).
     grid : Grid
@@ -512,6 +521,9 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
     params = np.atleast_2d(np.asarray(params, float))
     B = params.shape[0]
     glob = np.broadcast_to(np.asarray(glob, float), (B, NG))
+    p_int = np.asarray(p_int, float)
+    if p_int.ndim:  # one intake pressure per trace
+        p_int = np.broadcast_to(p_int.reshape(-1), (B,))[:, None]
     phi = grid.phi_deg
     i0, i1 = grid.i_ivc, grid.i_evo
     ph = phi[i0:i1 + 1][None, :]
@@ -541,6 +553,135 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
     exh = p_exh + 1e5 * dp_pump * (shape[i1 + 1:] * (post > 180.0))[None, :]
     out[:, i1 + 1:] = exh + (p_closed[:, -1:] - exh) * dec
     return out
+
+
+def intake_inputs(glob, p_ref: float, identify: bool):
+    """The globals and intake pressure :func:`pressure_traces` takes for a parameter set.
+
+    With a recorded intake channel (``identify`` False) they are ``glob`` and ``p_ref``
+    as they are: p_IVC = c_ivc p_int. Where the intake pressure is identified from the
+    compression (``FitOptions.identify_intake``), the first global is the intake pressure
+    over the assumed reference, s = p_int / p_ref: the intake stroke sits at s p_ref and
+    p_IVC = s p_ref (the trapping factor is 1; its prior's spread goes into the reported
+    1-σ, :func:`fit_working_point`).
+
+    Parameters
+    ----------
+    glob : array_like, shape (4,) or (B, 4)
+        c_ivc [-] (or s [-]), γ_c [-], γ_e [-], dp_pump [bar].
+    p_ref : float
+        The measured intake pressure [Pa], or the assumed reference where identified.
+    identify : bool
+        Whether the first global is s (identified intake pressure).
+
+    Returns
+    -------
+    glob : ndarray, shape as ``glob``
+        The globals with c_ivc [-] (1 where identified).
+    p_int : float or ndarray, shape (B,)
+        Intake pressure [Pa] of each parameter set.
+    """
+    if not identify:
+        return glob, p_ref
+    g = np.array(glob, float)
+    p = p_ref * g[..., 0]
+    g[..., 0] = 1.0
+    return g, p
+
+
+#: Own-angle window [deg] of the polytropic compression that pegs a transducer without an
+#: intake channel (:func:`intake_from_compression`): after the inlet valve has closed, before
+#: any burn starts (the combustion fit's starts reach back to −45°).
+COMPRESSION_WINDOW_DEG = (-120.0, -55.0)
+
+
+def intake_from_compression(p_meas: dict, grid_deg, spec: EngineSpec, n_poly: tuple = (1.37, 0.02),
+                            window_deg: tuple = COMPRESSION_WINDOW_DEG) -> dict:
+    """The intake-manifold pressure from the recorded compression of pegged transducers.
+
+    A piezo trace pegged to an assumed intake pressure p_ref is the true pressure minus an
+    unknown offset Δ. Before combustion the compression is polytropic, p + Δ = K V^(−n),
+    linear in (K, Δ) for a given n: one least-squares fit per cylinder over
+    ``window_deg``. The pegging window's true mean pressure, the intake pressure, is then
+    p_ref + Δ (the pegging's own convention). The 1-σ combines the fits' residual and
+    the spread of Δ over n ± σ_n (the exponent of a cooled compression, assumed), and the
+    cylinders' scatter, averaged over the cylinders.
+
+    Parameters
+    ----------
+    p_meas : dict of int to ndarray
+        {cylinder: pegged pressure [Pa] on ``grid_deg``}.
+    grid_deg : array_like, shape (N,)
+        Engine crank angle [deg], 0–720°.
+    spec : EngineSpec
+        The engine (volumes [m³], firing TDCs [deg]).
+    n_poly : tuple of float
+        (mean, σ) [-] of the polytropic exponent of the compression.
+    window_deg : tuple of float
+        Own-angle window [deg] of the fit.
+
+    Returns
+    -------
+    dict
+        ``offset_pa`` Δ [Pa] to add to the pegged traces, ``sigma_pa`` [Pa] its 1-σ,
+        ``per_cylinder`` {cylinder: Δ [Pa]}, ``n_poly`` and ``window_deg`` as used.
+    """
+    g = np.asarray(grid_deg, float)
+    per, var = {}, []
+    for cyl, p in sorted(p_meas.items()):
+        own = np.mod(g - spec.tdc_deg[int(cyl) - 1] + 360.0, 720.0) - 360.0
+        m = (own >= window_deg[0]) & (own <= window_deg[1])
+        V = cylinder_volume(np.deg2rad(own[m]), spec)
+        y = np.asarray(p, float)[m]
+        d = []
+        for n_ in (n_poly[0], n_poly[0] - n_poly[1], n_poly[0] + n_poly[1]):
+            A = np.column_stack([V ** (-n_), -np.ones(V.size)])
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+            if n_ == n_poly[0]:
+                r = y - A @ coef
+                cov = np.linalg.pinv(A.T @ A) * float(r @ r) / max(y.size - 2, 1)
+            d.append(float(coef[1]))
+        per[int(cyl)] = d[0]
+        var.append(float(cov[1, 1]) + (0.5 * (d[2] - d[1])) ** 2)
+    vals = np.array(list(per.values()))
+    spread = float(np.std(vals, ddof=1) / math.sqrt(vals.size)) if vals.size > 1 else 0.0
+    sigma = math.sqrt(float(np.mean(var)) / vals.size + spread**2) if vals.size else float("nan")
+    return {"offset_pa": float(np.mean(vals)) if vals.size else float("nan"), "sigma_pa": sigma,
+            "per_cylinder": per, "n_poly": tuple(float(x) for x in n_poly), "window_deg": tuple(window_deg)}
+
+
+def ignition_priors(spec: EngineSpec, opt: "FitOptions") -> "FitOptions":
+    """The fit's options with the Wiebe priors of the engine's kind of ignition.
+
+    A compression-ignition engine (``spec.ignition`` ``"compression"``, the default)
+    keeps ``opt`` unchanged. A spark-ignition engine gets :data:`SPARK_PRIORS` in every
+    field the caller left at its (diesel) default: a premixed flame burns in one phase
+    that starts, after the spark, some 10–30° before TDC and takes 15–40° from 10 to
+    90 % burned (Heywood 1988, §9.2–9.3), a single Wiebe function fits it with shape
+    m ≈ 2 (Heywood 1988, Fig. 9-13: a = 5, m = 2), where the diesel's premixed spike and
+    long diffusion tail give m ≈ 1 and durations of 40–80°. With m = 2 the 10–90 % span
+    is 0.445 of the 0–99.9 % Wiebe duration, so 15–40° are durations of 35–90°: the
+    duration prior (45 ± 20)° covers the fast-burning half of that range within 1σ and
+    the slow half within 2σ; the shape prior (2.0 ± 0.8) allows the 1–3 of measured SI
+    burns; the start begins at −15° (its box bounds, −45…25°, are the same for both).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (its ``ignition``).
+    opt : FitOptions
+        The fit's options.
+
+    Returns
+    -------
+    FitOptions
+        ``opt``, or a copy with the spark-ignition priors where they were left at the defaults.
+    """
+    if getattr(spec, "ignition", "compression") != "spark":
+        return opt
+    defaults = {f.name: f.default for f in dataclasses.fields(FitOptions)}
+    changes = {k: v for k, v in SPARK_PRIORS.items() if getattr(opt, k) == defaults[k]}
+    return dataclasses.replace(opt, **changes) if changes else opt
 
 
 def throw_torque(p, grid: Grid, spec: EngineSpec, omega_mean: float) -> np.ndarray:
@@ -863,6 +1004,16 @@ class FitOptions:
         ``identified.loss_map``): the loss-torque prior's mean [N m] and 1-σ [N m] then come
         from it at the record's speed and brake torque (:func:`loss_map_prior`) in place of
         the nominal models and ``sigma_loss``; None: the nominal models.
+    start_soc_deg : float
+        Every cylinder's Wiebe start [deg own angle] where the solver begins.
+    identify_intake : bool
+        Identify the intake-manifold pressure from the compression (crank speed only:
+        the compression torque before combustion scales with p_IVC): for a recording
+        without an intake channel, whose ``Measurement.p_int`` is then only the assumed
+        reference (:func:`intake_inputs`); the trapping factor c_ivc is then 1.
+    prior_intake_pa : tuple of float
+        (mean, σ) [Pa] of the identified intake pressure: wide, from a throttled engine's
+        0.3 bar to a turbocharged one's 2.5 bar within 2σ (its box bounds 0.12–4.5 bar).
     speed_form : {"linear", "energy", "auto"}
         The speed harmonics fitted (:func:`vsensor.estimators.energy.fit_speed_harmonics`):
         the measured ones (small-swing linearisation), those of the rigid shaft's
@@ -906,6 +1057,16 @@ class FitOptions:
     metrics_step_deg: float = 0.5  # grid of the reported traces and metrics
     loss_map: dict | None = None  # identified.loss_map of an engine file: the loss-torque prior (loss_map_prior)
     speed_form: str = "auto"  # "linear" | "energy" | "auto" (energy: swing >= 3 % on <= 3 cylinders)
+    start_soc_deg: float = -3.0  # deg, the solver's start of every Wiebe start
+    identify_intake: bool = False  # intake pressure from the compression (no intake channel recorded)
+    prior_intake_pa: tuple = (1.0e5, 0.8e5)  # Pa, mean, sigma of the identified intake pressure
+
+
+#: The Wiebe priors of a spark-ignition engine (:func:`ignition_priors`: Heywood 1988 §9.2–9.3).
+SPARK_PRIORS = {"prior_m": (2.0, 0.8), "prior_dur": (45.0, 20.0), "start_soc_deg": -15.0}
+
+#: Box bounds [Pa] of an identified intake-manifold pressure (``FitOptions.identify_intake``).
+INTAKE_BOUNDS_PA = (0.12e5, 4.5e5)
 
 
 @dataclass
@@ -953,6 +1114,14 @@ class CombustionFit:
     dp_pump_prior : tuple of float or None
         The valve-flow loss's prior (mean, σ) [bar] at this working point
         (:func:`dp_pump_prior`).
+    p_int : float or None
+        The intake-manifold pressure [Pa] the traces were computed with: the measured one,
+        or where ``FitOptions.identify_intake`` the identified one (``glob[0]`` is then 1
+        and ``x`` holds the ratio s of :func:`intake_inputs`).
+    p_int_sigma : float or None
+        Its 1-σ [Pa] where identified (the trapping factor's prior spread included), else None.
+    p_int_prior : tuple of float or None
+        The identified intake pressure's prior (mean, σ) [Pa], else None.
     """
 
     params: np.ndarray
@@ -973,6 +1142,9 @@ class CombustionFit:
     cov: np.ndarray | None
     transducers: tuple
     dp_pump_prior: tuple | None = None
+    p_int: float | None = None
+    p_int_sigma: float | None = None
+    p_int_prior: tuple | None = None
 
 
 def dp_pump_prior(meas: Measurement, spec: EngineSpec, opt: FitOptions) -> tuple[float, float]:
@@ -1030,7 +1202,12 @@ class Problem:
     """
 
     def __init__(self, meas: Measurement, spec: EngineSpec, opt: FitOptions, loss_nominal: float | None = None):
+        opt = ignition_priors(spec, opt)  # a spark-ignition engine's Wiebe priors
         self.meas, self.spec, self.opt = meas, spec, opt
+        self.identify = bool(opt.identify_intake)
+        # the first global's prior: the trapping factor, or the identified intake pressure over the reference
+        self.glob0_prior = (opt.prior_c_ivc if not self.identify else
+                            (opt.prior_intake_pa[0] / meas.p_int, opt.prior_intake_pa[1] / meas.p_int))
         self.n = spec.n_cyl
         self.grid = make_grid(spec, opt.settings)
         m = np.arange(1, opt.n_harm + 1)
@@ -1119,7 +1296,8 @@ class Problem:
         ndarray, shape (B, N)
             Pressure [Pa].
         """
-        return pressure_traces(P, gl, self.meas.p_int, self.meas.p_exh, self.spec, self.grid, self.opt.settings)
+        gl, p_int = intake_inputs(gl, self.meas.p_int, self.identify)
+        return pressure_traces(P, gl, p_int, self.meas.p_exh, self.spec, self.grid, self.opt.settings)
 
     def harmonics(self, p):
         """Throw-torque harmonics m = 1 … n_harm of every cylinder's trace.
@@ -1173,7 +1351,7 @@ class Problem:
             (P[:, 0] - mean[0]) / opt.sigma_soc, (P[:, 1] - mean[1]) / opt.sigma_dur,
             (P[:, 2] - mean[2]) / opt.sigma_m, (P[:, 3] / mean[3] - 1.0) / opt.sigma_q,
             [(mean[2] - opt.prior_m[0]) / opt.prior_m[1], (mean[1] - opt.prior_dur[0]) / opt.prior_dur[1],
-             (gl[0] - opt.prior_c_ivc[0]) / opt.prior_c_ivc[1], (gl[1] - opt.prior_gamma_c[0]) / opt.prior_gamma_c[1],
+             (gl[0] - self.glob0_prior[0]) / self.glob0_prior[1], (gl[1] - opt.prior_gamma_c[0]) / opt.prior_gamma_c[1],
              (gl[2] - opt.prior_gamma_e[0]) / opt.prior_gamma_e[1],
              (gl[3] - self.dp_pump_prior[0]) / self.dp_pump_prior[1], (loss - self.loss_nominal) / opt.sigma_loss]])
 
@@ -1264,7 +1442,8 @@ class Problem:
                 PP[k, :, k] += h
             else:
                 GG[k, :, k - 4] += h
-        p1 = pressure_traces(PP.reshape(8 * n, 4), GG.reshape(8 * n, NG), self.meas.p_int, self.meas.p_exh,
+        g1, p_int1 = intake_inputs(GG.reshape(8 * n, NG), self.meas.p_int, self.identify)
+        p1 = pressure_traces(PP.reshape(8 * n, 4), g1, p_int1, self.meas.p_exh,
                              self.spec, self.grid, opt.settings).reshape(8, n, -1)
         t1 = throw_torque(p1.reshape(8 * n, -1), self.grid, self.spec, self.meas.omega_mean)
         c1 = (np.fft.rfft(t1, axis=1)[:, 1:M + 1] / t1.shape[1]).reshape(8, n, M) * _phase(self.spec, M)[None, :, 1:]
@@ -1310,7 +1489,7 @@ class Problem:
         r = 4 * n
         Jp[r, 2:4 * n:4] = 1.0 / (n * opt.prior_m[1])
         Jp[r + 1, 1:4 * n:4] = 1.0 / (n * opt.prior_dur[1])
-        for k, pr in enumerate((opt.prior_c_ivc, opt.prior_gamma_c, opt.prior_gamma_e, self.dp_pump_prior)):
+        for k, pr in enumerate((self.glob0_prior, opt.prior_gamma_c, opt.prior_gamma_e, self.dp_pump_prior)):
             Jp[r + 2 + k, 4 * n + k] = 1.0 / pr[1]
         Jp[r + 6, 4 * n + NG] = 1.0 / opt.sigma_loss
         return Jp
@@ -1324,12 +1503,13 @@ class Problem:
         ndarray, shape (4 n_cyl + 5,)
             The start vector (deg, deg, -, kJ per cylinder; globals; loss torque [N m]).
         """
-        n = self.n
+        n, opt = self.n, self.opt
         t_ind = self.meas.brake_torque + self.loss_nominal
         imep_target = 4 * math.pi * t_ind / self.spec.displacement
-        P = np.tile([-3.0, 55.0, 1.0, 1.0], (n, 1))
-        gl = np.array([1.0, 1.37, 1.31, self.dp_pump_prior[0]])
-        PP = np.array([[-3.0, 55.0, 1.0, 1.0], [-3.0, 55.0, 1.0, 2.0]])
+        start = [opt.start_soc_deg, opt.prior_dur[0], opt.prior_m[0]]  # the diesel's -3 deg, 55 deg, 1
+        P = np.tile(start + [1.0], (n, 1))
+        gl = np.array([self.glob0_prior[0], 1.37, 1.31, self.dp_pump_prior[0]])
+        PP = np.array([start + [1.0], start + [2.0]])
         ia, ib = self.imeps(self.traces(PP, gl))
         P[:, 3] = max(1.0 + (imep_target - ia) / (ib - ia), 0.2)
         return np.concatenate([P.ravel(), gl, [self.loss_nominal]])
@@ -1348,6 +1528,8 @@ class Problem:
         # Wiebe duration from 10 deg, shape to 6); on the diesel grid no bound is active
         lo = np.concatenate([np.tile([-45.0, 10.0, 0.05, 0.0], n), [0.7, 1.25, 1.15, -1.0, -500.0]])
         hi = np.concatenate([np.tile([25.0, 140.0, 6.0, 60.0], n), [1.4, 1.45, 1.45, 2.0, 1500.0]])
+        if self.identify:  # the first global is the intake pressure over its assumed reference
+            lo[4 * n], hi[4 * n] = (b / self.meas.p_int for b in INTAKE_BOUNDS_PA)
         return lo, hi
 
     def solve(self, x0=None, max_nfev=None):
@@ -1425,8 +1607,8 @@ def fit_working_point(meas: Measurement, spec: EngineSpec, opt: FitOptions = Fit
         else:
             GG[k + 1, :, k - 4] += h
     nb = 9 if cov is not None else 1
-    pf = pressure_traces(PP[:nb].reshape(nb * n, 4), GG[:nb].reshape(nb * n, NG), meas.p_int, meas.p_exh, spec,
-                         g_fine, fine).reshape(nb, n, -1)
+    g_in, p_in = intake_inputs(GG[:nb].reshape(nb * n, NG), meas.p_int, pr.identify)
+    pf = pressure_traces(PP[:nb].reshape(nb * n, 4), g_in, p_in, meas.p_exh, spec, g_fine, fine).reshape(nb, n, -1)
     p_fine = pf[0]
     phi = g_fine.phi_deg
     mb = metrics_batch(pf.reshape(nb * n, -1), g_fine, spec)
@@ -1446,11 +1628,19 @@ def fit_working_point(meas: Measurement, spec: EngineSpec, opt: FitOptions = Fit
                 sig[i][key] = float(np.sqrt(v)) if np.isfinite(v) and v >= 0 else float("nan")
             D = (pf[1:, i] - p_fine[i][None, :]) / np.asarray(hs)[:, None]  # (8, N)
             psig[i] = np.sqrt(np.maximum(np.einsum("kn,kl,ln->n", D, C, D), 0.0))
-    return CombustionFit(params=P.copy(), params_sigma=par_sig, glob=gl.copy(), loss_torque=float(loss),
+    glob, p_int_fit = intake_inputs(gl.copy(), meas.p_int, pr.identify)
+    p_int_sigma = p_int_prior = None
+    if pr.identify:  # s = p_int / p_ref fitted; the trapping factor's spread (c_ivc = 1) added
+        p_int_prior = tuple(float(v) for v in opt.prior_intake_pa)
+        if cov is not None:
+            v = float(cov[4 * n, 4 * n])
+            p_int_sigma = float(math.hypot(math.sqrt(max(v, 0.0)) * meas.p_int, pr.opt.prior_c_ivc[1] * p_int_fit))
+    return CombustionFit(params=P.copy(), params_sigma=par_sig, glob=glob, loss_torque=float(loss),
                          loss_torque_nominal=float(pr.loss_nominal), metrics=metrics, sigma=sig, phi_deg=phi,
                          pressure=p_fine, pressure_sigma=psig, cost=float(sol.cost), nfev=int(sol.nfev),
                          time_s=time.perf_counter() - t0, residual_rms=float(np.sqrt(np.mean(sol.fun**2))), x=x,
-                         cov=cov, transducers=tuple(sorted(pr.tr)), dp_pump_prior=pr.dp_pump_prior)
+                         cov=cov, transducers=tuple(sorted(pr.tr)), dp_pump_prior=pr.dp_pump_prior,
+                         p_int=float(p_int_fit), p_int_sigma=p_int_sigma, p_int_prior=p_int_prior)
 
 
 METRIC_KEYS = ("imep_net_pa", "imep_gross_pa", "p_max_pa", "theta_max_deg", "ca10_deg", "ca50_deg", "ca90_deg",

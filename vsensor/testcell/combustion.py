@@ -239,12 +239,19 @@ class AirPath:
     the injection-timing and burn-duration maps are written between (the engine's low and
     rated working speeds), the exhaust back pressure grows with (rpm / high)²;
     ``back_pressure`` [Pa] the exhaust restriction at full load and that speed.
+    ``throttle_min`` [Pa abs] > 0 makes the engine throttled (a spark-ignition engine's
+    load control): the intake-manifold pressure then rises linearly with the load from
+    ``throttle_min`` at zero load to ``wot_pressure`` [Pa abs] (wide-open throttle, the
+    air filter's and throttle body's loss below ambient) plus the boost; 0 (the default) is
+    the diesel's unthrottled intake.
     """
 
     boost_max: float = 2.2e5
     spool_rpm: tuple = (800.0, 1200.0)
     map_rpm: tuple = (800.0, 1900.0)
     back_pressure: float = 0.30e5
+    throttle_min: float = 0.0
+    wot_pressure: float = 0.97e5
 
 
 #: The DC13-class engine's air path.
@@ -262,7 +269,11 @@ def boost_pressure(rpm, load, air: AirPath | None = None) -> np.ndarray:
     lo, hi = float(a.spool_rpm[0]), float(a.spool_rpm[1])
     n = np.asarray(rpm, dtype=float)
     s = np.clip(0.6 + 0.4 * (n - lo) / (hi - lo), 0.45, 1.0)
-    return 1.0e5 + a.boost_max * np.asarray(load, dtype=float) ** 1.2 * s
+    ld = np.asarray(load, dtype=float)
+    if a.throttle_min > 0:  # throttled: the manifold pressure follows the load (trapped air ~ torque)
+        return a.throttle_min + (a.wot_pressure - a.throttle_min) * np.clip(ld, 0.0, 1.0) \
+            + a.boost_max * ld ** 1.2 * s
+    return 1.0e5 + a.boost_max * ld ** 1.2 * s
 
 
 # ----------------------------------------------------------------------------- conditions
@@ -364,9 +375,35 @@ class OperatingConditions:
         return cls(**{k: float(v) for k, v in data.items()})
 
 
+def _spark_conditions(rpm: float, load: float, fuel_mass: float, a: AirPath, p_in: float,
+                      retard_deg: float) -> OperatingConditions:
+    """Speed/load map of a spark-ignition engine (all assumed, typical of a port-injected
+    or direct-injected gasoline engine, Heywood 1988 ch. 9): one premixed burn (a single
+    Wiebe, no pilot) of 26–39° (0 → 99.9 %; longer at part load, where the throttled
+    charge carries more residual gas, and at high speed), shape m = 2 (Heywood's fit of
+    SI burns), phased for CA50 7–13° after TDC (MBT timing near 8°, retarded towards
+    full load as a knock limit would), spark 0.3 ms before the start of the burn."""
+    n_lo, n_hi = float(a.map_rpm[0]), float(a.map_rpm[1])
+    x = min(max((rpm - n_lo) / (n_hi - n_lo), 0.0), 1.0)
+    deg_per_ms = 6.0 * rpm / 1000.0
+    dur = 26.0 + 8.0 * (1.0 - load) + 5.0 * x
+    m = 2.0
+    ca50 = 7.0 + 6.0 * load**2 + retard_deg
+    soc = ca50 - dur * (math.log(2.0) / WIEBE_A) ** (1.0 / (m + 1.0))  # Wiebe: x_b = 1/2 there
+    delay = 0.3 * deg_per_ms
+    p_ex = 1.0e5 + 0.04e5 + a.back_pressure * load * (rpm / n_hi) ** 2 + max(p_in - 1.0e5, 0.0)
+    return OperatingConditions(
+        rpm=rpm, load=load, p_intake=p_in, T_intake=315.0 + 10.0 * load, p_exhaust=p_ex, fuel_mass=float(fuel_mass),
+        pilot_fraction=0.0, soi_pilot_deg=soc - delay - 10.0, soi_main_deg=soc - delay,
+        ignition_delay_pilot_deg=delay, ignition_delay_main_deg=delay, duration_pilot_deg=10.0,
+        duration_main_deg=dur, wiebe_m_pilot=2.0, wiebe_m_main=m, combustion_efficiency=0.95 + 0.02 * load,
+        T_wall=420.0 + 50.0 * load, T_residual=700.0 + 300.0 * load)
+
+
 def _base_conditions(rpm: float, load: float, fuel_mass: float, soi_retard_deg: float = 0.0,
-                     air: AirPath | None = None) -> OperatingConditions:
-    """Speed/load map of everything except the fuel mass (all maps assumed)."""
+                     air: AirPath | None = None, ignition: str = "compression") -> OperatingConditions:
+    """Speed/load map of everything except the fuel mass (all maps assumed); ``ignition``
+    ``"spark"`` takes :func:`_spark_conditions`."""
     load = float(load)
     rpm = float(rpm)
     a = DC13_AIR if air is None else air
@@ -374,6 +411,8 @@ def _base_conditions(rpm: float, load: float, fuel_mass: float, soi_retard_deg: 
     span = n_hi - n_lo
     deg_per_ms = 6.0 * rpm / 1000.0  # crank degrees per millisecond
     p_in = float(boost_pressure(rpm, load, a))
+    if ignition == "spark":
+        return _spark_conditions(rpm, load, fuel_mass, a, p_in, soi_retard_deg)
     # Exhaust back pressure: above boost, more so at high speed and load (turbine restriction).
     p_ex = p_in + 0.10e5 + a.back_pressure * load * (rpm / n_hi) ** 2
     T_in = 300.0 + 25.0 * load  # charge-air cooled intake (assumed)
@@ -418,7 +457,7 @@ def _calibrated(rpm: float, load: float, spec: EngineSpec, t_fric: float, t_aux:
     retard = 0.0
     for _ in range(4):  # peak-pressure limiter loop (rarely more than one pass)
         m0 = max(w_cyl, 50.0) / (0.45 * LHV_DIESEL)
-        cond = _base_conditions(rpm, load, m0, retard, air)
+        cond = _base_conditions(rpm, load, m0, retard, air, spec.ignition)
         # net work vs fuel scale: quadratic through three points, then one local secant step
         s3 = np.array([0.8, 1.0, 1.2])
         w3 = imep(cylinder_pressure(grid, cond, spec, fuel_scale=s3), grid, spec)[1] * vd

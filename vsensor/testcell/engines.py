@@ -70,6 +70,7 @@ __all__ = [
     "four_cylinder",
     "v8",
     "v6",
+    "spark_four",
     "PRESETS",
     "testcell_engine",
     "engine_from_file",
@@ -443,8 +444,46 @@ def v6() -> TestCellEngine:
         grid_rpm=(900.0, 1430.0, 1970.0, 2500.0))
 
 
+def spark_four() -> TestCellEngine:
+    """A naturally aspirated 2.0 l inline-four gasoline engine (86 × 86 mm, compression
+    ratio 10.5), spark-ignited (``ignition="spark"``) and throttled: the intake manifold
+    sits at 0.22 bar at zero load rising linearly to 0.97 bar at wide-open throttle
+    (0.41 bar at 25 % load, :class:`~vsensor.testcell.combustion.AirPath`
+    ``throttle_min``); one premixed Wiebe burn of 26–39° with CA50 7–13° after TDC
+    (:func:`vsensor.testcell.combustion.operating_conditions`). Firing order 1-3-4-2,
+    1000–5000 RPM, a rubber damper, a 60−2 wheel, transducers in cylinders 1 and 4, an
+    asynchronous dyno. Light pistons and rods (0.33 / 0.42 kg). All values assumed (class of
+    the 2-litre passenger-car gasoline engines)."""
+    spec = EngineSpec(
+        name="inline-four 2.0 l gasoline (test cell)", n_cyl=4, bore=0.086, stroke=0.086,
+        conrod_length=0.143, compression_ratio=10.5, firing_order=(1, 3, 4, 2),
+        tdc_deg=(0.0, 540.0, 180.0, 360.0), m_piston=0.33, m_rod=0.42, rod_cg_to_big_end=0.040,
+        crankshaft_inertia=0.020, damper_inertia=0.008, front_inertia=0.004, flywheel_inertia=0.12,
+        stiffness=(0.10e6, 1.0e6, 0.80e6, 0.80e6, 0.80e6, 1.4e6),
+        relative_damping=(50.0, 1.2, 1.2, 1.2, 1.2, 1.2), absolute_damping=(0.0, 0.01, 0.02, 0.02, 0.02, 0.02, 0.02),
+        friction=_heywood_friction(), ignition="spark",
+        auxiliaries=AuxiliaryParameters(
+            alternator_torque_crank=1.5, alternator_current=0.0, ac_torque_crank=0.0, coolant=(0.3, 3e-4, 1e-7),
+            fan=(0.0, 0.0, 0.0), oil_pump_volume=0.008, oil_pump_dp=(1.5, 4e-4, -4e-8),
+            air=(0.0, 0.0, 0.0), fuel_pump_mean_torque=0.5, fuel_pump_amplitude=0.8, fuel_pump_pulses_per_rev=2,
+            camshaft_mean_torque=1.0, camshaft_amplitude=3.0, camshaft_pulses_per_cam_rev=8,
+            air_compressor_amplitude=0.0, hydraulic_torque_crank=0.0),
+        load=LoadSide(coupling_stiffness=1200.0, coupling_damping=2.0, coupling_inertia=0.04,
+                      shaft_stiffness=5.0e4, shaft_damping=0.5, dyno_inertia=0.40, dyno_damping=0.02,
+                      kp=30.0, ki=180.0),
+    )
+    return TestCellEngine(
+        name="spark-four", spec=spec, rpm_range=(1000.0, 5000.0),
+        full_load_rpm=(900.0, 2000.0, 3000.0, 4000.0, 5200.0), full_load_bmep=(9.5e5, 10.8e5, 11.5e5, 11.2e5, 10.0e5),
+        air=AirPath(boost_max=0.0, spool_rpm=(1000.0, 2000.0), map_rpm=(1000.0, 5000.0), back_pressure=0.25e5,
+                    throttle_min=0.22e5, wot_pressure=0.97e5),
+        wheel=(60, 2, 84.0), cam_pulse_deg=650.0, pressure_cylinders=(1, 4),
+        grid_rpm=(1500.0, 2500.0, 3500.0, 4500.0))
+
+
 #: The preset test-cell engines by name.
-PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder, "v8": v8, "v6": v6}
+PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder, "v8": v8, "v6": v6,
+           "spark-four": spark_four}
 
 
 def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
@@ -478,7 +517,7 @@ def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
 
 
 def testcell_engine(name_or_path) -> TestCellEngine:
-    """A preset by name (``single-cylinder``, ``four-cylinder``, ``v8``, ``v6``, ...; :data:`PRESETS`)
+    """A preset by name (``single-cylinder``, ``four-cylinder``, ``v8``, ``v6``, ``spark-four``; :data:`PRESETS`)
     or an engine file's description."""
     key = str(name_or_path)
     if key in PRESETS:
