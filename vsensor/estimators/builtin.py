@@ -41,6 +41,7 @@ from vsensor.estimators.combustion import (
     PARAM_NAMES,
     FitOptions,
     PressureSettings,
+    below_mode_check,
     fit_working_point,
     intake_from_compression,
     make_grid,
@@ -363,6 +364,7 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     if "intake_pressure" in (bench.meta.get("assumed_channels") or {}):
         meas, opt, intake = _unrecorded_intake(meas, spec, opt)
     fit = fit_working_point(meas, spec, opt)
+    mode = below_mode_check(meas, spec, opt, fit) if not fit.transducers else None  # crank only
     if intake is not None and intake["from"] == "compression (crank speed)":
         intake.update(value_pa=fit.p_int, sigma_pa=fit.p_int_sigma, prior_pa=list(fit.p_int_prior))
         meas = dataclasses.replace(meas, p_int=float(fit.p_int))  # the traces' intake pressure (fit.glob's c_ivc = 1)
@@ -428,6 +430,9 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                       "; no cylinder-pressure transducer used")),
         "mechanics": "not identified from one recording (stiffness and inertia need several working points: "
                      "vsensor calibrate)",
+        "below_mode_check": None if mode is None else {
+            "f_mode_hz": mode["f_mode_hz"], "f_max_hz": mode["f_max_hz"], "consistent": mode["consistent"],
+            "differences": {str(c): {k: _finite_or_none(v) for k, v in d.items()} for c, d in mode["differences"].items()}},
         "fit": {"nfev": fit.nfev, "time_s": fit.time_s, "residual_rms": fit.residual_rms, "n_harmonics": opt.n_harm,
                 "wheel": meas.wheel, "n_cycles": meas.n_cycles},
     }
@@ -487,6 +492,15 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                                   + ("" if intake is None or intake["sigma_pa"] is None else
                                      f" (1-sigma {intake['sigma_pa']:.3g} Pa, prior-dominated)")
                                   + " (p_IVC and the pumping loop follow it); record it (vsensor import --intake COLUMN)"})
+    if mode is not None and not mode["consistent"]:
+        for c in context.cylinders:
+            d = mode["differences"][c]
+            quality.append({"flag": "uncertain", "cylinder": int(c), "count": 1, "detail": (
+                f"cylinder {c}: the harmonics above the data sheet's first torsional mode ({mode['f_mode_hz']:.0f} Hz) "
+                f"disagree with those below {mode['f_max_hz']:.0f} Hz (CA50 {d['ca50_deg']:+.1f} deg, peak pressure "
+                f"{100 * d['p_max_rel']:+.1f} %, IMEP {100 * d['imep_rel']:+.1f} % full fit minus below-mode fit): "
+                "the shaft's description is not good enough at this speed — not trustworthy (calibrate the "
+                f"mechanics, or fit below the mode: FitOptions(f_max_hz={mode['f_max_hz']:.0f}))")})
     for c, row in summ.items():  # the fit's residual says nothing of a recorded cylinder
         quality += uncertainty_flags({c: row}, fit.residual_rms if row["source"] == "model fit" else None)
     return BenchEstimate(cad=None, channels=ch, separations={}, estimates=ests, summary=summ, grid_deg=grid,

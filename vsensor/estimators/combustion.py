@@ -88,6 +88,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import eigh
 from scipy.optimize import least_squares
 
 from vsensor.analysis import HEAT_RELEASE_GAMMA, HEAT_RELEASE_WINDOW_DEG
@@ -120,6 +121,10 @@ __all__ = [
     "wiebe",
     "pressure_traces",
     "intake_inputs",
+    "first_elastic_mode_hz",
+    "below_mode_check",
+    "BELOW_MODE_RATIO",
+    "MODE_CHECK_LIMITS",
     "intake_from_compression",
     "COMPRESSION_WINDOW_DEG",
     "ignition_priors",
@@ -1552,6 +1557,90 @@ class Problem:
         return least_squares(self.residual, x_init, jac=self.jacobian, bounds=(lo, hi), x_scale="jac",
                              method="trf", max_nfev=max_nfev or self.opt.max_nfev, xtol=self.opt.xtol,
                              ftol=self.opt.ftol)
+
+
+#: The harmonics of the below-mode check (:func:`below_mode_check`) stop at this fraction of
+#: the data sheet's first elastic torsional mode [-]: below it the modelled response of every
+#: throw is the rigid shaft's within a few %, whatever the true shaft's finer structure.
+BELOW_MODE_RATIO = 0.8
+
+#: Differences between the full fit and the below-mode fit that flag a result ``uncertain``
+#: (:func:`below_mode_check`): CA50 [deg], peak pressure and net IMEP [relative].
+MODE_CHECK_LIMITS = {"ca50_deg": 3.0, "p_max_rel": 0.10, "imep_rel": 0.05}
+
+
+def first_elastic_mode_hz(spec: EngineSpec) -> float:
+    """The data sheet's first elastic torsional mode [Hz] of the engine's own shaft.
+
+    The undamped modes of the engine's n_throws + 3 node chain without its load side
+    (:meth:`vsensor.models.crankshaft.TorsionalModel.modes`): the load side's coupling
+    modes lie far below the firing orders and are left out.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (inertias [kg m²], stiffnesses [N m/rad]).
+
+    Returns
+    -------
+    float
+        The lowest non-zero natural frequency [Hz].
+    """
+    J, _, K = torsional_matrices(spec.without_load(), with_load=False)
+    w2 = eigh(K, J, eigvals_only=True)
+    w2 = w2[w2 > 1e-9 * w2.max()]
+    return float(math.sqrt(w2.min()) / (2 * math.pi))
+
+
+def below_mode_check(meas: Measurement, spec: EngineSpec, opt: FitOptions, fit: "CombustionFit",
+                     ratio: float = BELOW_MODE_RATIO) -> dict | None:
+    """Whether the fit's harmonics above the data sheet's first torsional mode agree with those below.
+
+    Above the first elastic mode the flywheel's response to each throw depends on the
+    shaft's stiffness distribution and mode shapes, which a data sheet states only
+    approximately; where the engine's strong firing harmonics lie there (a V8's 8th order
+    near 200 Hz at 1700 RPM) a wrong response moves the burn. The fit is repeated with the
+    harmonics below ``ratio`` × the first mode only (``FitOptions.f_max_hz``, without
+    uncertainty); where any cylinder's CA50, peak pressure or net IMEP then differs by
+    more than :data:`MODE_CHECK_LIMITS`, the result is not trustworthy.
+
+    Parameters
+    ----------
+    meas : Measurement
+        The working point's measurement.
+    spec : EngineSpec
+        The engine as fitted.
+    opt : FitOptions
+        The fit's options.
+    fit : CombustionFit
+        The full fit.
+    ratio : float
+        Fraction [-] of the first elastic mode the check's harmonics stop at.
+
+    Returns
+    -------
+    dict or None
+        None where no fitted harmonic lies above that frequency (nothing to check, or
+        ``opt.f_max_hz`` already below it); else ``f_mode_hz``, ``f_max_hz`` [Hz],
+        ``differences`` per cylinder (``ca50_deg`` [deg], ``p_max_rel``, ``imep_rel``
+        [-], full minus below-mode), ``below_mode`` (that fit's metrics) and
+        ``consistent`` (bool).
+    """
+    f1 = first_elastic_mode_hz(spec)
+    f_cut = ratio * f1
+    f_top = opt.n_harm * meas.omega_mean / (4 * math.pi)
+    if f_top <= f_cut or (opt.f_max_hz is not None and opt.f_max_hz <= f_cut):
+        return None
+    low = fit_working_point(meas, spec, dataclasses.replace(opt, f_max_hz=f_cut, uncertainty=False),
+                            x0=fit.x)
+    diffs, ok = {}, True
+    for i, (a, b) in enumerate(zip(fit.metrics, low.metrics)):
+        d = {"ca50_deg": a["ca50_deg"] - b["ca50_deg"], "p_max_rel": a["p_max_pa"] / b["p_max_pa"] - 1.0,
+             "imep_rel": a["imep_net_pa"] / b["imep_net_pa"] - 1.0 if b["imep_net_pa"] else float("nan")}
+        diffs[i + 1] = d
+        ok &= all(not math.isfinite(v) or abs(v) <= MODE_CHECK_LIMITS[k] for k, v in d.items())
+    return {"f_mode_hz": f1, "f_max_hz": f_cut, "differences": diffs, "below_mode": low.metrics,
+            "consistent": bool(ok)}
 
 
 def fit_working_point(meas: Measurement, spec: EngineSpec, opt: FitOptions = FitOptions(), x0=None,
