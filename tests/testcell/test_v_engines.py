@@ -19,6 +19,12 @@ def test_v_engine_true_shaft_has_more_nodes_than_its_data_sheet(make, n_true):
     assert tc_engines.testcell_engine(e.name).spec == e.spec and e.name in PRESETS
 
 
+def test_v_engines_are_built_with_a_pin_offset_their_data_sheet_states_or_leaves_out():
+    assert v8().spec.pin_offset == 0.0 and v8().true_engine().pin_offset == 0.0008  # left out: a realistic error
+    assert v6().spec.pin_offset == v6().true_engine().pin_offset == 0.0009  # stated
+    assert PRESETS["four-cylinder"]().true_engine().pin_offset == 0.0  # None: the data sheet's
+
+
 @pytest.mark.slow  # a 12-cycle test-cell point of each V engine and its fit (~10 s each)
 @pytest.mark.parametrize("make, rpm, load", [(v8, 1200.0, 0.75), (v6, 1400.0, 0.75)])
 def test_v_engine_crank_only_estimate_is_sane(make, rpm, load):
@@ -32,6 +38,36 @@ def test_v_engine_crank_only_estimate_is_sane(make, rpm, load):
         ref = combustion_metrics(p_true[c], grid, e.spec, tdc_deg=e.spec.tdc_deg[c])
         m = fit.metrics[c]
         # measured on 30-cycle points: IMEP within 5.1 %, CA50 within 1.4 deg, Pmax within 6.1 %
+        # (12 cycles with the built-in pin offsets: V8 IMEP -0.9..+1.1 %, CA50 +0.3..+1.2 deg,
+        # Pmax -6.1..-2.9 %; V6 -0.3..+2.8 %, -0.5..-0.3 deg, -0.7..+1.2 %)
         assert abs(m["imep_net_pa"] / ref["imep_net_pa"] - 1) < 0.08, c + 1
         assert abs(m["ca50_deg"] - ref["ca50_deg"]) < 2.5, c + 1
         assert abs(m["p_max_pa"] / ref["p_max_pa"] - 1) < 0.10, c + 1
+
+
+@pytest.mark.slow  # two 6-cycle V8 points and three chapters through papermill (~45 s)
+def test_v8_runs_through_the_torque_pressure_and_combustion_chapters(tmp_path):
+    import json
+
+    from vsensor._book.runner import execute_notebook, repo_root
+    from vsensor.cli import main
+    from vsensor.io.bench import save_working_point
+
+    data = tmp_path / "bench"
+    data.mkdir()
+    for rpm, load in ((1200.0, 0.75), (1700.0, 0.4)):
+        bench, truth = simulate_working_point(rpm, load, n_cycles=6, seed=1, engine="v8")
+        save_working_point(bench, truth, data / f"v8_{int(rpm)}_{int(100 * load)}.npz")
+    eng = tmp_path / "v8.json"
+    assert main(["simulate", "--engine", "v8", "--save-engine", str(eng)]) == 0
+    for nb, extra in (("ch5_torque_comparison", {"speeds": None, "loads": None}),
+                      ("ch6_pressure_estimation", {"rpms": None, "loads": None}),
+                      ("ch8_combustion", {"speeds": None, "loads": None})):
+        execute_notebook(repo_root() / "notebooks" / f"{nb}.ipynb", tmp_path / "out",
+                         parameters={"data_dir": str(data), "engine_file": str(eng), **extra})
+        out = next((tmp_path / "out").rglob(f"{nb}.ipynb"))
+        outs = [o for c in json.loads(out.read_text())["cells"] for o in c.get("outputs", [])]
+        assert not any(o.get("output_type") == "error" for o in outs), nb
+        text = "".join("".join(o.get("text", "")) for o in outs)
+        assert {"ch5_torque_comparison": "the engine has 8 cylinders", "ch6_pressure_estimation": "1700 RPM 40 %",
+                "ch8_combustion": "2 working points"}[nb] in text, nb

@@ -73,7 +73,7 @@ from vsensor.estimators.percycle import FiringTable
 from vsensor.spec import EngineSpec
 
 __all__ = ["CycleOptions", "CycleCombustion", "FlatPerCycle", "CycleModel", "tukey", "record_spectrum", "record_cycles",
-           "per_cycle_combustion", "BlockEstimator", "per_cycle_blocks", "stack_results", "PER_CYCLE_KEYS",
+           "per_cycle_combustion", "cycle_window", "BlockEstimator", "per_cycle_blocks", "stack_results", "PER_CYCLE_KEYS",
            "WEAK_FRACTION"]
 
 #: The per-cycle metrics reported (keys of :func:`vsensor.analysis.combustion_metrics`).
@@ -119,7 +119,8 @@ class CycleOptions:
         720 j + offset … 720 (j + 1) + offset. The default, 90° before cylinder 1's firing
         TDC, puts every firing's combustion inside its own cycle, and a cycle's results are
         out, in the streaming path, a quarter of a cycle before the next cycle has ended.
-        Every firing TDC must lie in [offset, offset + 720).
+        Every firing TDC must lie in [offset, offset + 720) (:func:`cycle_window` moves
+        the start where one does not).
     """
 
     sigma_soc_deg: float = 2.0
@@ -540,6 +541,31 @@ def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 1.0, offset
     return cycles, per, pitch
 
 
+def cycle_window(spec: EngineSpec, options: CycleOptions) -> CycleOptions:
+    """The options with an analysed cycle that holds every firing TDC.
+
+    Where a cylinder fires at or after ``offset_deg + 720`` (a V8 at 630° with the default
+    −90°), the cycles start half of the last firing interval before cylinder 1's TDC
+    instead, −(720 − max TDC)/2 (−45° for the V8); otherwise ``options`` is returned as it is.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (firing TDCs [deg]).
+    options : CycleOptions
+        The per-cycle options (``offset_deg`` [deg]).
+
+    Returns
+    -------
+    CycleOptions
+        ``options``, or a copy with the ``offset_deg`` [deg] above.
+    """
+    tdc = np.asarray(spec.tdc_deg, float)
+    if np.any(tdc - options.offset_deg >= 720.0):
+        return dataclasses.replace(options, offset_deg=-0.5 * (720.0 - float(tdc.max())))
+    return options
+
+
 def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, meas,
                          options: CycleOptions = CycleOptions(), wheel=None) -> CycleCombustion:
     """Every firing's IMEP, CA50, peak pressure and location, with 1-σ (module docstring),
@@ -568,6 +594,7 @@ def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, m
         Every firing's (δφ_s [deg], δQ [kJ]) and IMEP [Pa], CA50 [deg], peak pressure [Pa]
         and its location [deg], each with 1-σ.
     """
+    options = cycle_window(spec, options)
     cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg,
                                        options.offset_deg)
     return CycleModel(fit, spec, meas, cycles.size, pitch, options).estimate(cycles, per)

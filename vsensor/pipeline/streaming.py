@@ -36,7 +36,8 @@ import numpy as np
 
 from vsensor.conventions import CYCLE_DEG
 from vsensor.errors import VsensorError
-from vsensor.estimators.cyclefit import PER_CYCLE_KEYS, BlockEstimator, CycleModel, CycleOptions, record_cycles
+from vsensor.estimators.cyclefit import (PER_CYCLE_KEYS, BlockEstimator, CycleModel, CycleOptions, cycle_window,
+                                         record_cycles)
 from vsensor.estimators.percycle import (
     PerCycleCalibration,
     firing_order,
@@ -445,6 +446,7 @@ def combustion_stream(bench, base, block: int = 8, engine=None, options=None, fi
                            f"method={getattr(base, 'method', None)!r}")
     opt = options or dataclasses.replace(CycleOptions(), metrics=PER_CYCLE_KEYS)
     spec, _ = engine_with_load(bench.spec if engine is None else engine)
+    opt = cycle_window(spec, opt)  # every firing inside the analysed cycle (a V8 fires at 630 deg)
     meas = base.measurement
     src = meas.speed if (meas.speed is not None and meas.wheel == "optical") else bench
     cycles, per, pitch = record_cycles(src, "optical", opt.step_deg, opt.offset_deg)

@@ -128,7 +128,9 @@ class TestCellEngine:
     ``wheel`` (positions per revolution, missing, first edge after the gap [deg]);
     ``cam_pulse_deg`` [deg]; ``pressure_cylinders`` (1-based); ``grid_rpm`` [RPM] and
     ``grid_load`` [-] the working points of a grid run; ``auxiliaries_true`` whether the
-    as-built auxiliaries deviate from the data sheet's (the DC13 rule).
+    as-built auxiliaries deviate from the data sheet's (the DC13 rule); ``true_pin_offset``
+    [m] the piston-pin offset the engine is built with (None: the data sheet's
+    ``spec.pin_offset``), so that a data sheet may state it wrongly (e.g. 0).
     """
 
     __test__ = False
@@ -144,6 +146,7 @@ class TestCellEngine:
     pressure_cylinders: tuple = (1,)
     grid_rpm: tuple = ()
     grid_load: tuple = (0.25, 0.5, 0.75, 1.0)
+    true_pin_offset: float | None = None
 
     def __post_init__(self):
         lo, hi = (float(x) for x in self.rpm_range)
@@ -187,8 +190,10 @@ class TestCellEngine:
 
     # ------------------------------------------------------------------ truth
     def true_engine(self) -> EngineSpec:
-        """As-built masses and auxiliaries (the DC13's deviation rules)."""
-        return as_built(self.spec)
+        """As-built masses and auxiliaries (the DC13's deviation rules) and piston-pin offset
+        (``true_pin_offset`` where given)."""
+        true = as_built(self.spec)
+        return true if self.true_pin_offset is None else true.replace(pin_offset=float(self.true_pin_offset))
 
     def true_shaft(self) -> TrueShaft:
         """The true torsional network, :func:`generic_true_shaft` of the data sheet."""
@@ -393,8 +398,9 @@ def v8() -> TestCellEngine:
     bank B), even firing every 90°; 800–1900 RPM, a viscous-rubber damper at the front, a
     60−2 wheel, transducers in cylinders 1 (bank A) and 5 (bank B, the same throw), an
     asynchronous dyno. The data sheet's shaft has four throw nodes (7 nodes), the true
-    shaft 17 (:func:`generic_true_shaft`). All values assumed (class of the 16-litre truck
-    and marine V8s)."""
+    shaft 17 (:func:`generic_true_shaft`). Its pistons are built with a 0.8 mm pin offset
+    that the data sheet leaves out (``pin_offset`` 0: a realistic error). All values
+    assumed (class of the 16-litre truck and marine V8s)."""
     spec = EngineSpec(
         name="V8 16.4 l diesel (test cell)", n_cyl=8, bore=0.130, stroke=0.154, conrod_length=0.255,
         compression_ratio=17.5, bank_angle_deg=90.0, cylinders_per_throw=2, throw_angles_deg=(0.0, 270.0, 90.0, 180.0),
@@ -410,7 +416,7 @@ def v8() -> TestCellEngine:
         full_load_rpm=(600.0, 1000.0, 1300.0, 1600.0, 2100.0), full_load_bmep=(14e5, 24e5, 24e5, 21e5, 15e5),
         air=AirPath(boost_max=2.3e5, spool_rpm=(800.0, 1200.0), map_rpm=(800.0, 1900.0), back_pressure=0.30e5),
         wheel=(60, 2, 84.0), cam_pulse_deg=650.0, pressure_cylinders=(1, 5),
-        grid_rpm=(800.0, 1170.0, 1530.0, 1900.0))
+        grid_rpm=(800.0, 1170.0, 1530.0, 1900.0), true_pin_offset=0.0008)
 
 
 def v6() -> TestCellEngine:
@@ -418,11 +424,12 @@ def v6() -> TestCellEngine:
     bank-B pin of each of the three throws (0°, 240°, 120°) trails its bank-A pin by 30°, so
     the engine fires evenly every 120° (firing order 1-4-2-5-3-6, bank-by-bank numbering);
     900–2500 RPM, a rubber damper, a 60−2 wheel, transducers in cylinders 1 and 4, an
-    asynchronous dyno. Data sheet 6 nodes, true shaft 15. All values assumed (class of the
+    asynchronous dyno. Data sheet 6 nodes, true shaft 15. A 0.9 mm piston-pin offset,
+    stated on the data sheet (``pin_offset``). All values assumed (class of the
     off-highway and medium-duty V6 diesels)."""
     spec = EngineSpec(
         name="V6 6.0 l diesel (test cell)", n_cyl=6, bore=0.112, stroke=0.100, conrod_length=0.185,
-        compression_ratio=17.0, bank_angle_deg=90.0, cylinders_per_throw=2, split_pin_deg=30.0,
+        compression_ratio=17.0, bank_angle_deg=90.0, cylinders_per_throw=2, split_pin_deg=30.0, pin_offset=0.0009,
         throw_angles_deg=(0.0, 240.0, 120.0), firing_order=(1, 4, 2, 5, 3, 6), tdc_deg=(),
         m_piston=1.9, m_rod=1.7, rod_cg_to_big_end=0.058, crankshaft_inertia=0.11, damper_inertia=0.04,
         front_inertia=0.02, flywheel_inertia=0.95,
