@@ -71,3 +71,29 @@ def test_v8_runs_through_the_torque_pressure_and_combustion_chapters(tmp_path):
         text = "".join("".join(o.get("text", "")) for o in outs)
         assert {"ch5_torque_comparison": "the engine has 8 cylinders", "ch6_pressure_estimation": "1700 RPM 40 %",
                 "ch8_combustion": "2 working points"}[nb] in text, nb
+
+
+def test_first_elastic_mode_is_the_data_sheets_engine_shaft_mode():
+    from vsensor.estimators.combustion import first_elastic_mode_hz
+    from vsensor.models.crankshaft import TorsionalModel
+
+    for spec in (v8().spec, v6().spec):
+        f = TorsionalModel(spec.without_load()).modes().frequencies_hz
+        assert first_elastic_mode_hz(spec) == pytest.approx(f[1], rel=1e-9)
+
+
+@pytest.mark.slow  # two 12-cycle V8 points and their crank-only estimates (~15 s)
+def test_v8_near_its_first_torsional_mode_is_flagged_not_silently_wrong():
+    from vsensor.pipeline.bench import estimate_bench
+
+    e = v8()
+    for rpm, load, flagged in ((1700.0, 0.4, True), (1200.0, 0.75, False)):
+        bench, _ = simulate_working_point(rpm, load, n_cycles=12, engine=e)
+        res = estimate_bench(bench, engine=e.spec, transducers=False)
+        chk = res.calibration["below_mode_check"]
+        assert chk["f_max_hz"] == pytest.approx(0.8 * chk["f_mode_hz"])
+        flags = [q["cylinder"] for q in res.quality if q["flag"] == "uncertain" and "torsional mode" in q["detail"]]
+        # measured: 1700 RPM / 40 %: CA50 +6.8..+9.5 deg, Pmax -12..-17 % full minus below-mode fit
+        # (the full fit 8.4-11 deg late, the below-mode fit within 1.1 deg); 1200 RPM / 75 %: <= 1.3 deg, 4 %
+        assert chk["consistent"] is (not flagged)
+        assert flags == (list(range(1, 9)) if flagged else []), rpm
