@@ -1600,9 +1600,11 @@ def below_mode_check(meas: Measurement, spec: EngineSpec, opt: FitOptions, fit: 
     shaft's stiffness distribution and mode shapes, which a data sheet states only
     approximately; where the engine's strong firing harmonics lie there (a V8's 8th order
     near 200 Hz at 1700 RPM) a wrong response moves the burn. The fit is repeated with the
-    harmonics below ``ratio`` × the first mode only (``FitOptions.f_max_hz``, without
-    uncertainty); where any cylinder's CA50, peak pressure or net IMEP then differs by
-    more than :data:`MODE_CHECK_LIMITS`, the result is not trustworthy.
+    harmonics below ``ratio`` × the first mode only (``FitOptions.f_max_hz``); where any
+    cylinder's CA50, peak pressure or net IMEP then differs by more than
+    :data:`MODE_CHECK_LIMITS` and by more than twice that fit's own 1-σ (so that a
+    below-mode fit the few harmonics cannot determine does not raise a false alarm), the
+    result is not trustworthy.
 
     Parameters
     ----------
@@ -1623,7 +1625,8 @@ def below_mode_check(meas: Measurement, spec: EngineSpec, opt: FitOptions, fit: 
         None where no fitted harmonic lies above that frequency (nothing to check, or
         ``opt.f_max_hz`` already below it); else ``f_mode_hz``, ``f_max_hz`` [Hz],
         ``differences`` per cylinder (``ca50_deg`` [deg], ``p_max_rel``, ``imep_rel``
-        [-], full minus below-mode), ``below_mode`` (that fit's metrics) and
+        [-], full minus below-mode), ``below_mode`` (that fit's metrics), ``below_mode_sigma``
+        (their 1-σ) and
         ``consistent`` (bool).
     """
     f1 = first_elastic_mode_hz(spec)
@@ -1631,15 +1634,19 @@ def below_mode_check(meas: Measurement, spec: EngineSpec, opt: FitOptions, fit: 
     f_top = opt.n_harm * meas.omega_mean / (4 * math.pi)
     if f_top <= f_cut or (opt.f_max_hz is not None and opt.f_max_hz <= f_cut):
         return None
-    low = fit_working_point(meas, spec, dataclasses.replace(opt, f_max_hz=f_cut, uncertainty=False),
-                            x0=fit.x)
+    low = fit_working_point(meas, spec, dataclasses.replace(opt, f_max_hz=f_cut, uncertainty=True), x0=fit.x)
     diffs, ok = {}, True
     for i, (a, b) in enumerate(zip(fit.metrics, low.metrics)):
+        sb = low.sigma[i]
         d = {"ca50_deg": a["ca50_deg"] - b["ca50_deg"], "p_max_rel": a["p_max_pa"] / b["p_max_pa"] - 1.0,
              "imep_rel": a["imep_net_pa"] / b["imep_net_pa"] - 1.0 if b["imep_net_pa"] else float("nan")}
+        s = {"ca50_deg": sb.get("ca50_deg", 0.0), "p_max_rel": sb.get("p_max_pa", 0.0) / abs(b["p_max_pa"]),
+             "imep_rel": sb.get("imep_net_pa", 0.0) / abs(b["imep_net_pa"]) if b["imep_net_pa"] else float("nan")}
         diffs[i + 1] = d
-        ok &= all(not math.isfinite(v) or abs(v) <= MODE_CHECK_LIMITS[k] for k, v in d.items())
+        ok &= all(not math.isfinite(v) or abs(v) <= MODE_CHECK_LIMITS[k]
+                  or (math.isfinite(s[k]) and abs(v) <= 2.0 * s[k]) for k, v in d.items())
     return {"f_mode_hz": f1, "f_max_hz": f_cut, "differences": diffs, "below_mode": low.metrics,
+            "below_mode_sigma": low.sigma,
             "consistent": bool(ok)}
 
 
