@@ -70,6 +70,7 @@ __all__ = [
     "four_cylinder",
     "v8",
     "v6",
+    "spark_four",
     "PRESETS",
     "testcell_engine",
     "engine_from_file",
@@ -127,7 +128,9 @@ class TestCellEngine:
     ``wheel`` (positions per revolution, missing, first edge after the gap [deg]);
     ``cam_pulse_deg`` [deg]; ``pressure_cylinders`` (1-based); ``grid_rpm`` [RPM] and
     ``grid_load`` [-] the working points of a grid run; ``auxiliaries_true`` whether the
-    as-built auxiliaries deviate from the data sheet's (the DC13 rule).
+    as-built auxiliaries deviate from the data sheet's (the DC13 rule); ``true_pin_offset``
+    [m] the piston-pin offset the engine is built with (None: the data sheet's
+    ``spec.pin_offset``), so that a data sheet may state it wrongly (e.g. 0).
     """
 
     __test__ = False
@@ -143,6 +146,7 @@ class TestCellEngine:
     pressure_cylinders: tuple = (1,)
     grid_rpm: tuple = ()
     grid_load: tuple = (0.25, 0.5, 0.75, 1.0)
+    true_pin_offset: float | None = None
 
     def __post_init__(self):
         lo, hi = (float(x) for x in self.rpm_range)
@@ -186,8 +190,10 @@ class TestCellEngine:
 
     # ------------------------------------------------------------------ truth
     def true_engine(self) -> EngineSpec:
-        """As-built masses and auxiliaries (the DC13's deviation rules)."""
-        return as_built(self.spec)
+        """As-built masses and auxiliaries (the DC13's deviation rules) and piston-pin offset
+        (``true_pin_offset`` where given)."""
+        true = as_built(self.spec)
+        return true if self.true_pin_offset is None else true.replace(pin_offset=float(self.true_pin_offset))
 
     def true_shaft(self) -> TrueShaft:
         """The true torsional network, :func:`generic_true_shaft` of the data sheet."""
@@ -392,8 +398,9 @@ def v8() -> TestCellEngine:
     bank B), even firing every 90°; 800–1900 RPM, a viscous-rubber damper at the front, a
     60−2 wheel, transducers in cylinders 1 (bank A) and 5 (bank B, the same throw), an
     asynchronous dyno. The data sheet's shaft has four throw nodes (7 nodes), the true
-    shaft 17 (:func:`generic_true_shaft`). All values assumed (class of the 16-litre truck
-    and marine V8s)."""
+    shaft 17 (:func:`generic_true_shaft`). Its pistons are built with a 0.8 mm pin offset
+    that the data sheet leaves out (``pin_offset`` 0: a realistic error). All values
+    assumed (class of the 16-litre truck and marine V8s)."""
     spec = EngineSpec(
         name="V8 16.4 l diesel (test cell)", n_cyl=8, bore=0.130, stroke=0.154, conrod_length=0.255,
         compression_ratio=17.5, bank_angle_deg=90.0, cylinders_per_throw=2, throw_angles_deg=(0.0, 270.0, 90.0, 180.0),
@@ -409,7 +416,7 @@ def v8() -> TestCellEngine:
         full_load_rpm=(600.0, 1000.0, 1300.0, 1600.0, 2100.0), full_load_bmep=(14e5, 24e5, 24e5, 21e5, 15e5),
         air=AirPath(boost_max=2.3e5, spool_rpm=(800.0, 1200.0), map_rpm=(800.0, 1900.0), back_pressure=0.30e5),
         wheel=(60, 2, 84.0), cam_pulse_deg=650.0, pressure_cylinders=(1, 5),
-        grid_rpm=(800.0, 1170.0, 1530.0, 1900.0))
+        grid_rpm=(800.0, 1170.0, 1530.0, 1900.0), true_pin_offset=0.0008)
 
 
 def v6() -> TestCellEngine:
@@ -417,11 +424,12 @@ def v6() -> TestCellEngine:
     bank-B pin of each of the three throws (0°, 240°, 120°) trails its bank-A pin by 30°, so
     the engine fires evenly every 120° (firing order 1-4-2-5-3-6, bank-by-bank numbering);
     900–2500 RPM, a rubber damper, a 60−2 wheel, transducers in cylinders 1 and 4, an
-    asynchronous dyno. Data sheet 6 nodes, true shaft 15. All values assumed (class of the
+    asynchronous dyno. Data sheet 6 nodes, true shaft 15. A 0.9 mm piston-pin offset,
+    stated on the data sheet (``pin_offset``). All values assumed (class of the
     off-highway and medium-duty V6 diesels)."""
     spec = EngineSpec(
         name="V6 6.0 l diesel (test cell)", n_cyl=6, bore=0.112, stroke=0.100, conrod_length=0.185,
-        compression_ratio=17.0, bank_angle_deg=90.0, cylinders_per_throw=2, split_pin_deg=30.0,
+        compression_ratio=17.0, bank_angle_deg=90.0, cylinders_per_throw=2, split_pin_deg=30.0, pin_offset=0.0009,
         throw_angles_deg=(0.0, 240.0, 120.0), firing_order=(1, 4, 2, 5, 3, 6), tdc_deg=(),
         m_piston=1.9, m_rod=1.7, rod_cg_to_big_end=0.058, crankshaft_inertia=0.11, damper_inertia=0.04,
         front_inertia=0.02, flywheel_inertia=0.95,
@@ -443,8 +451,46 @@ def v6() -> TestCellEngine:
         grid_rpm=(900.0, 1430.0, 1970.0, 2500.0))
 
 
+def spark_four() -> TestCellEngine:
+    """A naturally aspirated 2.0 l inline-four gasoline engine (86 × 86 mm, compression
+    ratio 10.5), spark-ignited (``ignition="spark"``) and throttled: the intake manifold
+    sits at 0.22 bar at zero load rising linearly to 0.97 bar at wide-open throttle
+    (0.41 bar at 25 % load, :class:`~vsensor.testcell.combustion.AirPath`
+    ``throttle_min``); one premixed Wiebe burn of 26–39° with CA50 7–13° after TDC
+    (:func:`vsensor.testcell.combustion.operating_conditions`). Firing order 1-3-4-2,
+    1000–5000 RPM, a rubber damper, a 60−2 wheel, transducers in cylinders 1 and 4, an
+    asynchronous dyno. Light pistons and rods (0.33 / 0.42 kg). All values assumed (class of
+    the 2-litre passenger-car gasoline engines)."""
+    spec = EngineSpec(
+        name="inline-four 2.0 l gasoline (test cell)", n_cyl=4, bore=0.086, stroke=0.086,
+        conrod_length=0.143, compression_ratio=10.5, firing_order=(1, 3, 4, 2),
+        tdc_deg=(0.0, 540.0, 180.0, 360.0), m_piston=0.33, m_rod=0.42, rod_cg_to_big_end=0.040,
+        crankshaft_inertia=0.020, damper_inertia=0.008, front_inertia=0.004, flywheel_inertia=0.12,
+        stiffness=(0.10e6, 1.0e6, 0.80e6, 0.80e6, 0.80e6, 1.4e6),
+        relative_damping=(50.0, 1.2, 1.2, 1.2, 1.2, 1.2), absolute_damping=(0.0, 0.01, 0.02, 0.02, 0.02, 0.02, 0.02),
+        friction=_heywood_friction(), ignition="spark",
+        auxiliaries=AuxiliaryParameters(
+            alternator_torque_crank=1.5, alternator_current=0.0, ac_torque_crank=0.0, coolant=(0.3, 3e-4, 1e-7),
+            fan=(0.0, 0.0, 0.0), oil_pump_volume=0.008, oil_pump_dp=(1.5, 4e-4, -4e-8),
+            air=(0.0, 0.0, 0.0), fuel_pump_mean_torque=0.5, fuel_pump_amplitude=0.8, fuel_pump_pulses_per_rev=2,
+            camshaft_mean_torque=1.0, camshaft_amplitude=3.0, camshaft_pulses_per_cam_rev=8,
+            air_compressor_amplitude=0.0, hydraulic_torque_crank=0.0),
+        load=LoadSide(coupling_stiffness=1200.0, coupling_damping=2.0, coupling_inertia=0.04,
+                      shaft_stiffness=5.0e4, shaft_damping=0.5, dyno_inertia=0.40, dyno_damping=0.02,
+                      kp=30.0, ki=180.0),
+    )
+    return TestCellEngine(
+        name="spark-four", spec=spec, rpm_range=(1000.0, 5000.0),
+        full_load_rpm=(900.0, 2000.0, 3000.0, 4000.0, 5200.0), full_load_bmep=(9.5e5, 10.8e5, 11.5e5, 11.2e5, 10.0e5),
+        air=AirPath(boost_max=0.0, spool_rpm=(1000.0, 2000.0), map_rpm=(1000.0, 5000.0), back_pressure=0.25e5,
+                    throttle_min=0.22e5, wot_pressure=0.97e5),
+        wheel=(60, 2, 84.0), cam_pulse_deg=650.0, pressure_cylinders=(1, 4),
+        grid_rpm=(1500.0, 2500.0, 3500.0, 4500.0))
+
+
 #: The preset test-cell engines by name.
-PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder, "v8": v8, "v6": v6}
+PRESETS = {"single-cylinder": single_cylinder, "four-cylinder": four_cylinder, "v8": v8, "v6": v6,
+           "spark-four": spark_four}
 
 
 def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
@@ -478,7 +524,7 @@ def engine_from_file(path_or_file, **overrides) -> TestCellEngine:
 
 
 def testcell_engine(name_or_path) -> TestCellEngine:
-    """A preset by name (``single-cylinder``, ``four-cylinder``, ``v8``, ``v6``, ...; :data:`PRESETS`)
+    """A preset by name (``single-cylinder``, ``four-cylinder``, ``v8``, ``v6``, ``spark-four``; :data:`PRESETS`)
     or an engine file's description."""
     key = str(name_or_path)
     if key in PRESETS:
