@@ -179,6 +179,9 @@ def test_the_test_cell_is_flagged_only_where_the_estimate_is_uncertain(tmp_path,
                   or s["sigma"]["p_max_pa"] > registry.UNCERTAIN_PMAX_REL * abs(s["p_max_pa"])}
         if res.combustion.residual_rms > registry.UNCERTAIN_RESIDUAL_FACTOR:
             expect = set(res.summary)
+        mode = (res.calibration or {}).get("below_mode_check")
+        if mode is not None and not mode["consistent"]:  # the fit below the first mode disagrees
+            expect = set(res.summary)
         assert flagged == expect, (rpm, load)
     # a stricter limit (a 1-sigma of 1 % of the IMEP) flags every cylinder of a low-load point
     monkeypatch.setattr(registry, "UNCERTAIN_IMEP_REL", 0.01)
@@ -191,7 +194,7 @@ def test_the_test_cell_is_flagged_only_where_the_estimate_is_uncertain(tmp_path,
     assert meta["inputs_used"]["transducers"]["recorded"] == [1, 6]
     assert meta["inputs_used"]["crank_wheel"]["kind"] == "optical"
     assert any(a["what"] == "load side" for a in meta["assumed"])
-    assert [q["cylinder"] for q in meta["quality"] if q["flag"] == "uncertain"] == [1, 2, 3, 4, 5, 6]
+    assert sorted({q["cylinder"] for q in meta["quality"] if q["flag"] == "uncertain"}) == [1, 2, 3, 4, 5, 6]
 
 
 def test_orders_the_wheel_could_not_learn_are_weighed_as_unknown():
