@@ -105,7 +105,37 @@ def per_cycle(theta, values, step_deg: float = 0.5, skip_start: int = 1, skip_en
     Returns ``(grid_deg, cycles, out)``: grid 0 … 720−step [deg], the kept cycle indices k,
     and the values, shape (n_cycles, G) (or (M, n_cycles, G)).
     """
-    th = np.degrees(np.asarray(theta, dtype=float))
+    return _per_cycle_deg(np.degrees(np.asarray(theta, dtype=float)), values, step_deg, skip_start, skip_end)
+
+
+def _on_samples(th, cycles, grid):
+    """``(start, stride)`` if every angle of ``cycles`` x ``grid`` [deg] is a sample of the
+    increasing ``th`` [deg] (within 1e-8 of its step): the cycles are then read as strided
+    slices, which is what :func:`numpy.interp` gives there, without the search. Else None."""
+    n = th.size
+    if n < 2 or grid.size < 1:
+        return None
+    s = (th[-1] - th[0]) / (n - 1)
+    step = grid[1] - grid[0] if grid.size > 1 else 720.0
+    if not s > 0:
+        return None
+    r = int(round(step / s))
+    per = int(round(720.0 / s))
+    i0 = int(round((cycles[0] * 720.0 - th[0]) / s))
+    m = cycles.size * grid.size
+    if r < 1 or per != r * grid.size or abs(per * s - 720.0) > 1e-8 * s or i0 < 0 \
+            or i0 + r * (m - 1) > n - 1 or np.any(np.diff(cycles) != 1):
+        return None
+    d = th[i0: i0 + r * (m - 1) + 1: r].reshape(cycles.size, grid.size) - grid
+    d -= (cycles * 720.0)[:, None]
+    tol = 1e-8 * s
+    if d.max() > tol or d.min() < -tol:
+        return None
+    return i0, r
+
+
+def _per_cycle_deg(th, values, step_deg, skip_start, skip_end):
+    """:func:`per_cycle` with the crank angle ``th`` in degrees."""
     v = np.asarray(values, dtype=float)
     grid = np.arange(0.0, 720.0 - 1e-9, step_deg)
     k0 = math.floor(th[0] / 720.0 + 1e-9)  # the record's first (often partial) cycle
@@ -114,6 +144,12 @@ def per_cycle(theta, values, step_deg: float = 0.5, skip_start: int = 1, skip_en
     cycles = cycles[(cycles * 720.0 >= th[0] - 1e-9) & ((cycles + 1) * 720.0 <= th[-1] + 1e-9)]
     if cycles.size == 0:
         raise VsensorError("record too short: no complete cycle left after dropping the edges")
+    on = _on_samples(th, cycles, grid)
+    if on is not None:  # the grid's angles are samples: a strided copy, as interp there
+        i0, r = on
+        stop = i0 + r * (cycles.size * grid.size - 1) + 1
+        out = v[..., i0:stop:r].reshape(v.shape[:-1] + (cycles.size, grid.size)).copy()
+        return grid, cycles, out
     ang = (cycles[:, None] * 720.0 + grid[None, :]).ravel()
     if v.ndim == 1:
         out = np.interp(ang, th, v).reshape(cycles.size, grid.size)
@@ -184,7 +220,7 @@ def cycle_average(values, angle_deg, grid_deg):
     if abs(grid[0]) > 1e-9 or abs(grid.size * step - 720.0) > 1e-6 * step:
         raise VsensorError("cycle_average: grid_deg must be the uniform 0-720 deg grid starting at 0")
     try:
-        _, _, per = per_cycle(np.deg2rad(np.asarray(angle_deg, dtype=float)), values, step_deg=step)
+        _, _, per = _per_cycle_deg(np.asarray(angle_deg, dtype=float), values, step, 1, 1)
     except VsensorError as e:
         raise VsensorError(f"cycle_average: {e}") from None
     return per.mean(axis=0), per

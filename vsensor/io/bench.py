@@ -22,6 +22,7 @@ import json
 import math
 import re
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -375,7 +376,17 @@ def _truth_arrays(truth: TruthData) -> dict[str, np.ndarray]:
     return arrays
 
 
-def save_bench(bench: BenchData, path, overwrite: bool = False, compress: bool = True) -> Path:
+#: Bench files are written uncompressed: ``vsensor estimate`` reads ~200 kB per engine
+#: cycle, which zlib inflates in ~1 ms (the whole estimate's budget at 100x real time,
+#: 1900 RPM) but a stored member reads in ~0.05 ms with its CRC. Truth files (read by the
+#: metrics only) stay deflated. Both are the same format: readers take either.
+BENCH_COMPRESS = False
+
+#: Truth files are deflated (:data:`BENCH_COMPRESS`).
+TRUTH_COMPRESS = True
+
+
+def save_bench(bench: BenchData, path, overwrite: bool = False, compress: bool = BENCH_COMPRESS) -> Path:
     """Validate ``bench`` and write it atomically to ``path`` (``.npz`` appended if missing).
 
     The file is written to a temporary file in the same directory and moved into place
@@ -391,7 +402,7 @@ def save_bench(bench: BenchData, path, overwrite: bool = False, compress: bool =
     overwrite : bool, optional
         Replace an existing file (default False: refuse).
     compress : bool, optional
-        Deflate the arrays (default True).
+        Deflate the arrays (default :data:`BENCH_COMPRESS`, False: stored, read fastest).
 
     Returns
     -------
@@ -415,7 +426,7 @@ def save_bench(bench: BenchData, path, overwrite: bool = False, compress: bool =
     return path
 
 
-def save_truth(truth: TruthData, path, overwrite: bool = False, compress: bool = True) -> Path:
+def save_truth(truth: TruthData, path, overwrite: bool = False, compress: bool = TRUTH_COMPRESS) -> Path:
     """Validate ``truth`` and write it atomically to the truth file of ``path``.
 
     ``path`` may be the bench path (``NAME.npz``) or the truth path (``NAME.truth.npz``).
@@ -430,7 +441,7 @@ def save_truth(truth: TruthData, path, overwrite: bool = False, compress: bool =
     overwrite : bool, optional
         Replace an existing file (default False: refuse).
     compress : bool, optional
-        Deflate the arrays (default True).
+        Deflate the arrays (default :data:`TRUTH_COMPRESS`, True).
 
     Returns
     -------
@@ -453,7 +464,7 @@ def save_truth(truth: TruthData, path, overwrite: bool = False, compress: bool =
 
 
 def save_working_point(bench: BenchData, truth: TruthData | None, path, overwrite: bool = False,
-                       compress: bool = True) -> tuple[Path, Path | None]:
+                       compress: bool | None = None) -> tuple[Path, Path | None]:
     """Write a working point: ``NAME.npz`` (bench) and ``NAME.truth.npz`` (truth).
 
     Both are validated first, written to temporary files in the target directory and then
@@ -476,8 +487,10 @@ def save_working_point(bench: BenchData, truth: TruthData | None, path, overwrit
         is refused.
     overwrite : bool, optional
         Replace existing files (default False: refuse).
-    compress : bool, optional
-        Deflate the arrays (default True).
+    compress : bool or None, optional
+        Deflate the arrays of both files (True) or of neither (False); default None: the
+        bench file stored (:data:`BENCH_COMPRESS`), the truth file deflated
+        (:data:`TRUTH_COMPRESS`).
 
     Returns
     -------
@@ -504,9 +517,9 @@ def save_working_point(bench: BenchData, truth: TruthData | None, path, overwrit
         if truth is not None:
             t_arrays, t_meta = _validated_truth_content(truth, truth_path)
             pairs.append((_write_temp(truth_path, t_arrays, _meta_to_json(t_meta, truth_path),
-                                      compress), truth_path))
+                                      TRUTH_COMPRESS if compress is None else compress), truth_path))
         pairs.append((_write_temp(bench_path, b_arrays, _meta_to_json(b_meta, bench_path),
-                                  compress), bench_path))
+                                  BENCH_COMPRESS if compress is None else compress), bench_path))
     except BaseException:
         for tmp, _ in pairs:
             _remove_quietly(tmp)
@@ -656,25 +669,12 @@ def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None) -
     if info.file_size > limit:
         raise DataError(path, key, f"too large: {info.file_size} bytes decompressed "
                                    f"(limit {limit} bytes); not read")
+    if info.compress_type == zipfile.ZIP_STORED and not info.flag_bits & 0x1 \
+            and info.compress_size == info.file_size:
+        return _read_stored(npz, info, key, path, limit)
     try:
         with npz._zf.open(info) as fp:
-            version = np.lib.format.read_magic(fp)
-            if version == (1, 0):
-                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
-            elif version == (2, 0):
-                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
-            else:
-                shape, fortran, dtype = np.lib.format._read_array_header(fp, version)
-            if dtype.hasobject:
-                raise DataError(path, key, "holds Python objects (pickled data are not read); "
-                                           "store a numeric array")
-            count = 1
-            for n in shape:
-                count *= int(n)
-            nbytes = count * dtype.itemsize
-            if nbytes > limit:
-                raise DataError(path, key, f"too large: shape {shape} of {dtype} is {nbytes} "
-                                           f"bytes (limit {limit} bytes); not read")
+            shape, fortran, dtype, count, nbytes = _npy_header(fp, key, path, limit)
             if nbytes > info.file_size:
                 raise DataError(path, key, f"cannot be read: truncated or corrupt (header "
                                            f"declares {nbytes} bytes, the member holds "
@@ -694,6 +694,75 @@ def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None) -
     if fortran:
         return arr.reshape(shape[::-1]).transpose().copy()
     return arr.reshape(shape).copy()
+
+
+def _npy_header(fp, key: str, path: Path, limit: int):
+    """Shape, order, dtype and byte count of the .npy header at ``fp`` (checked: no
+    Python objects, at most ``limit`` bytes)."""
+    version = np.lib.format.read_magic(fp)
+    if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+    elif version == (2, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+    else:
+        shape, fortran, dtype = np.lib.format._read_array_header(fp, version)
+    if dtype.hasobject:
+        raise DataError(path, key, "holds Python objects (pickled data are not read); "
+                                   "store a numeric array")
+    count = 1
+    for n in shape:
+        count *= int(n)
+    nbytes = count * dtype.itemsize
+    if nbytes > limit:
+        raise DataError(path, key, f"too large: shape {shape} of {dtype} is {nbytes} "
+                                   f"bytes (limit {limit} bytes); not read")
+    return shape, fortran, dtype, count, nbytes
+
+
+#: Local file header of a zip member: signature, then the name and extra-field lengths at
+#: bytes 26-29 (the data follow them).
+_LOCAL_HEADER = 30
+
+
+def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, limit: int) -> np.ndarray:
+    """A member stored without compression, read straight into its array: one read from
+    the file, no inflating and no intermediate copies. Its size is checked against the
+    zip directory and the .npy header, and its CRC-32 against the directory's, like a
+    deflated member's."""
+    fh = npz._fh
+    try:
+        fh.seek(info.header_offset)
+        head = fh.read(_LOCAL_HEADER)
+        if len(head) != _LOCAL_HEADER or head[:4] != b"PK\x03\x04":
+            raise DataError(path, key, "cannot be read: truncated or corrupt (bad zip member header)")
+        start = info.header_offset + _LOCAL_HEADER + int.from_bytes(head[26:28], "little") \
+            + int.from_bytes(head[28:30], "little")
+        fh.seek(start)
+        shape, fortran, dtype, count, nbytes = _npy_header(fh, key, path, limit)
+        n_head = fh.tell() - start
+        if n_head + nbytes != info.file_size:
+            raise DataError(path, key, f"cannot be read: truncated or corrupt (header declares "
+                                       f"{nbytes} bytes, the member holds "
+                                       f"{info.file_size - n_head})")
+        fh.seek(start)
+        header = fh.read(n_head)
+        arr = np.empty(count, dtype=dtype)
+        got = fh.readinto(arr.view(np.uint8)) if nbytes else 0
+    except DataError:
+        raise
+    except RecursionError:
+        raise DataError(path, key, "cannot be read: corrupt .npy header") from None
+    except Exception as e:  # struct.error, ValueError ... from a damaged member
+        raise DataError(path, key, f"cannot be read: truncated or corrupt "
+                                   f"({type(e).__name__}: {e})") from None
+    if got != nbytes:
+        raise DataError(path, key, f"cannot be read: truncated or corrupt ({got} of {nbytes} bytes)")
+    if zlib.crc32(arr.view(np.uint8), zlib.crc32(header)) != info.CRC:
+        raise DataError(path, key, "cannot be read: corrupt (its CRC-32 does not match the zip "
+                                   "directory's)")
+    if fortran:
+        return arr.reshape(shape[::-1]).transpose().copy()
+    return arr.reshape(shape)
 
 
 def _canonical_pressure_keys(keys, path) -> None:

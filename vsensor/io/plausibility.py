@@ -515,13 +515,19 @@ def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim) -> None:
     if mean is not None and np.all(np.isfinite(mean)):
         check_imep(float(net_imep(mean, g, spec, tdc_deg=tdc)), spec, key, file, warnings)
     # offset drift: the pressure at the start of compression (own angle -180 deg) per cycle
-    k = np.arange(math.ceil((grid[0] - tdc + 180.0) / 720.0), 10**6)
+    k0 = math.ceil((grid[0] - tdc + 180.0) / 720.0)
+    k = np.arange(k0, max(k0, math.floor((grid[-1] - tdc + 180.0) / 720.0) + 2))
     ang = tdc - 180.0 + 720.0 * k
     ang = ang[ang <= grid[-1]]
     if ang.size >= 3 and step > 0:
         idx = np.clip(np.round((ang - grid[0]) / step).astype(int), 0, n - 1)
         w = max(1, int(round(10.0 / step)))
-        lows = np.array([np.median(p[max(0, i - w): i + w + 1]) for i in idx])
+        inner = (idx >= w) & (idx + w < n)  # whole windows: one median over all of them
+        lows = np.empty(idx.size)
+        if inner.any():
+            lows[inner] = np.median(p[idx[inner, None] + np.arange(-w, w + 1)], axis=1)
+        for j in np.flatnonzero(~inner):
+            lows[j] = np.median(p[max(0, idx[j] - w): idx[j] + w + 1])
         trend = np.polyfit(np.arange(lows.size), lows, 1)[0] * (lows.size - 1)
         if abs(trend) > 0.3e5:
             warnings.append(f"{key}: transducer offset drifts {trend / 1e5:+.2f} bar over the "
