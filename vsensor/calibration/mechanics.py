@@ -11,9 +11,16 @@ several speeds put the excitation orders at different places relative to the mod
 
 Parameterisation: log factors v_k relative to the base engine, value = base · exp(v_k),
 with a weak prior v_k ~ N(0, σ²), σ = ``sigma_log`` (the data-sheet values are believed within
-tens of per cent). Joint least squares (:func:`scipy.optimize.least_squares`); the Jacobian
-is block-sparse (each working point's combustion block) plus dense mechanics columns by
-forward differences. 1-σ of the log factors from s²(JᵀJ)⁻¹ as in the estimator.
+tens of per cent). Joint least squares over the working points. The Jacobian is
+block-arrow shaped: each working point's combustion block (its own parameters only) and
+the dense mechanics columns (forward differences), the points coupled only through those
+columns. The default solver (``solver="schur"``, :func:`_joint_schur`) exploits that: a
+Levenberg–Marquardt iteration whose normal equations are reduced to the mechanics by the
+Schur complement of the per-point blocks, so an iteration costs O(points) — small solves
+per point and one of the size of the mechanics — where the dense trust-region solve
+(``solver="dense"``, :func:`scipy.optimize.least_squares` on the whole Jacobian, kept as
+the reference) grows with the cube of the points. 1-σ of the log factors from s²(JᵀJ)⁻¹
+as in the estimator (its blocks from the same Schur complement).
 
 The mean loss torque is fitted per working point (speed dependent); a single factor on the
 friction model's coefficients (Eq. 4.2–4.4) is then fitted to those by least squares and
@@ -37,6 +44,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 
 from vsensor.errors import VsensorError
@@ -186,7 +194,8 @@ class MechanicsCalibration:
 
 
 def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOptions(), names=MECH_PARAMS,
-                        sigma_log: float = 0.3, max_nfev: int = 40, low_band: float = 0.6) -> MechanicsCalibration:
+                        sigma_log: float = 0.3, max_nfev: int = 40, low_band: float = 0.6,
+                        solver: str = "schur") -> MechanicsCalibration:
     """Identify the mechanical parameters ``names`` jointly over several working points.
 
     Parameters
@@ -206,6 +215,11 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
     low_band : float
         The start's per-point fits use harmonics below ``low_band`` × the first torsional
         mode [Hz] of the base engine.
+    solver : {"schur", "dense"}
+        The joint least squares: ``"schur"`` (default) the Levenberg–Marquardt iteration on
+        the block-arrow normal equations (:func:`_joint_schur`, linear in the points);
+        ``"dense"`` :func:`scipy.optimize.least_squares` on the whole Jacobian (the
+        previous implementation, kept as the reference).
 
     Returns
     -------
@@ -216,10 +230,12 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
     Raises
     ------
     vsensor.errors.VsensorError
-        No measurement, or an unknown parameter name.
+        No measurement, an unknown parameter name or solver.
     """
     if not measurements:
         raise VsensorError("calibrate_mechanics needs at least one measurement")
+    if solver not in ("schur", "dense"):
+        raise VsensorError(f"unknown joint solver {solver!r}: 'schur' or 'dense'")
     base, _ = engine_with_load(spec)
     # without a load side the shaft ends at the flywheel: only the engine's own parameters
     names = tuple(n for n in names if base.load is not None or n not in LOAD_PARAMS)
@@ -278,14 +294,20 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
         Jm[nr:, :nm] = np.eye(nm) / sigma_log
         return Jm
 
-    X0 = np.concatenate([np.zeros(nm)] + xs)
-    sol = least_squares(fun, np.clip(X0, lo + 1e-9, hi - 1e-9), jac=jac, bounds=(lo, hi), x_scale="jac",
-                        max_nfev=max_nfev, xtol=1e-6, ftol=1e-8)
-    v, parts = split(sol.x)
-    s2 = 2 * sol.cost / max(sol.fun.size - sol.x.size, 1)
-    sig = np.sqrt(np.maximum(np.diag(np.linalg.pinv(sol.jac.T @ sol.jac))[:nm] * s2, 0.0))
+    X0 = np.clip(np.concatenate([np.zeros(nm)] + xs), lo + 1e-9, hi - 1e-9)
+    if solver == "schur":
+        X, cost, nfev, n_res, cov_diag = _joint_schur(probs, set_engine, X0, lo, hi, nm, sizes, sigma_log,
+                                                      max_nfev, xtol=1e-6, ftol=1e-8)
+    else:
+        sol = least_squares(fun, X0, jac=jac, bounds=(lo, hi), x_scale="jac", max_nfev=max_nfev, xtol=1e-6,
+                            ftol=1e-8)
+        X, cost, nfev, n_res = sol.x, float(sol.cost), int(sol.nfev), sol.fun.size
+        cov_diag = np.diag(np.linalg.pinv(sol.jac.T @ sol.jac))
+    v, parts = split(X)
+    s2 = 2 * cost / max(n_res - X.size, 1)
+    cov_diag = cov_diag * s2
+    sig = np.sqrt(np.maximum(cov_diag[:nm], 0.0))
     losses = [float(x[-1]) for x in parts]
-    cov_diag = np.diag(np.linalg.pinv(sol.jac.T @ sol.jac)) * s2
     ends = nm + np.cumsum(sizes) - 1
     loss_sig = [float(math.sqrt(max(cov_diag[k], 0.0))) for k in ends]
     # one factor on the friction MEP coefficients (Eq. 4.2-4.4) so the nominal loss model
@@ -300,10 +322,206 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
         f, crank=tuple(ff * x for x in f.crank), piston=tuple(ff * x for x in f.piston),
         valve=tuple(ff * x for x in f.valve)), name=eng.name + " (calibrated)")
     return MechanicsCalibration(engine=eng, names=names, v=v, sigma_log=sig, loss_torques=losses,
-                                friction_factor=ff, cost=float(sol.cost), nfev=int(sol.nfev),
+                                friction_factor=ff, cost=float(cost), nfev=int(nfev),
                                 rpms=[float(m.rpm) for m in measurements],
                                 brake_torques=[float(m.brake_torque) for m in measurements],
                                 oil_degC=[float(m.oil_degC) for m in measurements], loss_sigmas=loss_sig)
+
+
+def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float, max_nfev: int,
+                 xtol: float = 1e-6, ftol: float = 1e-8):
+    """The joint least squares of :func:`calibrate_mechanics` by a trust-region
+    Levenberg–Marquardt iteration (Moré 1978) that exploits its block-arrow Jacobian.
+
+    X = [v (nm mechanics log factors); x_1; …; x_n (each point's own parameters)]; the
+    residual is [r_1(v, x_1); …; r_n(v, x_n); v / σ]. The Jacobian has the point's own
+    block J_i = ∂r_i/∂x_i (:meth:`~vsensor.estimators.combustion.Problem.jacobian`) and
+    the mechanics columns W_i = ∂r_i/∂v (forward differences); the points are coupled only
+    through v. Each iteration compresses every point's [J_i W_i r_i] by a QR factorisation
+    to a square triangle; a damped step min ‖J s + r‖² + λ‖D s‖² (D the columns' norms,
+    their running maximum, as ``x_scale="jac"``) eliminates each point's s_i by a small QR
+    of its triangle with its damping rows — the Schur complement in orthogonal form, as
+    stable as a QR of the whole Jacobian — leaves a least squares in s_v of the mechanics'
+    size, and back-substitutes s_i. An iteration costs O(points): no factorisation of the
+    whole Jacobian. λ makes ‖D s‖ meet the trust radius, which follows the ratio of the
+    actual to the predicted decrease; the trust region is shaped by the columns' norms and,
+    as in scipy's ``trf``, by each variable's distance to the bound it moves towards
+    (Coleman–Li); the step is projected strictly inside the bounds. It stops when the
+    actual and predicted decreases fall below ``ftol`` (relative to the cost), the step
+    below ``xtol`` (relative to X), or after ``max_nfev`` residual evaluations.
+
+    Parameters
+    ----------
+    probs : list of vsensor.estimators.combustion.Problem
+        One per working point.
+    set_engine : callable
+        ``set_engine(v)`` puts the engine with the log factors v [-] into every problem.
+    X0 : ndarray, shape (nm + Σ sizes,)
+        The start, inside the bounds (log factors [-], then each point's parameters).
+    lo, hi : ndarray
+        The bounds, same shape.
+    nm : int
+        Number of mechanics log factors [-].
+    sizes : sequence of int
+        Each point's number of parameters [-].
+    sigma_log : float
+        Prior 1-σ of every log factor [-].
+    max_nfev : int
+        Most residual evaluations [-] (each evaluates every point once).
+    xtol, ftol : float
+        Relative step and cost tolerances [-].
+
+    Returns
+    -------
+    X : ndarray
+        The solution (same layout as ``X0``).
+    cost : float
+        ½‖r‖² at X [-].
+    nfev : int
+        Residual evaluations [-] (the forward differences of W not counted).
+    n_res : int
+        Number of residuals [-].
+    cov_diag : ndarray
+        diag((JᵀJ)⁻¹) at X (unscaled by the residual variance), same layout as X [-].
+    """
+    n_pts = len(probs)
+    ends = np.cumsum([nm] + list(sizes))
+    sl = [slice(int(ends[i]), int(ends[i + 1])) for i in range(n_pts)]
+    prior = np.eye(nm) / sigma_log
+
+    def residuals(X):
+        set_engine(X[:nm])
+        return [p.residual(X[s]) for p, s in zip(probs, sl)]
+
+    def cost_of(rs, v):
+        return 0.5 * (sum(float(r @ r) for r in rs) + float(v @ v) / sigma_log**2)
+
+    def linearise(X, rs):
+        """Every point's J_i and W_i, and its [J_i W_i r_i] compressed to a triangle."""
+        v = X[:nm]
+        Js = [p.jacobian(X[s]) for p, s in zip(probs, sl)]
+        Ws = [np.empty((r.size, nm)) for r in rs]
+        h = 1e-4
+        for j in range(nm):
+            v2 = v.copy()
+            v2[j] += h
+            set_engine(v2)
+            for p, s, r, W in zip(probs, sl, rs, Ws):
+                W[:, j] = (p.residual(X[s]) - r) / h
+        set_engine(v)
+        tri = [np.linalg.qr(np.column_stack([J, W, r]), mode="r") for J, W, r in zip(Js, Ws, rs)]
+        g = np.concatenate([sum(W.T @ r for W, r in zip(Ws, rs)) + v / sigma_log**2]
+                           + [J.T @ r for J, r in zip(Js, rs)])
+        col2 = np.concatenate([sum(np.sum(W * W, axis=0) for W in Ws) + 1.0 / sigma_log**2]
+                              + [np.sum(J * J, axis=0) for J in Js])
+        return Js, Ws, tri, g, col2
+
+    def eliminate(tri, v, d, lam):
+        """Each point's damped triangle with its own parameters eliminated: the blocks
+        (R_xx, R_xv, r_x) and the rows in v left, stacked with the prior and v's damping."""
+        blocks, rows = [], []
+        for T, s in zip(tri, sl):
+            k = s.stop - s.start
+            M = T if lam == 0.0 else np.vstack([T, np.column_stack(
+                [np.sqrt(lam) * np.diag(d[s]), np.zeros((k, nm + 1))])])
+            R = np.linalg.qr(M, mode="r") if lam != 0.0 else M
+            blocks.append((R[:k, :k], R[:k, k:k + nm], R[:k, -1]))
+            rows.append(R[k:k + nm, k:])
+        rows.append(np.column_stack([prior, v / sigma_log]))
+        if lam != 0.0:
+            rows.append(np.column_stack([np.sqrt(lam) * np.diag(d[:nm]), np.zeros(nm)]))
+        return blocks, np.vstack(rows)
+
+    def solve_step(tri, v, d, lam):
+        blocks, Rv = eliminate(tri, v, d, lam)
+        sv = np.linalg.lstsq(Rv[:, :nm], -Rv[:, nm], rcond=None)[0]
+        parts = [sv]
+        for Rxx, Rxv, rx in blocks:
+            parts.append(np.linalg.lstsq(Rxx, -(rx + Rxv @ sv), rcond=None)[0] if lam == 0.0 else
+                         _solve_upper(Rxx, -(rx + Rxv @ sv)))
+        return np.concatenate(parts)
+
+    lo_in, hi_in = lo + 1e-9, hi - 1e-9
+    X = np.clip(np.asarray(X0, float), lo_in, hi_in)
+    rs = residuals(X)
+    cost = cost_of(rs, X[:nm])
+    nfev = 1
+    d2 = None
+    delta = None
+    done = False
+    while nfev < max_nfev and not done:
+        Js, Ws, tri, g, col2 = linearise(X, rs)
+        d2 = np.maximum(col2, 1e-24) if d2 is None else np.maximum(d2, col2)  # running maximum
+        # Coleman-Li scaling as scipy's trf: a variable moving towards a bound is scaled by
+        # its distance to it, so the steps stay inside and shrink near the bound
+        cl = np.where(g < 0, hi - X, np.where(g > 0, X - lo, 1.0))
+        d = np.sqrt(d2 / np.maximum(cl, 1e-300))
+        if delta is None:
+            delta = float(np.linalg.norm(d * X)) or 1.0
+        while nfev < max_nfev:
+            s = solve_step(tri, X[:nm], d, 0.0)
+            if not np.all(np.isfinite(s)) or np.linalg.norm(d * s) > 1.1 * delta:
+                lam_lo, lam_hi = 0.0, None  # outside the trust region: damp to its radius
+                lam = float(np.linalg.norm(g / d)) / delta
+                for _ in range(40):
+                    s = solve_step(tri, X[:nm], d, lam)
+                    ns = float(np.linalg.norm(d * s))
+                    if 0.9 * delta <= ns <= 1.1 * delta:
+                        break
+                    if ns > delta:
+                        lam_lo = lam
+                    else:
+                        lam_hi = lam
+                    lam = 10.0 * lam if lam_hi is None else \
+                        (math.sqrt(lam_lo * lam_hi) if lam_lo > 0 else 0.1 * lam_hi)
+            step = np.clip(X + s, lo_in, hi_in) - X  # projected, strictly inside as scipy's trf
+            Xn = X + step
+            rn = residuals(Xn)
+            nfev += 1
+            cn = cost_of(rn, Xn[:nm])
+            # the Gauss-Newton model's decrease for the step taken: -(g.s + |J s|^2 / 2)
+            js2 = sum(float(np.sum((J @ step[si] + W @ step[:nm]) ** 2)) for J, W, si in zip(Js, Ws, sl)) \
+                + float(step[:nm] @ step[:nm]) / sigma_log**2
+            pred = -(float(g @ step) + 0.5 * js2)
+            actual = cost - cn
+            rho = actual / pred if pred > 0 else -1.0
+            ns = float(np.linalg.norm(d * step))
+            if rho < 0.25:
+                delta = 0.25 * ns
+            elif rho > 0.75 and ns >= 0.9 * delta:
+                delta = 2.0 * delta
+            # the tolerances on the plain step and cost, as scipy's least_squares
+            small_x = float(np.linalg.norm(step)) <= xtol * (xtol + float(np.linalg.norm(X)))
+            if actual > 0:
+                small_f = actual <= ftol * cost and pred <= ftol * cost
+                X, rs, cost = Xn, rn, cn
+                done = small_f or small_x
+                break
+            if small_x:
+                done = True  # no shorter step lowers the cost: a minimum
+                break
+    # diag((J^T J)^-1) at the solution from the block triangle R of J (parameters ordered
+    # x_1 ... x_n, v): (J^T J)^-1 = R^-1 R^-T, R^-1 = [[R_xx^-1, -R_xx^-1 R_xv R_v^-1], [0, R_v^-1]]
+    Js, Ws, tri, g, col2 = linearise(X, rs)
+    blocks, Rv = eliminate(tri, X[:nm], None, 0.0)
+    Rv_inv = np.linalg.pinv(np.linalg.qr(Rv[:, :nm], mode="r"))
+    cov = [np.sum(Rv_inv**2, axis=1)]
+    for Rxx, Rxv, _ in blocks:
+        Ri = np.linalg.pinv(Rxx)
+        T = Ri @ Rxv @ Rv_inv
+        cov.append(np.sum(Ri**2, axis=1) + np.sum(T**2, axis=1))
+    n_res = sum(r.size for r in rs) + nm
+    return X, float(cost), int(nfev), int(n_res), np.concatenate(cov)
+
+
+def _solve_upper(R, b):
+    """``R⁻¹ b`` for an upper-triangular ``R`` (least squares where it is singular)."""
+    try:
+        if np.all(np.abs(np.diag(R)) > 1e-300):
+            return solve_triangular(R, b)
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    return np.linalg.lstsq(R, b, rcond=None)[0]
 
 
 #: The loss map's candidate terms: a constant, the speed, the speed squared (the friction
