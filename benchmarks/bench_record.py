@@ -6,16 +6,18 @@ Simulates a 1900 RPM, 50 % load working point of the test cell twice, with ``--l
 process after a warm-up run, for the optical disk and the 60−2 wheel, with and without
 ``--per-cycle``. The CPU time (best of ``--repeat``) of the long record minus the short
 one, divided by the cycles between them, is what one more engine cycle costs the command:
-reading, inflating and checking the file, the signal chain and its repairs, the mean fit,
-the per-cycle step and writing the estimate (the imports and the start-up do not grow with
-the record). Its ratio to the engine cycle (63 ms at 1900 RPM) is the real-time factor
-(target >= 100x).
+reading and checking the file, the signal chain and its repairs, the mean fit, the
+per-cycle step and writing the estimate, the input's SHA-256 included (the imports and the
+start-up do not grow with the record). Its ratio to the engine cycle (63 ms at 1900 RPM)
+is the real-time factor (target >= 100x).
 
-The previous implementation is measured in the same run (``previous.py``: the dense
-least-squares speed harmonics, a recorded cylinder's metrics one cycle at a time, its 0.1°
-channel resampled a second time) and printed as previous / now. Inflating the compressed
-bench file is part of the command; its share (the same in both) is printed beside. One
-core: ``OPENBLAS_NUM_THREADS=1`` (set here before numpy is imported). Run:
+The previous implementation is measured in the same run and printed as previous / now:
+the same records written deflated, as ``simulate`` wrote them before (the reader inflates
+them), with the functions ``previous.py`` swaps back in (the dense least-squares speed
+harmonics, a recorded cylinder's metrics one cycle at a time, its 0.1° channel resampled a
+second time, every cycle resampled by interpolation). ``load_bench`` alone is printed for
+both files: reading a stored member and checking its CRC against inflating it. One core:
+``OPENBLAS_NUM_THREADS=1`` (set here before numpy is imported). Run:
 
     PYTHONPATH=. python benchmarks/bench_record.py [--repeat 3] [--long 60] [--short 12]
         [--wheels optical,inductive] [--no-previous]
@@ -40,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # previous.py beside t
 from previous import previous_implementation  # noqa: E402
 
 from vsensor.cli import main as vsensor_main  # noqa: E402
+from vsensor.io.bench import load_bench  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,8 +76,8 @@ def estimate_seconds(bench: Path, out: Path, wheel: str, per_cycle: bool, repeat
     return best
 
 
-def inflate_seconds(path: Path, repeat: int = 3) -> float:
-    """CPU time to read and inflate every member of a bench file once (best of ``repeat``) [s].
+def load_seconds(path: Path, repeat: int = 3) -> float:
+    """CPU time of :func:`vsensor.io.bench.load_bench` on a bench file (best of ``repeat``) [s].
 
     Parameters
     ----------
@@ -91,11 +94,30 @@ def inflate_seconds(path: Path, repeat: int = 3) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.process_time()
-        with zipfile.ZipFile(path) as z:
-            for name in z.namelist():
-                z.read(name)
+        load_bench(path)
         best = min(best, time.process_time() - t0)
     return best
+
+
+def deflated_copy(src: Path, dst: Path) -> Path:
+    """The bench file ``src`` re-written with every member deflated (zlib level 1), as the
+    test cell wrote bench files before.
+
+    Parameters
+    ----------
+    src, dst : Path
+        The stored file and the copy to write.
+
+    Returns
+    -------
+    Path
+        ``dst``.
+    """
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zout:
+        for info in zin.infolist():
+            zout.writestr(info.filename, zin.read(info.filename))
+    return dst
 
 
 def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical", "inductive"),
@@ -118,33 +140,37 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
     Returns
     -------
     dict
-        ``{(wheel, per_cycle, impl): ms_per_cycle}`` and ``"inflate_ms_per_cycle"``,
-        ``"cycle_ms"`` [ms].
+        ``{(wheel, per_cycle, impl): ms_per_cycle}``, ``"load_ms_per_cycle"`` and
+        ``"load_deflated_ms_per_cycle"`` (load_bench alone), ``"cycle_ms"`` [ms].
     """
     t_cycle = 120.0 / rpm
     fig = {"cycle_ms": 1e3 * t_cycle}
+    per = 1.0 / (n_long - n_short)
     with tempfile.TemporaryDirectory() as tmp:
-        paths = {}
+        paths, old = {}, {}
         for n in (n_short, n_long):
             paths[n] = Path(tmp) / f"wp{n}.npz"
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
             subprocess.run([sys.executable, "-m", "vsensor", "simulate", "--rpm", str(rpm), "--load", str(load),
                             "--cycles", str(n), "-o", str(paths[n])], env=env, check=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            old[n] = deflated_copy(paths[n], Path(tmp) / "deflated" / f"wp{n}.npz")
         out = Path(tmp) / "est.npz"
-        fig["inflate_ms_per_cycle"] = 1e3 * (inflate_seconds(paths[n_long]) - inflate_seconds(paths[n_short])) \
-            / (n_long - n_short)
+        for key, files in (("load_ms_per_cycle", paths), ("load_deflated_ms_per_cycle", old)):
+            fig[key] = 1e3 * per * (load_seconds(files[n_long], repeat) - load_seconds(files[n_short], repeat))
         impls = ("now", "previous") if previous else ("now",)
         estimate_seconds(paths[n_short], out, wheels[0], True, 1)  # warm-up: imports, caches
         for wheel in wheels:
             for pc in (False, True):
                 for impl in impls:
+                    files = old if impl == "previous" else paths
                     with previous_implementation() if impl == "previous" else contextlib.nullcontext():
-                        t = {n: estimate_seconds(paths[n], out, wheel, pc, repeat) for n in (n_short, n_long)}
-                    fig[(wheel, pc, impl)] = 1e3 * (t[n_long] - t[n_short]) / (n_long - n_short)
+                        t = {n: estimate_seconds(files[n], out, wheel, pc, repeat) for n in (n_short, n_long)}
+                    fig[(wheel, pc, impl)] = 1e3 * per * (t[n_long] - t[n_short])
     print(f"record path, 'vsensor estimate' (combustion, 6 cylinders, {rpm:g} RPM, {100 * load:g} % load): "
           f"CPU per additional engine cycle ({n_long} against {n_short} cycles, best of {repeat}); "
-          f"an engine cycle lasts {fig['cycle_ms']:.1f} ms")
+          f"an engine cycle lasts {fig['cycle_ms']:.1f} ms; target <= {fig['cycle_ms'] / 100:.2f} ms/cycle "
+          "= 100x real time")
     print(f"  {'wheel':<10} {'per-cycle':<10} {'ms/cycle':>9} {'x real time':>12}"
           + (f" {'previous ms':>12} {'previous x':>11} {'previous/now':>13}" if previous else ""))
     for wheel in wheels:
@@ -155,8 +181,9 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
                 ms0 = fig[(wheel, pc, "previous")]
                 line += f" {ms0:12.2f} {fig['cycle_ms'] / ms0:11.0f} {ms0 / ms:13.1f}"
             print(line)
-    print(f"  of which inflating the compressed bench file: {fig['inflate_ms_per_cycle']:.2f} ms/cycle "
-          f"(target: <= {fig['cycle_ms'] / 100:.2f} ms/cycle = 100x real time)")
+    ld, ld0 = fig["load_ms_per_cycle"], fig["load_deflated_ms_per_cycle"]
+    print(f"  of which load_bench: {ld:.3f} ms/cycle from the stored file ({fig['cycle_ms'] / ld:.0f}x real time), "
+          f"{ld0:.3f} ms/cycle from the deflated one (previous/now {ld0 / ld:.1f})")
     return fig
 
 

@@ -9,7 +9,14 @@ current one in the same run (imported by ``bench_record.py`` and its child proce
 * a recorded cylinder's per-cycle metrics by :func:`vsensor.analysis.combustion_metrics`
   cycle by cycle instead of all cycles at once;
 * the cycle-averaged channels without their per-cycle arrays, so that a recorded cylinder
-  resamples its 0.1° channel again, as before.
+  resamples its 0.1° channel again, as before;
+* every cycle resampled by interpolation (``vsensor.conventions.per_cycle`` without its
+  strided read of grid angles that are samples), as before.
+
+Two earlier changes are not swapped here but measured by the benchmarks themselves: the
+bench file written deflated (``bench_record.py`` reads a deflated copy of the same file
+for the previous figure) and the mechanical calibration's dense joint solve
+(``calibrate_mechanics(..., solver="dense")``, ``bench_calibrate.py``).
 
 Nothing in ``vsensor`` depends on this module; it patches attributes of the imported
 modules inside a ``with`` block and restores them after it.
@@ -49,9 +56,11 @@ def previous_implementation():
     Returns
     -------
     contextlib.AbstractContextManager
-        On entry the modules ``vsensor.signals.cad``, ``vsensor.estimators.combustion`` and
-        ``vsensor.estimators.builtin`` are patched in place; on exit they are restored.
+        On entry the modules ``vsensor.signals.cad``, ``vsensor.estimators.combustion``,
+        ``vsensor.estimators.builtin`` and ``vsensor.conventions`` are patched in place; on
+        exit they are restored.
     """
+    from vsensor import conventions
     from vsensor.estimators import builtin, combustion
     from vsensor.signals import cad, channels
 
@@ -64,7 +73,8 @@ def previous_implementation():
                (combustion, "cycle_speed_harmonics", cad._cycle_speed_harmonics_reference),
                (builtin, "cycle_metrics", _cycle_metrics_loop),
                (combustion, "bench_cycle_channels", without_cycles),
-               (builtin, "bench_cycle_channels", without_cycles)]
+               (builtin, "bench_cycle_channels", without_cycles),
+               (conventions, "_on_samples", lambda th, cycles, grid: None)]
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
     for mod, name, new in patches:
         setattr(mod, name, new)

@@ -10,6 +10,9 @@
   :func:`vsensor.analysis.combustion_metrics` cycle by cycle (1e-9 relative for the
   integrals, 1e-9 deg for the angles), a cycle with a NaN refused as before.
 * The running median's memo gives what a fresh filter gives and never aliases its result.
+* Cycles read as strided slices where the grid's angles are samples
+  (:func:`vsensor.conventions.per_cycle`) equal the interpolated ones to 1e-12 relative; an
+  angle array that is not such a grid is interpolated as before.
 * A whole combustion estimate of a test-cell working point with the optimised functions
   equals the estimate with the previous ones within 1e-6 of each value (IMEP, peak
   pressure, CA50 and the traces; the fit's own tolerance is coarser).
@@ -22,6 +25,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from vsensor import conventions
 from vsensor.analysis import combustion_metrics
 from vsensor.errors import VsensorError
 from vsensor.estimators import builtin, combustion
@@ -149,6 +153,7 @@ def _previous(monkeypatch):
     monkeypatch.setattr(combustion, "bench_cycle_channels", without_cycles)
     monkeypatch.setattr(builtin, "bench_cycle_channels", without_cycles)
     monkeypatch.setattr(builtin, "cycle_metrics", loop)
+    monkeypatch.setattr(conventions, "_on_samples", lambda th, cycles, grid: None)
 
 
 @pytest.mark.parametrize("wheel_name", ["optical", "inductive"])
@@ -172,3 +177,40 @@ def test_the_optimised_estimate_equals_the_previous_one(synthetic_grid, monkeypa
         for k, v in (s_before.get("sigma") or {}).items():
             if v is not None:
                 assert s_now["sigma"][k] == pytest.approx(v, rel=1e-6, abs=1e-9), (c, k)
+
+
+def _interpolated(th_deg, values, step_deg):
+    """per_cycle as before the strided read: np.interp at every grid angle of the kept cycles."""
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(conventions, "_on_samples", lambda th, cycles, grid: None)
+        return conventions.per_cycle(np.radians(th_deg), values, step_deg=step_deg)
+
+
+@pytest.mark.parametrize("step_deg", [0.1, 0.5, 1.0, 0.3, 0.25])
+@pytest.mark.parametrize("start_deg", [0.0, 0.05, -0.25])
+def test_strided_cycles_equal_interpolation(step_deg, start_deg):
+    rng = np.random.default_rng(3)
+    n_cyc = 7
+    th = start_deg + 0.05 * np.arange(int(n_cyc * 720 / 0.05))  # a 0.05 deg grid, as a bench's 0.1 deg
+    v = np.vstack([np.sin(np.radians(th) * 3.0) * 1e6 + 1e5, rng.normal(size=th.size)])
+    g, cyc, out = conventions.per_cycle(np.radians(th), v, step_deg=step_deg)
+    g0, cyc0, out0 = _interpolated(th, v, step_deg)
+    np.testing.assert_array_equal(g, g0)
+    np.testing.assert_array_equal(cyc, cyc0)
+    assert np.max(np.abs(out - out0)) <= 1e-12 * np.max(np.abs(out0))
+    assert conventions._on_samples(th, cyc, g) is not None  # every grid angle is a sample here
+    out[0, 0, 0] += 1.0  # a copy: the input is not aliased
+    assert v[0].max() <= 1.1e6 + 1e5
+    mean, per = conventions.cycle_average(v[1], th, np.arange(0.0, 720.0 - 1e-9, step_deg))
+    np.testing.assert_allclose(per, out0[1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(mean, out0[1].mean(axis=0), rtol=0, atol=1e-9)
+
+
+def test_angles_that_are_not_the_grid_are_interpolated():
+    rng = np.random.default_rng(4)
+    th = 0.1 * np.arange(6 * 7200) + rng.uniform(-0.02, 0.02, 6 * 7200)
+    v = np.cos(np.radians(th) * 2.5)
+    g, cyc, out = conventions.per_cycle(np.radians(th), v, step_deg=0.5)
+    assert conventions._on_samples(th, cyc, g) is None
+    g0, cyc0, out0 = _interpolated(th, v, 0.5)
+    np.testing.assert_array_equal(out, out0)

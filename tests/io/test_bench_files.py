@@ -100,6 +100,45 @@ def test_uncompressed_round_trip(tmp_path):
     np.testing.assert_array_equal(load_bench(p).pressure[6], bench.pressure[6])
 
 
+def test_working_point_writes_the_bench_stored_and_the_truth_deflated(tmp_path):
+    """Bench files are stored (read without inflating), truth files deflated; a deflated
+    bench file (as written before) reads back to the same arrays, and so does a stored
+    truth file with its 2-D arrays."""
+
+    bench = make_bench(n_cycles=3)
+    bp, tp = save_working_point(bench, make_truth(bench), tmp_path / "wp")
+    with zipfile.ZipFile(bp) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+    with zipfile.ZipFile(tp) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_DEFLATED}
+    old = save_bench(bench, tmp_path / "old", compress=True)
+    a, b = load_bench(bp), load_bench(old)
+    for key in ("optical_edge_times", "inductive_edge_times", "cam_pulse_times", "pressure_angle_deg",
+                "intake_pressure", "exhaust_pressure", "brake_torque"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+        assert getattr(a, key).dtype == np.float64
+    for c in bench.pressure:
+        np.testing.assert_array_equal(a.pressure[c], b.pressure[c])
+    t = load_truth(save_truth(load_truth(tp), tmp_path / "plain", compress=False))
+    np.testing.assert_array_equal(t.pressures, load_truth(tp).pressures)
+    np.testing.assert_array_equal(t.node_speed, load_truth(tp).node_speed)
+
+
+def test_stored_fortran_array_reads_back(tmp_path):
+    p = tmp_path / "f.npz"
+    a = np.asfortranarray(np.arange(12.0).reshape(3, 4))
+    with zipfile.ZipFile(p, "w", zipfile.ZIP_STORED) as z:
+        with z.open("meta.npy", "w") as m:
+            np.lib.format.write_array(m, np.array('{"format_version": "1.0"}'))
+        with z.open("x.npy", "w") as m:
+            np.lib.format.write_array(m, a)
+    from vsensor.io.bench import _open_npz, _read_array
+
+    with _open_npz(p) as npz:
+        got = _read_array(npz, "x", p)
+    np.testing.assert_array_equal(got, a)
+
+
 def test_bench_loader_never_sees_truth(wp):
     bp, tp, _, _ = wp
     got = load_bench(bp)
