@@ -95,7 +95,7 @@ def main() -> None:
         t0 = time.perf_counter()
         bp, tp = save_working_point(bench, truth, Path(d) / "wp")
         t_save = time.perf_counter() - t0
-        print(f"  save (compressed)    {t_save:8.2f} s;  bench {bp.stat().st_size / 1e6:.1f} MB, "
+        print(f"  save (bench stored, truth deflated) {t_save:5.2f} s;  bench {bp.stat().st_size / 1e6:.1f} MB, "
               f"truth {tp.stat().st_size / 1e6:.1f} MB")
 
     if args.grid or args.grid_points:
