@@ -214,3 +214,17 @@ def test_angles_that_are_not_the_grid_are_interpolated():
     assert conventions._on_samples(th, cyc, g) is None
     g0, cyc0, out0 = _interpolated(th, v, 0.5)
     np.testing.assert_array_equal(out, out0)
+
+
+@pytest.mark.parametrize("g, n_cycles, k0, m", [(360, 49, 49, 1128), (360, 4, 4, 93), (7, 5, 0, 12), (180, 11, 3, 200)])
+def test_chirp_z_bins_equal_the_zero_padded_fft(g, n_cycles, k0, m):
+    """The per-cycle model's torque-sensitivity spectrum by the chirp z-transform equals the
+    zero-padded FFT it replaced, bin for bin (1e-12 of the largest)."""
+    from vsensor.estimators.cyclefit import _zero_padded_dft
+
+    x = np.random.default_rng(g + m).normal(size=(3, 2, g))
+    n_total = n_cycles * g
+    ref = np.fft.rfft(x, n=n_total, axis=-1)[..., k0:k0 + m]
+    got = _zero_padded_dft(x, n_total, k0, m)
+    assert got.shape == ref.shape
+    assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))

@@ -372,7 +372,7 @@ class CycleModel:
         G = flywheel_response(spec, f)  # (n, R)
         # tau-hat at nu_r = r/N: the own-angle waveform (from -360 deg) zero-padded to the
         # record length, one FFT; the factor e^{i pi nu} moves its origin to the firing TDC
-        F = np.fft.rfft(tau, n=N * tau.shape[-1], axis=-1)[..., r]  # (n, 2, R); tau is real
+        F = _zero_padded_dft(tau, N * tau.shape[-1], int(r[0]), r.size)  # (n, 2, R); tau is real
         that = (F * np.exp(1j * np.pi * nu)[None, None, :]).transpose(0, 2, 1) * (settings.step_deg / (720.0 * N))
         tdc = np.asarray(spec.tdc_deg, float) - opt.offset_deg  # TDCs from the analysed cycle's start
         if np.any(tdc < 0) or np.any(tdc >= 720.0):
@@ -571,6 +571,40 @@ def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, m
     cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg,
                                        options.offset_deg)
     return CycleModel(fit, spec, meas, cycles.size, pitch, options).estimate(cycles, per)
+
+
+def _zero_padded_dft(x, n_total: int, k0: int, m: int) -> np.ndarray:
+    """``numpy.fft.rfft(x, n=n_total)[..., k0:k0 + m]`` of a short real ``x`` (G samples,
+    G ≪ n_total) by Bluestein's chirp z-transform: with nk = (n² + k² − (k − n)²)/2 the
+    bins are a convolution of length m + G − 1, made by FFTs of that length (a power of
+    two) instead of one of ``n_total``; the chirps' phases are taken modulo 2 n_total in
+    integers, so the result equals the long FFT's to rounding (1e-15 relative).
+
+    Parameters
+    ----------
+    x : ndarray, shape (..., G)
+        The samples [any unit].
+    n_total : int
+        The zero-padded length [-].
+    k0, m : int
+        The first bin and the number of bins [-].
+
+    Returns
+    -------
+    ndarray, complex, shape (..., m)
+        The DFT bins k0 … k0 + m − 1 [unit of x].
+    """
+    x = np.asarray(x, float)
+    g = x.shape[-1]
+    size = 1 << int(math.ceil(math.log2(m + g - 1)))
+
+    def chirp(q):  # W^(q^2 / 2), W = exp(-2 pi i / n_total)
+        q = np.asarray(q, np.int64)
+        return np.exp(-1j * np.pi * ((q * q) % (2 * n_total)) / n_total)
+
+    a = np.fft.fft(x * chirp(np.arange(g)), size, axis=-1)
+    c = np.fft.fft(np.conj(chirp(k0 - (g - 1) + np.arange(m + g - 1))), size)
+    return np.fft.ifft(a * c, axis=-1)[..., g - 1:g - 1 + m] * chirp(k0 + np.arange(m))
 
 
 def _firing_window(w_rec, tdc, N, step_deg):
