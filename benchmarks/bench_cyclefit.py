@@ -8,7 +8,9 @@ core; results no later than one cycle after the cycle ends):
 * the signal chain (tooth times → speed, sensor faults checked and repaired), shared by the
   mean fit and the per-cycle path;
 * the record path (:func:`vsensor.estimators.cyclefit.per_cycle_combustion`: every cycle's
-  IMEP, CA50, peak pressure and location from the whole record at once, given the speed);
+  IMEP, CA50, peak pressure and location from the whole record at once, given the speed),
+  beside the previous implementation in the same run (the torque sensitivities' spectrum
+  from one FFT of the whole zero-padded record instead of the chirp z-transform);
 * the streaming path (:class:`vsensor.pipeline.streaming.StreamingCombustion`, blocks of 8
   cycles, the edges delivered in chunks of ``chunk_ms`` ms (0.5 and 5) as a DAQ would): CPU time
   per cycle of the whole feeding loop, beside the previous implementation that merged every
@@ -37,6 +39,7 @@ from vsensor.estimators.combustion import (  # noqa: E402
     measure,
     record_speed,
 )
+from vsensor.estimators import cyclefit  # noqa: E402
 from vsensor.estimators.cyclefit import (  # noqa: E402
     PER_CYCLE_KEYS,
     CycleModel,
@@ -70,6 +73,13 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5
     t_fit, fit = _best(lambda: fit_working_point(meas, spec, FitOptions(use_transducers=False)), repeat)
     t_rec, cc = _best(lambda: per_cycle_combustion(meas.speed, fit, spec, meas), repeat)
     n_cyc = int(cc.cycles.size)
+    # previous: the torque sensitivities' spectrum from one FFT of the whole zero-padded record
+    fast = cyclefit._zero_padded_dft
+    cyclefit._zero_padded_dft = lambda x, n_total, k0, m: np.fft.rfft(x, n=n_total, axis=-1)[..., k0:k0 + m]
+    try:
+        t_rec0, _ = _best(lambda: per_cycle_combustion(meas.speed, fit, spec, meas), repeat)
+    finally:
+        cyclefit._zero_padded_dft = fast
     # streaming: a model prepared once for the block length, the noise of the record path
     cycles, per, pitch = record_cycles(bench, "optical")
     model = CycleModel(fit, spec, meas, block, pitch, CycleOptions(metrics=PER_CYCLE_KEYS), noise=cc.noise)
@@ -112,6 +122,7 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5
            "fit_ms_per_cycle": 1e3 * t_fit / n_cyc, "record_ms_per_cycle": 1e3 * t_rec / n_cyc,
            "record_x_real_time": t_cycle * n_cyc / t_rec,
            "record_with_fit_x_real_time": t_cycle * n_cyc / (t_rec + t_fit + t_sig),
+           "record_previous_x_real_time": t_cycle * n_cyc / t_rec0, "record_previous_over_now": t_rec0 / t_rec,
            "stream": [{"chunk_ms": ms, "chunk_edges": ch, "ms_per_cycle": 1e3 * b / n_stream,
                        "x_real_time": t_cycle * n_stream / b, "previous_x_real_time": t_cycle * n_stream / b0,
                        "previous_over_now": b0 / b,
@@ -125,8 +136,9 @@ def main(rpm: float = 1900, load: float = 0.5, repeat: int = 3, chunk_ms=(0.5, 5
     print(f"  signal chain (edges->speed)  {fig['signal_ms_per_cycle']:.3f} ms per cycle (tooth faults checked, shared)")
     print(f"  mean fit (once per record)   {fig['fit_ms_per_cycle']:.3f} ms per cycle of the record")
     print(f"  record path                  {fig['record_ms_per_cycle']:.3f} ms/cycle = "
-          f"{fig['record_x_real_time']:.0f}x real time   (target >= 100x); with the signal chain and mean fit "
-          f"{fig['record_with_fit_x_real_time']:.0f}x")
+          f"{fig['record_x_real_time']:.0f}x real time   (target >= 1000x); with the signal chain and mean fit "
+          f"{fig['record_with_fit_x_real_time']:.0f}x; previous (one long FFT of the sensitivities) "
+          f"{fig['record_previous_x_real_time']:.0f}x, previous/now {fig['record_previous_over_now']:.2f}")
     for st in fig["stream"]:
         print(f"  streaming ({block}-cycle blocks)    {st['ms_per_cycle']:.3f} ms/cycle = {st['x_real_time']:.0f}x real "
               f"time, latency after the cycle end max {st['latency_max_cycles']:.3f} cycles   (chunks of "

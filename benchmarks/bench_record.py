@@ -43,6 +43,7 @@ from previous import previous_implementation  # noqa: E402
 
 from vsensor.cli import main as vsensor_main  # noqa: E402
 from vsensor.io.bench import load_bench  # noqa: E402
+from vsensor.pipeline.bench import estimate_bench  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -158,6 +159,9 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
         out = Path(tmp) / "est.npz"
         for key, files in (("load_ms_per_cycle", paths), ("load_deflated_ms_per_cycle", old)):
             fig[key] = 1e3 * per * (load_seconds(files[n_long], repeat) - load_seconds(files[n_short], repeat))
+        for wheel in wheels:  # the mean fit's evaluations: constant cost each, whatever the record's length
+            fig[("nfev", wheel)] = tuple(int(estimate_bench(load_bench(paths[n]), wheel=wheel).calibration["fit"]["nfev"])
+                                         for n in (n_short, n_long))
         impls = ("now", "previous") if previous else ("now",)
         estimate_seconds(paths[n_short], out, wheels[0], True, 1)  # warm-up: imports, caches
         for wheel in wheels:
@@ -181,6 +185,11 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
                 ms0 = fig[(wheel, pc, "previous")]
                 line += f" {ms0:12.2f} {fig['cycle_ms'] / ms0:11.0f} {ms0 / ms:13.1f}"
             print(line)
+    for wheel in wheels:
+        a, b = fig[("nfev", wheel)]
+        print(f"  {wheel}: the mean fit took {a} and {b} evaluations on the short and the long record (each costs "
+              f"the same ~2 ms whatever the length: {b - a:+d} of them move that wheel's figures by about "
+              f"{2.0 * (b - a) * per:+.2f} ms/cycle)")
     ld, ld0 = fig["load_ms_per_cycle"], fig["load_deflated_ms_per_cycle"]
     print(f"  of which load_bench: {ld:.3f} ms/cycle from the stored file ({fig['cycle_ms'] / ld:.0f}x real time), "
           f"{ld0:.3f} ms/cycle from the deflated one (previous/now {ld0 / ld:.1f})")
