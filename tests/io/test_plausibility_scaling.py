@@ -159,3 +159,33 @@ def test_a_speed_no_piston_makes_is_refused_and_one_beyond_25_m_s_warned():
     dc13 = vsensor.dc13()  # 160 mm stroke: 5000 RPM is 26.7 m/s
     w = _check(_bench(dc13, 5000.0, 14e5, 2e5))
     assert any("speed setpoint" in x and "unusual" in x for x in w)
+
+
+def _production_wheel_only(bench, swing=0.0, ramp=0.0, gap_end_deg=84.0):
+    """``bench`` with its optical disk taken off and a 60-2 wheel's edges (gap ending at
+    ``gap_end_deg``) at its speed, the crank speed swinging by ``swing`` (a fraction, twice
+    per revolution: a four-cylinder's firing pattern) and ramping by ``ramp`` over the record."""
+    rpm = bench.meta["setpoint"]["rpm"]
+    revs = 2 * bench.meta["n_cycles"]
+    teeth = gap_end_deg + 6.0 * np.arange(58)
+    # the record starts 20 teeth before the gap, as a record cut at a firing TDC does
+    theta = np.radians((teeth[None, :] + 360.0 * np.arange(revs + 1)[:, None]).ravel()[38:38 + 58 * revs + 1])
+    w = rpm * np.pi / 30.0
+    t = theta / w + 0.5 * swing * np.sin(2.0 * theta) / (2.0 * w)  # dt/dtheta = (1 + swing cos 2 theta) / w
+    t = t[0] + (t - t[0]) * (1.0 + ramp * (t - t[0]) / (t[-1] - t[0]))
+    meta = {**bench.meta, "sensors": {k: v for k, v in bench.meta["sensors"].items() if k not in ("optical", "cam")}}
+    meta["sensors"]["inductive"] = {"teeth": 60, "missing": 2, "gap_end_deg": gap_end_deg}
+    return dataclasses.replace(bench, meta=meta, optical_edge_times=np.empty(0), inductive_edge_times=t,
+                               cam_pulse_times=np.empty(0))
+
+
+@pytest.mark.parametrize("n_cycles", [3, 4, 12])
+def test_stationarity_on_the_production_wheel_counts_whole_cycles(n_cycles):
+    """A stationary record on the 60-2 wheel alone passes however its tenth falls on the gap
+    and on the firing pattern's speed swing (the four-cylinder rerun example's 4-cycle record
+    read +4.0 %), and a 6 % speed ramp over the record is still warned about."""
+    base = _bench(four_cylinder().spec, 2000.0, 16e5, 2.0e5, n_cycles=n_cycles)
+    steady = _check(_production_wheel_only(base, swing=0.04))
+    assert not [w for w in steady if "stationary" in w], steady
+    ramped = _check(_production_wheel_only(base, swing=0.04, ramp=0.06))
+    assert [w for w in ramped if "not a stationary working point" in w], ramped

@@ -192,8 +192,8 @@ def _simulate_engine(args, engine) -> int:
 
 def _write_raw(args, bench, truth) -> None:
 
-    info = write_raw_recording(bench, truth, args.raw_pickup, seed=int(args.seed))
-    press = " ".join(f"--pressure {c}:{c[1:]}" for c in info["columns"][2:])
+    info = write_raw_recording(bench, truth, args.raw_pickup, seed=int(args.seed), manifold=True)
+    press = " ".join(f"--pressure {c}:{c[1:]}" if c.startswith("p") else f"--{c} {c}" for c in info["columns"][2:])
     print(f"{info['path']}: raw logger file, 100 kHz, columns {', '.join(info['columns'])}; import it with "
           f"vsensor import {info['path']} --engine ENGINE {press} --gain {info['gain']:g} "
           f"--wheel {info['wheel']} --gap-end-deg {info['gap_end_deg']:g} -o NAME.npz")
@@ -296,7 +296,8 @@ def register(subparsers) -> None:
     p.add_argument("--raw-pickup", metavar="FILE", default=None,
                    help="with --engine and one working point: also write a data logger's raw text file "
                         "(100 kHz conditioned crank pickup with the weak tooth after the gap, a pressure "
-                        "voltage per transducer) for vsensor import")
+                        "voltage per transducer, the intake and exhaust manifold pressures in kPa) for "
+                        "vsensor import")
     p.add_argument("--save-engine", metavar="FILE", default=None,
                    help="with --engine: also write that engine's data sheet as an engine file")
     p.add_argument("--grid", action="store_true", help="simulate all 36 working points into -o DIR")

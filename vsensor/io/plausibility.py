@@ -407,11 +407,19 @@ def _check_time_base(t, channel, epr, rpm, sensor, file, warnings, spec) -> None
         warnings.append(f"{channel}: measured mean speed {measured:.1f} RPM is "
                         f"{(ratio - 1) * 100:+.1f} % off the setpoint {rpm:g} RPM")
     _rng(measured, "rpm", "measured speed", file, channel, warnings, "RPM", engine_limits(spec), spec)
-    # stationarity: mean speed of the first and last tenth of the record
-    n10 = max(2, t.size // 10)
-    r0 = _measured_rpm(t[:n10], epr)
-    r1 = _measured_rpm(t[-n10:], epr)
-    drift = (r1 - r0) / measured
+    # stationarity: mean speed of whole engine cycles (about a tenth of the record, at least
+    # one) at its start and its end. Whole cycles, not a tenth of the edges: a partial
+    # revolution holds the production wheel's gap (three pitches taken for one) or not, and
+    # catches a part of the firing pattern's speed swing (the four-cylinder rerun example's
+    # 4-cycle record read +4.0 % from a stationary 2002 RPM); under two whole cycles: not judged.
+    per_cycle = int(round(2.0 * epr))
+    n_cyc = (t.size - 1) // per_cycle
+    drift = 0.0
+    if n_cyc >= 2:
+        k = per_cycle * max(1, n_cyc // 10)
+        r0 = _measured_rpm(t[:k + 1], epr)
+        r1 = _measured_rpm(t[-k - 1:], epr)
+        drift = (r1 - r0) / measured
     if abs(drift) > 0.03:
         warnings.append(f"{channel}: speed changes {drift * 100:+.1f} % over the record "
                         f"({r0:.0f} -> {r1:.0f} RPM): not a stationary working point")

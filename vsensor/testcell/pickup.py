@@ -236,7 +236,8 @@ def _pulse_train(model: PickupModel, t, ang, t_sim, th_sim) -> np.ndarray:
 
 
 def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6,
-                        offset_v: float = -0.04, seed: int = 0, model: PickupModel | None = None) -> dict:
+                        offset_v: float = -0.04, seed: int = 0, model: PickupModel | None = None,
+                        manifold: bool = False) -> dict:
     """Write a simulated working point as a data logger's raw text file (issue 10): the
     conditioned crank pickup sampled at ``fs`` [Hz] from the flywheel's true motion (the
     truth's decimated node angle; the wheel's teeth, gap and weak tooth after the gap as
@@ -245,8 +246,12 @@ def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6
     (with its offset and noise) at the sample times, as ``(p − offset) / gain`` with
     ``gain`` [Pa/V] and an amplifier offset ``offset_v`` [V] × ``gain``.
 
-    Columns ``time`` [s], ``pickup`` [V], ``p1`` … [V], tab-separated with a two-line
-    header (names, units). Returns ``{"path", "columns", "gap_end_deg", "wheel", "gain"}``
+    ``manifold`` True: also the bench's manifold pressures as a logger's MAP sensors
+    record them, columns ``intake`` and ``exhaust`` [kPa] (where the bench has them; for
+    ``vsensor import --intake intake --exhaust exhaust``).
+
+    Columns ``time`` [s], ``pickup`` [V], ``p1`` … [V] (then ``intake``, ``exhaust`` [kPa]),
+    tab-separated with a two-line header (names, units). Returns ``{"path", "columns", "gap_end_deg", "wheel", "gain"}``
     (what ``vsensor import`` needs: ``--wheel N-M --gap-end-deg G --gain GAIN``).
     Writes atomically; never over an existing file (:class:`FileExistsError`).
     """
@@ -271,8 +276,15 @@ def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6
         pr = np.interp(ang, bench.pressure_angle_deg, np.asarray(bench.pressure[c], float))
         cols.append(f"p{c}")
         data.append(pr / gain + offset_v)
+    units = ["s"] + ["V"] * (len(cols) - 1)
+    for name in ("intake", "exhaust") if manifold else ():
+        values = np.asarray(getattr(bench, f"{name}_pressure"), float)
+        if values.size == bench.pressure_angle_deg.size:
+            cols.append(name)
+            units.append("kPa")
+            data.append(np.interp(ang, bench.pressure_angle_deg, values) / 1e3)
     lines = ["# vsensor test cell: raw logger file of " + str(bench.meta.get("source", "")),
-             "\t".join(cols), "\t".join(["s"] + ["V"] * (len(cols) - 1))]
+             "\t".join(cols), "\t".join(units)]
     body = "\n".join("\t".join(f"{x:.7f}" for x in row) for row in np.column_stack(data))
     atomic_write_text(p, "\n".join(lines) + "\n" + body + "\n")
     return {"path": str(p), "columns": cols, "gap_end_deg": gap, "wheel": f"{teeth}-{missing}", "gain": gain}
