@@ -1,7 +1,9 @@
 """Every code block of the book's Markdown pages runs as shown: each ```python block (in a
-scratch folder, in order, a fresh namespace per block) and each command of each ```bash block and
-each ``$ `` line of each ```console block (in a scratch folder shared by the page's blocks, as
-from the repository root: :mod:`vsensor._book.commands`). The pages are the Markdown files of ``_toc.yml``."""
+scratch folder, in order, a fresh namespace per block) and each command of each ```bash and
+```{command-output} block and each ``$ `` line of each ```console block (in a scratch folder
+shared by the page's blocks, as from the repository root: :mod:`vsensor._book.commands`), and
+no example's output reports a warning or an error of ours. The pages are the Markdown files
+of ``_toc.yml``."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import types
 
 import pytest
 
-from vsensor._book.commands import command_lines, run_command
+from vsensor._book.commands import command_lines, output_warnings, run_command
 from vsensor._book.runner import repo_root, toc_files
 
 ROOT = repo_root()
@@ -40,9 +42,11 @@ def _run_bash(page, code, cwd, console=False):
     for cmd in command_lines(code, console=console):
         r = run_command(cmd, cwd, ROOT)
         assert r.returncode == 0, f"{page.name}: `{cmd}` failed:\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
+        warned = output_warnings(r.stdout + "\n" + r.stderr)
+        assert not warned, f"{page.name}: the example `{cmd}` trips our own checks: {warned}"
 
 
-PAGES_WITH_BASH = [p for p in PAGES if "```bash" in p.read_text() or "\n$ " in p.read_text()]
+PAGES_WITH_BASH = [p for p in PAGES if any(m in p.read_text() for m in ("```bash", "\n$ ", "```{command-output}"))]
 
 
 @pytest.mark.slow  # runs the test cell (vsensor simulate)
@@ -51,8 +55,35 @@ def test_page_blocks_run_in_order(page, tmp_path, monkeypatch):
     """A page's python and bash blocks in the order of the page, in one scratch folder: a
     command may use the files an earlier block wrote (as a reader following the page does)."""
     monkeypatch.chdir(tmp_path)
-    for lang, code in re.findall(r"^```(python|bash|console)\n(.*?)^```", page.read_text(), flags=re.S | re.M):
+    blocks = r"^```(python|bash|console|\{command-output\})\n(.*?)^```"
+    for lang, code in re.findall(blocks, page.read_text(), flags=re.S | re.M):
         if lang == "python":
             exec(compile(code, str(page), "exec"), {"__name__": "__book__"})
         else:
             _run_bash(page, code, tmp_path, console=lang == "console")
+
+
+def test_command_output_blocks_are_run_once_and_kept(tmp_path, monkeypatch):
+    """A page's {command-output} blocks run in order in one scratch folder (the second block
+    reads what the first wrote), their output is cleaned as a terminal shows it, and the
+    result is read back from the cache while neither the blocks nor the package change."""
+    from vsensor._book.commands import clean_output, output_blocks, page_outputs
+
+    monkeypatch.setenv("VSENSOR_CACHE", str(tmp_path / "cache"))
+    text = ("prose\n```{command-output}\npython -c \"open('a.txt', 'w').write('42')\"\n```\nmore prose\n"
+            "```{command-output}\npython -c \"print('read', open('a.txt').read())\"  # a comment\n```\n")
+    blocks = output_blocks(text)
+    assert len(blocks) == 2
+    first = page_outputs(blocks, ROOT)
+    assert [[r["returncode"] for r in b] for b in first] == [[0], [0]]
+    assert first[1][0]["output"] == "read 42" and first[1][0]["cmd"].endswith("open('a.txt').read())\"")
+    kept = list((tmp_path / "cache" / "commands").glob("*.json"))
+    assert len(kept) == 1
+    kept[0].write_text(kept[0].read_text().replace("read 42", "read 43"))  # served from the cache
+    assert page_outputs(blocks, ROOT)[1][0]["output"] == "read 43"
+    failing = page_outputs(["python -c \"raise SystemExit(3)\"\n"], ROOT)
+    assert failing[0][0]["returncode"] == 3
+    assert len(list((tmp_path / "cache" / "commands").glob("*.json"))) == 1  # a failed run is not kept
+    assert clean_output("bar 10%\rbar 100%\r   \nwrote x.npz  \n\n") == "wrote x.npz"
+    assert output_warnings("ok\nvsensor check: warning: speed drifts\nwarning: cylinder 2\nquality: fine") == [
+        "vsensor check: warning: speed drifts", "warning: cylinder 2"]

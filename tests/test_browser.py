@@ -64,18 +64,25 @@ def test_checker_catches_a_broken_page(chromium, tmp_path):
 <div class="cell_output"><div class="output traceback"><pre>ZeroDivisionError: division by zero</pre></div></div>
 <table><tr>{'<td style="white-space: nowrap">a wide cell of a wide table</td>' * 12}</tr></table>
 <pre><code>| this | is | code |</code></pre>
+<div class="math"><span class="eqno" style="float: right">(2.2)</span><mjx-container display="true"
+ style="display: block"><mjx-math style="display: inline-block; width: 900px">s = r(1 - cos)</mjx-math></mjx-container></div>
+<div class="highlight"><pre style="white-space: pre">vsensor import {'four_2000.tsv --pressure p1:1 ' * 8}</pre></div>
+<div class="cell_output"><div class="output stream"><pre style="white-space: pre">{'cyl IMEP p_max CA50 ' * 10}</pre></div></div>
 <script>console.error("boom")</script>
 </article></body></html>""")
     (tmp_path / "good.html").write_text("""<!DOCTYPE html><html><head><meta charset="utf-8"></head>
 <body><article class="bd-article"><p>absolute values |x| and |y| are prose, not tables</p>
 <table><tr><th>load</th><th>cyl 1 [N m]</th></tr><tr><td>50 %</td><td>120</td></tr></table>
-<pre><code>| a | b |\n|---|---|</code></pre></article></body></html>""")
+<pre><code>| a | b |\n|---|---|</code></pre>
+<div class="highlight"><pre style="white-space: pre-wrap">vsensor import {'four_2000.tsv --pressure p1:1 ' * 8}</pre></div>
+</article></body></html>""")
     bad = chromium.check("bad", html_dir=tmp_path, screenshots=tmp_path / "shots")
     good = chromium.check("good", html_dir=tmp_path, screenshots=tmp_path / "shots")
     found = "\n".join(bad.problems)
     for expected in ("Markdown table rendered as text", "MathJax did not load", "raw math in the text",
                      "image not loaded", "error output", "table wider than the content column",
-                     "console.error: boom", "HTTP 404"):
+                     "equation wider than the content column: (2.2)", "code block wider than the content column",
+                     "output wider than the content column", "console.error: boom", "HTTP 404"):
         assert expected in found, f"{expected!r} not reported:\n{bad.summary()}"
     assert not good.problems, good.summary()
     assert (tmp_path / "shots" / "bad.png").stat().st_size > 0

@@ -68,8 +68,8 @@ def test_readme_names_only_files_that_its_commands_make():
 def test_readme_commands_run_in_order(tmp_path):
     """Every command of the README's ```bash blocks after the first (the build and test
     commands) runs as written, in order, in one scratch folder, as a reader following the
-    README from the repository root does."""
-    from vsensor._book.commands import bash_blocks, command_lines, run_command
+    README from the repository root does, and none prints a warning or an error of ours."""
+    from vsensor._book.commands import bash_blocks, command_lines, output_warnings, run_command
 
     ran = 0
     for block in bash_blocks(README)[1:]:
@@ -78,5 +78,7 @@ def test_readme_commands_run_in_order(tmp_path):
                 continue
             r = run_command(cmd, tmp_path, ROOT)
             assert r.returncode == 0, f"README: `{cmd}` failed:\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
+            warned = output_warnings(r.stdout + "\n" + r.stderr)
+            assert not warned, f"README: the example `{cmd}` trips our own checks: {warned}"
             ran += 1
     assert ran >= 20

@@ -9,10 +9,11 @@ wide window and checked as a reader would see it:
   ``\\[…\\]`` or ``$…$`` left in the text;
 * no error or traceback output cell, no "Traceback" anywhere;
 * no Markdown table left as text (``| a | b |`` or a ``|---|`` row outside code);
-* no table wider than the content column.
+* nothing wider than the content column: no table, no display equation (with its
+  number), no code or command block and no cell output (each element's ``scrollWidth``
+  against its ``clientWidth``, and its right edge against the column's).
 
-Wide monospace outputs (``<pre>`` wider than the column, which scroll sideways) are
-reported as notes, not problems. A full-page screenshot of each page is saved.
+A full-page screenshot of each page is saved.
 
 ``python -m vsensor._book.bookcheck _build/html`` checks the README's build of the book; the
 test suite's ``tests/test_browser.py`` checks the build it makes itself. Needs the
@@ -116,9 +117,25 @@ async () => {
       .map(t => [t, Math.max(t.getBoundingClientRect().width, t.scrollWidth), t.getBoundingClientRect().right])
       .filter(([t, w, right]) => w > colWidth + 1 || right > colRight + 1)
       .map(([t, w]) => `${Math.round(w)} px > ${Math.round(colWidth)} px: ${label(t)}`);
-  out.widePre = [...document.querySelectorAll('article .cell_output pre, article .output pre')]
-      .filter(p => p.scrollWidth > colWidth + 1)
-      .map(p => `${p.scrollWidth} px: ${p.textContent.trim().split('\n')[0].slice(0, 60)}`);
+  // everything else that must fit the column: display equations (MathJax's container, its
+  // rendered math, the Sphinx block holding it with its number), code and command blocks,
+  // cell outputs. Wider content scrolls sideways or is cut: the reader does not see it whole.
+  const first = el => el.textContent.trim().split('\n')[0].slice(0, 60);
+  const wide = (sel, text) => [...document.querySelectorAll(sel)]
+      .map(e => [e, Math.max(e.scrollWidth - e.clientWidth, 0),
+                 Math.max(...[e, ...e.children].map(c => c.getBoundingClientRect().right)) - colRight])
+      .filter(([e, over, right]) => over > 1 || right > 1)
+      .map(([e, over, right]) => `${text(e)} (${Math.round(Math.max(over, right))} px too wide)`);
+  const eqLabel = e => {
+    const block = e.closest('div.math') || e;
+    const no = block.querySelector('.eqno');
+    const mj = block.querySelector('mjx-container') || e;
+    return (no ? no.textContent.replace('#', '').trim() + ' ' : '') +
+        (mj.getAttribute('aria-label') || mj.textContent).trim().slice(0, 50);
+  };
+  out.wideMath = wide('article div.math, article mjx-container[display="true"]:not(div.math mjx-container)', eqLabel);
+  out.wideCode = wide('article div.highlight pre, article pre.literal-block', first);
+  out.wideOutput = wide('article .cell_output pre, article .output pre', first);
   return out;
 }
 """
@@ -295,8 +312,10 @@ def _judge(report: PageReport) -> None:
     if f["traceback"] and not (f["errorCells"] or f["stderrErrors"]):
         p.append("a traceback is shown on the page")
     p += [f"table wider than the content column: {t}" for t in f["wideTables"]]
+    p += [f"equation wider than the content column: {t}" for t in f["wideMath"]]
+    p += [f"code block wider than the content column: {t}" for t in f["wideCode"]]
+    p += [f"output wider than the content column: {t}" for t in f["wideOutput"]]
     report.notes += [f"warning output: {t}" for t in f["stderrNotes"]]
-    report.notes += [f"monospace output wider than the column, scrolls: {t}" for t in f["widePre"]]
 
 
 def main(argv=None) -> int:

@@ -3,10 +3,15 @@
 * Every page loads each script once: sphinx-thebe (which Jupyter Book always loads)
   registers its inline configuration script twice under Sphinx 7, so every page declared
   ``const THEBE_JS_URL`` twice and threw a SyntaxError in the reader's console.
+* Pages read whole (``_static/vsensor-book.css``): commands, code and outputs wrap at the
+  column (a display equation too wide for it is written over several lines instead).
 * Tables fit the content column: inline code in a table cell (long channel names such as
   ``optical_first_edge_deg``) may wrap after an underscore, a dot or a slash (``<wbr>``
   inserted there, and ``_static/vsensor-book.css``, written by this extension, lets the
   code wrap), so that a table is never wider than the page.
+* ```` ```{command-output} ```` blocks: the commands are run when the page is read and
+  shown with what they print (:func:`vsensor._book.commands.page_outputs`, cached on disk);
+  a failing command or a ``warning:`` line in an example is a build warning (``-W``: an error).
 * The intro page's overview figure (the data path, :func:`vsensor.plotting.data_path_diagram`)
   is drawn when the build starts, into ``book/_generated/data_path.svg`` of the source.
 """
@@ -16,9 +21,16 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from docutils import nodes
+from sphinx.util import logging
+from sphinx.util.docutils import SphinxDirective
+
+from vsensor._book.commands import command_lines, output_blocks, output_warnings, page_outputs
 from vsensor.plotting import data_path_diagram
 
-__all__ = ["setup", "BOOK_CSS"]
+__all__ = ["setup", "BOOK_CSS", "CommandOutput"]
+
+LOG = logging.getLogger(__name__)
 
 #: The book's own style sheet, added to every page.
 BOOK_CSS = """\
@@ -26,6 +38,12 @@ BOOK_CSS = """\
 /* tables fit the column: inline code in a cell wraps at the <wbr> after _ . / */
 article table code, article table code span.pre {
   white-space: normal;
+}
+/* commands, code and cell outputs wrap at the column instead of running past it (a copied
+   command is still one line: the wrap is only how it is shown) */
+article div.highlight pre, article .cell_output pre, article .output pre, article pre.literal-block {
+  white-space: pre-wrap;
+  overflow-wrap: anywhere;
 }
 """
 CSS_NAME = "vsensor-book.css"
@@ -91,7 +109,42 @@ def draw_overview(app) -> None:
         plt.close(fig)
 
 
+class CommandOutput(SphinxDirective):
+    """```` ```{command-output} ````: shell commands, one a line, shown after a ``$`` prompt
+    with the output they print (run in the page's scratch folder, in the page's order)."""
+
+    has_content = True
+
+    def run(self):
+        data = self.env.temp_data  # per page being read
+        docname = self.env.docname
+        if "vsensor_outputs" not in data:
+            text = Path(self.env.doc2path(docname)).read_text(encoding="utf-8")
+            data["vsensor_outputs"] = page_outputs(output_blocks(text), say=lambda line: LOG.info(line))
+            data["vsensor_output_index"] = 0
+        i = data["vsensor_output_index"]
+        data["vsensor_output_index"] = i + 1
+        runs = data["vsensor_outputs"][i] if i < len(data["vsensor_outputs"]) else []
+        where = (docname, self.lineno)
+        if [r["cmd"] for r in runs] != command_lines("\n".join(self.content)):
+            LOG.warning("command-output block %d: its commands were not run (block not found in the page)", i + 1,
+                        location=where)
+        shown = []
+        for r in runs:
+            shown += [f"$ {r['cmd']}", r["output"]] if r["output"] else [f"$ {r['cmd']}"]
+            if r["returncode"]:
+                LOG.warning("`%s` failed (exit status %d): %s", r["cmd"], r["returncode"], r["output"][-500:],
+                            location=where)
+            for line in output_warnings(r["output"]):
+                LOG.warning("the example `%s` warns: %s", r["cmd"][:80], line[:300], location=where)
+        text = "\n".join(shown)
+        block = nodes.literal_block(text, text, language="console")
+        block["classes"].append("command-output")
+        return [block]
+
+
 def setup(app):
+    app.add_directive("command-output", CommandOutput)
     app.connect("builder-inited", draw_overview)
     app.connect("html-page-context", dedupe_scripts, priority=900)
     app.connect("html-page-context", table_code_breaks, priority=900)
