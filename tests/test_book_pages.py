@@ -87,3 +87,46 @@ def test_command_output_blocks_are_run_once_and_kept(tmp_path, monkeypatch):
     assert clean_output("bar 10%\rbar 100%\r   \nwrote x.npz  \n\n") == "wrote x.npz"
     assert output_warnings("ok\nvsensor check: warning: speed drifts\nwarning: cylinder 2\nquality: fine") == [
         "vsensor check: warning: speed drifts", "warning: cylinder 2"]
+
+
+def _notebook_commands():
+    """The commands the chapters' prose shows inline (```papermill …``` / ```vsensor …```
+    in backticks), per notebook of the book."""
+    import json
+
+    from vsensor._book.runner import toc_notebooks
+
+    out = []
+    for nb in toc_notebooks(ROOT):
+        text = "\n".join("".join(c["source"]) for c in json.loads(nb.read_text())["cells"]
+                         if c["cell_type"] == "markdown")
+        for cmd in re.findall(r"`((?:papermill|vsensor) [^`]*\.ipynb[^`]*)`", text):
+            cmd = " ".join(cmd.split())  # a command the prose wraps over two lines
+            out.append(pytest.param(nb, cmd, id=f"{nb.stem}-{cmd.split()[1].split('/')[-1]}"))
+    return out
+
+
+def _template(cmd: str) -> bool:
+    """A command with a placeholder for the reader's own files (``DIR``, ``ENGINE.json``)."""
+    return bool(re.search(r"(^|\s)[A-Z][A-Z_]+(\.\w+)?(\s|$)", cmd))
+
+
+def test_notebook_commands_name_the_notebook_from_the_repository_root():
+    """A papermill command in a chapter's prose names its notebook as typed at the
+    repository root (``notebooks/NAME.ipynb``), where the README's commands run."""
+    found = _notebook_commands()
+    assert found, "no papermill command in the chapters' prose"
+    for p in found:
+        nb, cmd = p.values
+        argv = cmd.split()
+        assert argv[0] == "papermill" and argv[1] == f"notebooks/{nb.name}", f"{nb.name}: `{cmd}`"
+
+
+@pytest.mark.slow  # executes the notebook (the benchmarks chapter: about two minutes)
+@pytest.mark.parametrize(("nb", "cmd"), [p for p in _notebook_commands() if not _template(p.values[1])])
+def test_notebook_commands_run_as_written(nb, cmd, tmp_path):
+    """Each such command (but a template with the reader's placeholders) runs as written from
+    the repository root (a scratch folder for its output, the notebook taken from this
+    checkout: :func:`vsensor._book.commands.run_command`)."""
+    r = run_command(cmd, tmp_path, ROOT)
+    assert r.returncode == 0, f"{nb.name}: `{cmd}` failed:\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"

@@ -35,7 +35,7 @@ from vsensor._book.toc import repo_root
 from vsensor.testcell.grid import cache_dir
 
 __all__ = ["bash_blocks", "output_blocks", "command_lines", "run_command", "clean_output", "output_warnings",
-           "page_outputs"]
+           "source_version", "page_outputs"]
 
 _BLOCK = re.compile(r"^```bash\n(.*?)^```", flags=re.S | re.M)
 _OUTPUT_BLOCK = re.compile(r"^```\{command-output\}\n(.*?)^```", flags=re.S | re.M)
@@ -108,7 +108,10 @@ def output_warnings(text: str) -> list[str]:
     return [line for line in text.replace("\r", "\n").split("\n") if _WARNING.search(line)]
 
 
-def _source_version(root: Path) -> str:
+def source_version(root: Path | None = None) -> str:
+    """A hash of the package's whole source (every ``vsensor/**/*.py`` of the checkout
+    ``root``, default :func:`repo_root`): what a command's output or a notebook's may depend on."""
+    root = root or repo_root()
     h = hashlib.sha256()
     for p in sorted((root / "vsensor").rglob("*.py")):
         h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
@@ -136,7 +139,7 @@ def page_outputs(blocks: list[str], root: Path | None = None, say=None) -> list[
         blocks nor the package's source changed; a run with a failing command is not kept.
     """
     root = root or repo_root()
-    key = hashlib.sha256(json.dumps([_source_version(root), blocks]).encode()).hexdigest()[:32]
+    key = hashlib.sha256(json.dumps([source_version(root), blocks]).encode()).hexdigest()[:32]
     store = cache_dir() / "commands"
     store.mkdir(parents=True, exist_ok=True)
     hit = store / f"{key}.json"

@@ -22,10 +22,10 @@ import hashlib
 import json
 import os
 import pickle
-import sys
 import time
 from pathlib import Path
 
+from vsensor._book.progress import say
 from vsensor.io.bench import read_meta, truth_path_for
 from vsensor.testcell.grid import cache_dir
 
@@ -66,15 +66,6 @@ def _key(fn, path: Path, options: dict) -> str:
            "options": {k: _option(v) for k, v in sorted(options.items())},
            "bench": _stat(path), "truth": _stat(truth_path_for(path))}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()[:32]
-
-
-def _say(line: str) -> None:
-    stream = sys.__stderr__ or sys.stderr
-    try:
-        stream.write(line + "\n")
-        stream.flush()
-    except (OSError, ValueError):
-        pass
 
 
 def cached_map(fn, paths, name: str | None = None, **options) -> list[dict]:
@@ -122,6 +113,6 @@ def cached_map(fn, paths, name: str | None = None, **options) -> list[dict]:
             where = f"{float(sp['rpm']):.0f} RPM {100 * float(sp['load']):.0f} %"
         except Exception:  # noqa: BLE001 - the progress line only
             where = p.name
-        _say(f"map {name}: point {i}/{len(paths)}, {where}: {how} ({time.perf_counter() - t0:.0f} s)")
-    _say(f"map {name}: {len(paths)} points, {hits} from the cache, {time.perf_counter() - t0:.0f} s")
+        say(f"map {name}: point {i}/{len(paths)}, {where}: {how} ({time.perf_counter() - t0:.0f} s)")
+    say(f"map {name}: {len(paths)} points, {hits} from the cache, {time.perf_counter() - t0:.0f} s")
     return rows

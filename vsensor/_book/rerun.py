@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from vsensor._book import progress
 from vsensor.errors import VsensorError
 from vsensor.evaluation.scoring import true_cycle_averages
 from vsensor.io.bench import load_bench, load_truth, read_meta, truth_path_for
@@ -57,7 +58,10 @@ def select_working_points(data_dir=None, rpms=None, loads=None, points=None, n_c
             pairs = list(GRID)  # the thesis's order
         else:
             pairs = [(r, l) for r in (GRID_RPM if rpms is None else rpms) for l in (GRID_LOAD if loads is None else loads)]
-        return {(r, l): bench_path(r, l, data_dir=None, n_cycles=n_cycles, seed=seed) for r, l in pairs}
+        # a point the test cell must simulate first (not yet in the cache) says so on the
+        # builder's terminal; cached points pass silently
+        return {(r, l): bench_path(r, l, data_dir=None, n_cycles=n_cycles, seed=seed)
+                for r, l in progress.each(pairs, "test cell: simulated", min_seconds=1.0)}
     d = Path(data_dir)
     if not d.is_dir():
         raise VsensorError(f"{d}: data_dir is not a folder of bench files")

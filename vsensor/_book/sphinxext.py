@@ -12,6 +12,11 @@
 * ```` ```{command-output} ```` blocks: the commands are run when the page is read and
   shown with what they print (:func:`vsensor._book.commands.page_outputs`, cached on disk);
   a failing command or a ``warning:`` line in an example is a build warning (``-W``: an error).
+* The execution cache is keyed on the package too: jupyter-book's cache
+  (``execute_notebooks: cache``) executes a notebook again only when its code cells
+  change; :func:`key_execution_cache` clears it when the package's source changed since
+  the cached outputs were made (a stamp beside the cache), so no chapter shows outputs of
+  an older ``vsensor``.
 * The intro page's overview figure (the data path, :func:`vsensor.plotting.data_path_diagram`)
   is drawn when the build starts, into ``book/_generated/data_path.svg`` of the source.
 """
@@ -19,16 +24,20 @@
 from __future__ import annotations
 
 import re
+import shutil
 from pathlib import Path
 
 from docutils import nodes
 from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
 
-from vsensor._book.commands import command_lines, output_blocks, output_warnings, page_outputs
+from vsensor._book.commands import command_lines, output_blocks, output_warnings, page_outputs, source_version
 from vsensor.plotting import data_path_diagram
 
-__all__ = ["setup", "BOOK_CSS", "CommandOutput"]
+__all__ = ["setup", "BOOK_CSS", "CommandOutput", "key_execution_cache", "STAMP"]
+
+#: The file beside jupyter-book's execution cache that names the package source its outputs came from.
+STAMP = "vsensor-source.sha256"
 
 LOG = logging.getLogger(__name__)
 
@@ -109,6 +118,25 @@ def draw_overview(app) -> None:
         plt.close(fig)
 
 
+def key_execution_cache(app) -> None:
+    """Clear myst-nb's execution cache when the package's source differs from the one its
+    outputs were made with (:data:`STAMP` in the cache folder; no stamp: cleared too), and
+    stamp it with the current source (:func:`vsensor._book.commands.source_version`)."""
+    cfg = getattr(app.env, "mystnb_config", None)
+    if cfg is None or cfg.execution_mode != "cache" or not cfg.execution_cache_path:
+        return
+    cache = Path(cfg.execution_cache_path)
+    now = source_version()
+    stamp = cache / STAMP
+    old = stamp.read_text().strip() if stamp.exists() else None
+    if cache.exists() and old != now:
+        LOG.info("vsensor's source changed since the notebooks' outputs were cached (%s -> %s): "
+                 "every notebook is executed again", (old or "unstamped")[:12], now[:12])
+        shutil.rmtree(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(now + "\n")
+
+
 class CommandOutput(SphinxDirective):
     """```` ```{command-output} ````: shell commands, one a line, shown after a ``$`` prompt
     with the output they print (run in the page's scratch folder, in the page's order)."""
@@ -146,6 +174,7 @@ class CommandOutput(SphinxDirective):
 def setup(app):
     app.add_directive("command-output", CommandOutput)
     app.connect("builder-inited", draw_overview)
+    app.connect("builder-inited", key_execution_cache, priority=900)  # after myst-nb set its cache path
     app.connect("html-page-context", dedupe_scripts, priority=900)
     app.connect("html-page-context", table_code_breaks, priority=900)
     app.add_css_file(CSS_NAME)
