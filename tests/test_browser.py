@@ -55,7 +55,8 @@ def test_page_renders_cleanly(page, browser):
 
 
 def test_checker_catches_a_broken_page(chromium, tmp_path):
-    """The checks bite: a page with each fault the book has had or could have."""
+    """The checks bite: a page with each fault the book has had or could have (the wide
+    equation as MathJax renders one: its container scrolls, the block around it does not)."""
     (tmp_path / "bad.html").write_text(f"""<!DOCTYPE html><html><head><meta charset="utf-8">
 <style>article {{ width: 600px; }}</style></head><body><article class="bd-article">
 <p><strong>tab-5-1</strong> | load | cyl 1 | cyl 2 | |—|—|—| | 50% | 120 | 130 |</p>
@@ -65,7 +66,7 @@ def test_checker_catches_a_broken_page(chromium, tmp_path):
 <table><tr>{'<td style="white-space: nowrap">a wide cell of a wide table</td>' * 12}</tr></table>
 <pre><code>| this | is | code |</code></pre>
 <div class="math"><span class="eqno" style="float: right">(2.2)</span><mjx-container display="true"
- style="display: block"><mjx-math style="display: inline-block; width: 900px">s = r(1 - cos)</mjx-math></mjx-container></div>
+ style="display: block; overflow-x: auto"><mjx-math style="display: inline-block; width: 900px">s = r(1 - cos)</mjx-math></mjx-container></div>
 <div class="highlight"><pre style="white-space: pre">vsensor import {'four_2000.tsv --pressure p1:1 ' * 8}</pre></div>
 <div class="cell_output"><div class="output stream"><pre style="white-space: pre">{'cyl IMEP p_max CA50 ' * 10}</pre></div></div>
 <script>console.error("boom")</script>

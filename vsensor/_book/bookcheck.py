@@ -121,9 +121,10 @@ async () => {
   // rendered math, the Sphinx block holding it with its number), code and command blocks,
   // cell outputs. Wider content scrolls sideways or is cut: the reader does not see it whole.
   const first = el => el.textContent.trim().split('\n')[0].slice(0, 60);
+  // (scrollWidth counts overflowing descendants; their own boxes are not measured: a
+  // wrapped line's hanging spaces reach past the edge without hiding anything)
   const wide = (sel, text) => [...document.querySelectorAll(sel)]
-      .map(e => [e, Math.max(e.scrollWidth - e.clientWidth, 0),
-                 Math.max(...[e, ...e.children].map(c => c.getBoundingClientRect().right)) - colRight])
+      .map(e => [e, Math.max(e.scrollWidth - e.clientWidth, 0), e.getBoundingClientRect().right - colRight])
       .filter(([e, over, right]) => over > 1 || right > 1)
       .map(([e, over, right]) => `${text(e)} (${Math.round(Math.max(over, right))} px too wide)`);
   const eqLabel = e => {
@@ -133,7 +134,9 @@ async () => {
     return (no ? no.textContent.replace('#', '').trim() + ' ' : '') +
         (mj.getAttribute('aria-label') || mj.textContent).trim().slice(0, 50);
   };
-  out.wideMath = wide('article div.math, article mjx-container[display="true"]:not(div.math mjx-container)', eqLabel);
+  // (MathJax's display container scrolls by itself, overflow-x auto: the block around it
+  // never sees the overflow, so both are measured)
+  out.wideMath = [...new Set(wide('article div.math, article mjx-container[display="true"]', eqLabel))];
   out.wideCode = wide('article div.highlight pre, article pre.literal-block', first);
   out.wideOutput = wide('article .cell_output pre, article .output pre', first);
   return out;

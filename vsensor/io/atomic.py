@@ -344,7 +344,7 @@ class OutputPlan:
         Parameters
         ----------
         paths : iterable of Path, optional
-            Which placed outputs (default: all of :attr:`placed`).
+            Which placed outputs (default: all of ``placed``).
         """
         for p in list(self.placed if paths is None else paths):
             if self.before.get(Path(p)) is None:
