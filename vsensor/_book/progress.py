@@ -1,9 +1,11 @@
 """Progress lines on the book builder's terminal during a chapter's long steps.
 
 A notebook's own output is not seen while jupyter-book executes it: the builder prints
-"Executing notebook …" and then nothing until the notebook finishes. The kernel's inherited
-standard error (``sys.__stderr__``, not the cell's captured stream) is the builder's
-terminal, so a line written there appears in the build log at once and never in the book.
+"Executing notebook …" and then nothing until the notebook finishes. The kernel's standard
+error is the builder's terminal, but ipykernel shows whatever reaches descriptor 2 in the
+notebook as well (a pipe it reads, echoing to the terminal); ``sys.stderr.fileno()`` in a
+kernel is its copy of the terminal's own descriptor, so a line written there appears in
+the build log at once and never in the book.
 :func:`say` writes one line; :func:`each` wraps a loop over working points and says, after
 each, which one finished, how many remain and the time so far. The accuracy maps
 (:mod:`vsensor._book.mapcache`) report through the same function.
@@ -11,6 +13,8 @@ each, which one finished, how many remain and the time so far. The accuracy maps
 
 from __future__ import annotations
 
+import io
+import os
 import sys
 import time
 
@@ -18,9 +22,15 @@ __all__ = ["say", "point_label", "each"]
 
 
 def say(line: str) -> None:
-    """Write ``line`` to the builder's terminal (the process's original standard error);
-    a closed or missing stream is ignored."""
-    stream = sys.__stderr__ or sys.stderr
+    """Write ``line`` to the builder's terminal (in a Jupyter kernel: past the notebook's
+    captured stream, to the terminal's own descriptor); a closed stream is ignored."""
+    data = (line + "\n").encode("utf-8", "replace")
+    try:
+        os.write(sys.stderr.fileno(), data)
+        return
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        pass
+    stream = sys.__stderr__
     try:
         stream.write(line + "\n")
         stream.flush()
