@@ -8,7 +8,8 @@ exclude_patterns: ["_build", "**.ipynb_checkpoints", ".pytest_cache", "tests", "
 
 execute:
   execute_notebooks: cache      # every notebook is run on the built-in synthetic test cell, once: its outputs
-                                # are kept in _build/.jupyter_cache until its code cells change (README)
+                                # are kept in _build/.jupyter_cache until its code cells or the package's
+                                # source change (vsensor/_book/sphinxext.py clears it then; README)
   timeout: 1200
   allow_errors: false           # a failing cell fails the build
   exclude_patterns: []

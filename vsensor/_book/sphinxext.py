@@ -15,8 +15,8 @@
 * The execution cache is keyed on the package too: jupyter-book's cache
   (``execute_notebooks: cache``) executes a notebook again only when its code cells
   change; :func:`key_execution_cache` clears it when the package's source changed since
-  the cached outputs were made (a stamp beside the cache), so no chapter shows outputs of
-  an older ``vsensor``.
+  the cached outputs were made (a stamp beside the cache), and :func:`reread_on_source_change`
+  has Sphinx read those pages again, so no chapter shows outputs of an older ``vsensor``.
 * The intro page's overview figure (the data path, :func:`vsensor.plotting.data_path_diagram`)
   is drawn when the build starts, into ``book/_generated/data_path.svg`` of the source.
 """
@@ -34,7 +34,7 @@ from sphinx.util.docutils import SphinxDirective
 from vsensor._book.commands import command_lines, output_blocks, output_warnings, page_outputs, source_version
 from vsensor.plotting import data_path_diagram
 
-__all__ = ["setup", "BOOK_CSS", "CommandOutput", "key_execution_cache", "STAMP"]
+__all__ = ["setup", "BOOK_CSS", "CommandOutput", "key_execution_cache", "reread_on_source_change", "STAMP"]
 
 #: The file beside jupyter-book's execution cache that names the package source its outputs came from.
 STAMP = "vsensor-source.sha256"
@@ -129,12 +129,28 @@ def key_execution_cache(app) -> None:
     now = source_version()
     stamp = cache / STAMP
     old = stamp.read_text().strip() if stamp.exists() else None
-    if cache.exists() and old != now:
+    app.env.vsensor_source_changed = cache.exists() and old != now
+    if app.env.vsensor_source_changed:
         LOG.info("vsensor's source changed since the notebooks' outputs were cached (%s -> %s): "
                  "every notebook is executed again", (old or "unstamped")[:12], now[:12])
         shutil.rmtree(cache)
     cache.mkdir(parents=True, exist_ok=True)
     stamp.write_text(now + "\n")
+
+
+def reread_on_source_change(app, env, added, changed, removed) -> list[str]:
+    """After :func:`key_execution_cache` cleared the cache, the pages that show the
+    package's results are read again although their files did not change: every notebook
+    and every page with a ``{command-output}`` block (Sphinx would otherwise keep their
+    pages from its own saved environment)."""
+    if not getattr(env, "vsensor_source_changed", False):
+        return []
+    pages = []
+    for doc in sorted(env.found_docs):
+        path = Path(env.doc2path(doc))
+        if path.suffix == ".ipynb" or (path.suffix == ".md" and "```{command-output}" in path.read_text("utf-8")):
+            pages.append(doc)
+    return pages
 
 
 class CommandOutput(SphinxDirective):
@@ -175,6 +191,7 @@ def setup(app):
     app.add_directive("command-output", CommandOutput)
     app.connect("builder-inited", draw_overview)
     app.connect("builder-inited", key_execution_cache, priority=900)  # after myst-nb set its cache path
+    app.connect("env-get-outdated", reread_on_source_change)
     app.connect("html-page-context", dedupe_scripts, priority=900)
     app.connect("html-page-context", table_code_breaks, priority=900)
     app.add_css_file(CSS_NAME)
