@@ -69,11 +69,13 @@ def command_lines(block: str, console: bool = False) -> list[str]:
 
 
 def run_command(cmd: str, cwd: Path, root: Path | None = None, timeout: float = 1800,
-                merge: bool = False) -> subprocess.CompletedProcess:
+                merge: bool = False, env: dict | None = None) -> subprocess.CompletedProcess:
     """Run one documented command in ``cwd``; the finished process (output captured;
-    ``merge``: standard error into standard output, in the order printed)."""
+    ``merge``: standard error into standard output, in the order printed; ``env``: extra
+    environment variables)."""
     root = root or repo_root()
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    env = dict(os.environ, **(env or {}),
+               PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
     env.pop("MPLBACKEND", None)  # a papermill kernel would draw no inline figure with Agg
     argv = []
     for a in shlex.split(cmd):  # a shell's glob expansion (a pattern matching nothing stays)
@@ -155,7 +157,8 @@ def page_outputs(blocks: list[str], root: Path | None = None, say=None) -> list[
             for cmd in command_lines(block):
                 if say:
                     say(f"command-output: {cmd[:100]}")
-                r = run_command(cmd, Path(tmp), root, merge=True)
+                # no progress bars on the page (tqdm's own switch): a terminal redraws them in place
+                r = run_command(cmd, Path(tmp), root, merge=True, env={"TQDM_DISABLE": "1"})
                 shown.append({"cmd": cmd, "returncode": r.returncode, "output": clean_output(r.stdout)})
                 ok = ok and r.returncode == 0
             out.append(shown)

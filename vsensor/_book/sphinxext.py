@@ -54,6 +54,10 @@ article div.highlight pre, article .cell_output pre, article .output pre, articl
   white-space: pre-wrap;
   overflow-wrap: anywhere;
 }
+/* a command's printed tables (about 100 characters wide) keep their columns in the column */
+article div.command-output pre {
+  font-size: 0.8em;
+}
 """
 CSS_NAME = "vsensor-book.css"
 
