@@ -625,7 +625,7 @@ LAYOUT_DEFAULTS: dict = {"bank_angle_deg": 0.0, "cylinders_per_throw": 1, "split
                          "throw_angles_deg": [], "cylinder_banks": [], "cylinder_throws": [], "pin_offset": 0.0,
                          "ignition": "compression"}
 
-#: The kinds of ignition an engine description names (:attr:`EngineSpec.ignition`).
+#: The kinds of ignition an engine description names (``EngineSpec.ignition``).
 IGNITION_KINDS = ("compression", "spark")
 
 

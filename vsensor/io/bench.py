@@ -46,6 +46,8 @@ __all__ = [
     "TruthData",
     "SUPPORTED_VERSIONS",
     "BENCH_CHANNELS",
+    "BENCH_COMPRESS",
+    "TRUTH_COMPRESS",
     "TRUTH_CHANNELS",
     "working_point_name",
     "truth_path_for",
