@@ -45,32 +45,45 @@ def test_v_engine_crank_only_estimate_is_sane(make, rpm, load):
         assert abs(m["p_max_pa"] / ref["p_max_pa"] - 1) < 0.10, c + 1
 
 
-@pytest.mark.slow  # two 6-cycle V8 points and three chapters through papermill (~45 s)
-def test_v8_runs_through_the_torque_pressure_and_combustion_chapters(tmp_path):
+@pytest.mark.slow  # two 14-cycle V8 points and every chapter through papermill (~3-4 min)
+def test_v8_runs_through_every_chapter(tmp_path):
+    """Every chapter's rerun path on a folder of V8 working points (the file names the
+    chapters read, `vsensor.io.bench.working_point_name`) with the V8's data sheet: no cell
+    fails, and each chapter reports on the V8."""
     import json
 
     from vsensor._book.runner import execute_notebook, repo_root
     from vsensor.cli import main
-    from vsensor.io.bench import save_working_point
+    from vsensor.io.bench import save_working_point, working_point_name
 
     data = tmp_path / "bench"
     data.mkdir()
     for rpm, load in ((1200.0, 0.75), (1700.0, 0.4)):
-        bench, truth = simulate_working_point(rpm, load, n_cycles=6, seed=1, engine="v8")
-        save_working_point(bench, truth, data / f"v8_{int(rpm)}_{int(100 * load)}.npz")
+        bench, truth = simulate_working_point(rpm, load, n_cycles=14, seed=1, engine="v8")
+        save_working_point(bench, truth, data / f"{working_point_name(rpm, load)}.npz")
     eng = tmp_path / "v8.json"
     assert main(["simulate", "--engine", "v8", "--save-engine", str(eng)]) == 0
-    for nb, extra in (("ch5_torque_comparison", {"speeds": None, "loads": None}),
-                      ("ch6_pressure_estimation", {"rpms": None, "loads": None}),
-                      ("ch8_combustion", {"speeds": None, "loads": None})):
-        execute_notebook(repo_root() / "notebooks" / f"{nb}.ipynb", tmp_path / "out",
-                         parameters={"data_dir": str(data), "engine_file": str(eng), **extra})
+    d, e = str(data), str(eng)
+    runs = {
+        "ch2_engine_torque": ({"engine_file": e, "throws_to_plot": [1, 2, 4]}, "| 7 | flywheel |"),  # 4 throws
+        "ch3_test_cell": ({"data_dir": d, "rpm": 1200, "load": 0.75, "n_cycles": 14, "cycle": 5}, "1200"),
+        "ch4_torque_modelling": ({"data_dir": d, "engine": e, "n_cycles": 14, "filter_point": [1200, 0.75],
+                                  "rbm_points": [[1200, 0.75], [1700, 0.4]], "dcm_point": [1700, 0.4]}, "1700"),
+        "ch5_torque_comparison": ({"data_dir": d, "engine_file": e, "speeds": None, "loads": None},
+                                  "the engine has 8 cylinders"),
+        "ch6_pressure_estimation": ({"data_dir": d, "engine_file": e, "rpms": None, "loads": None}, "1700 RPM 40 %"),
+        "ch7_beyond_the_thesis": ({"data_dir": d, "engine_file": e, "n_cycles": 14}, "1700"),
+        "ch8_combustion": ({"data_dir": d, "engine_file": e, "speeds": None, "loads": None}, "2 working points"),
+        "ch9_cycle_by_cycle": ({"data_dir": d, "engine_file": e, "n_cycles": 14}, "1200"),
+    }
+    for nb, (params, said) in runs.items():
+        execute_notebook(repo_root() / "notebooks" / f"{nb}.ipynb", tmp_path / "out", parameters=params)
         out = next((tmp_path / "out").rglob(f"{nb}.ipynb"))
         outs = [o for c in json.loads(out.read_text())["cells"] for o in c.get("outputs", [])]
         assert not any(o.get("output_type") == "error" for o in outs), nb
-        text = "".join("".join(o.get("text", "")) for o in outs)
-        assert {"ch5_torque_comparison": "the engine has 8 cylinders", "ch6_pressure_estimation": "1700 RPM 40 %",
-                "ch8_combustion": "2 working points"}[nb] in text, nb
+        text = "".join("".join(o.get("text", "")) + "".join((o.get("data") or {}).get("text/markdown", ""))
+                       for o in outs)
+        assert said in text, nb
 
 
 def test_first_elastic_mode_is_the_data_sheets_engine_shaft_mode():
