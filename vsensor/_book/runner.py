@@ -10,6 +10,7 @@ jupyter-book executing the notebooks itself.
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import re
 import shutil
@@ -29,18 +30,43 @@ __all__ = ["repo_root", "toc_files", "toc_notebooks", "execute_notebook", "build
 def execute_notebook(path: Path, out_dir: Path, parameters: dict | None = None,
                      timeout: int = 1200) -> Path:
     """Run one notebook with papermill (kernel ``python3``, cwd = its folder); return the
-    executed copy's path under ``out_dir`` (same relative path as in the repo)."""
+    executed copy's path under ``out_dir`` (same relative path as in the repo).
 
+    Papermill runs in a process of its own: its ``--cwd`` is a ``chdir`` of the process that
+    calls it, which — called in a thread of the test session, as :class:`BookRun` does —
+    would move the working folder of every test running meanwhile. A failing cell raises
+    :class:`papermill.PapermillExecutionError` (its cell and traceback in the message).
+
+    Parameters
+    ----------
+    path : Path
+        The notebook.
+    out_dir : Path
+        Folder of the executed copies.
+    parameters : dict, optional
+        Papermill parameters (JSON-representable values).
+    timeout : int
+        Per-cell execution timeout [s].
+
+    Returns
+    -------
+    Path
+        The executed copy.
+    """
     root = repo_root()
-    # A kernel that inherits a non-inline MPLBACKEND (e.g. Agg from a headless shell)
-    # renders no figures at all: let ipykernel choose its inline backend.
-    os.environ.pop("MPLBACKEND", None)
     out = out_dir / path.resolve().relative_to(root)
     out.parent.mkdir(parents=True, exist_ok=True)
-    pm.execute_notebook(
-        str(path), str(out), parameters=parameters or {}, kernel_name="python3",
-        cwd=str(path.parent), progress_bar=False, execution_timeout=timeout,
-    )
+    # A kernel that inherits a non-inline MPLBACKEND (e.g. Agg from a headless shell)
+    # renders no figures at all: let ipykernel choose its inline backend.
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    cmd = [sys.executable, "-m", "papermill", str(path), str(out), "--cwd", str(path.parent), "-k", "python3",
+           "--no-progress-bar", "--execution-timeout", str(int(timeout))]
+    for k, v in (parameters or {}).items():
+        cmd += ["-y", json.dumps({k: v})]  # JSON is YAML: lists, None and numbers as they are
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise pm.PapermillExecutionError(0, 0, "", "NotebookFailed", f"{path.name}: papermill exit {r.returncode}",
+                                         (r.stderr or r.stdout)[-6000:].splitlines())
     return out
 
 

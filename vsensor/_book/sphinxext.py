@@ -48,6 +48,11 @@ BOOK_CSS = """\
 article table code, article table code span.pre {
   white-space: normal;
 }
+/* a long word in a cell (a parameter name, a tuple of values) breaks rather than widen the
+   table past the column */
+article table td, article table th {
+  overflow-wrap: anywhere;
+}
 /* commands, code and cell outputs wrap at the column instead of running past it (a copied
    command is still one line: the wrap is only how it is shown) */
 article div.highlight pre, article .cell_output pre, article .output pre, article pre.literal-block {
