@@ -12,7 +12,7 @@ that is checked before the (slow) simulation starts; no output may be an input (
 ``--engine`` file), a file another program creates meanwhile is never replaced, and a run
 refused at its final step removes the files it had created.
 
-``--engine NAME|FILE`` simulates another engine (issue 10): a preset (``single-cylinder``,
+``--engine NAME|FILE`` simulates another engine: a preset (``single-cylinder``,
 ``four-cylinder``, ``v8``, ``v6``, ``spark-four``) or an engine file, whose true shaft, losses and test cell the test cell
 generates from the description (:mod:`vsensor.testcell.engines`); ``--grid`` then runs that
 engine's own working points, and ``--save-engine FILE`` writes its data sheet as an engine

@@ -904,7 +904,7 @@ def manifold_pressures(theta_deg, cond: OperatingConditions, spec: EngineSpec):
     return p_in, p_ex
 
 
-# ----------------------------------------------------------------------------- faults (issue 12)
+# ----------------------------------------------------------------------------- faults
 def apply_faults(fuel_scale, misfires=None, imbalance=None, n_warm: int = 0) -> np.ndarray:
     """Injected faults on a ``fuel_scale`` array (n_cyl, n_cycles incl. ``n_warm`` warm-up
     cycles), returned as a new array.

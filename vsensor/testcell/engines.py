@@ -1,4 +1,4 @@
-"""Engines other than the DC13 in the synthetic test cell (issue 10): a small single-cylinder
+"""Engines other than the DC13 in the synthetic test cell: a small single-cylinder
 and an inline-four diesel, or any engine file.
 
 A :class:`TestCellEngine` is an engine *description*: the nominal data sheet

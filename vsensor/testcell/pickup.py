@@ -17,7 +17,7 @@ Two sensor kinds:
   ``rise_time``, a raised-cosine flank; the half-height crossing is exactly at the tooth),
   lasting ``duty`` of a pitch; the first tooth after the gap is a weak pulse of
   ``weak_factor`` times the height (default 0.10: 11 % on a no-load recording of a 60−2
-  wheel, about 1/4 on the full-load recording of issue 10), below the former fixed 15 %
+  wheel, about 1/4 on a real full-load recording), below the former fixed 15 %
   detection threshold, so the raw round trip exercises the threshold found from the
   signal (:func:`vsensor.signals.pickup.detect_edges`).
 
@@ -238,7 +238,7 @@ def _pulse_train(model: PickupModel, t, ang, t_sim, th_sim) -> np.ndarray:
 def write_raw_recording(bench, truth, path, fs: float = 100e3, gain: float = 1e6,
                         offset_v: float = -0.04, seed: int = 0, model: PickupModel | None = None,
                         manifold: bool = False, overwrite=False) -> dict:
-    """Write a simulated working point as a data logger's raw text file (issue 10): the
+    """Write a simulated working point as a data logger's raw text file: the
     conditioned crank pickup sampled at ``fs`` [Hz] from the flywheel's true motion (the
     truth's decimated node angle; the wheel's teeth, gap and weak tooth after the gap as
     in :class:`PickupModel`, teeth and gap from the bench's inductive wheel), and one
