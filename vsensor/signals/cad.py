@@ -671,16 +671,7 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     s2 = float(res @ res) / max(1, u.size - gram.shape[0])
     cov_diag = s2 * np.diag(g_inv) / scale ** 2
     coef = coef / scale
-    grid = np.radians(np.arange(0.0, 720.0 - 1e-9, step_deg))
-    u_cycle = coef[0] + np.cos(np.outer(grid / 2, m)) @ coef[d:d + n_harm] \
-        + np.sin(np.outer(grid / 2, m)) @ coef[d + n_harm:]
-    om = 1.0 / u_cycle
-    c = np.fft.rfft(om)[:n_harm + 1] / om.size
-    # δω ≈ −ω̄² δu; the complex harmonic (a − j b)/2 of cos/sin amplitudes a, b
-    w2 = float(np.real(c[0])) ** 2
-    sig_u = np.sqrt(cov_diag[d:d + n_harm] + cov_diag[d + n_harm:]) / 2
-    sigma = np.concatenate([[w2 * math.sqrt(cov_diag[0])], w2 * sig_u])
-    return c, sigma
+    return _speed_harmonics(coef, cov_diag, d, m, step_deg)
 
 
 #: Two tooth intervals whose start angles (modulo the 720° cycle) and widths agree to this
@@ -744,6 +735,14 @@ def _cycle_speed_harmonics_reference(edge_angle, edge_times, n_harm: int, first_
     cov_diag = s2 * np.diag(g_inv) / scale ** 2
     coef = coef / scale
     d = drift_degree + 1
+    return _speed_harmonics(coef, cov_diag, d, m, step_deg)
+
+
+def _speed_harmonics(coef, cov_diag, d: int, m, step_deg: float):
+    """The mean cycle's speed harmonics [rad/s] and their 1-σ from the slowness fit's
+    coefficients (drift first, ``d`` of them, then the cos and sin amplitudes of harmonics
+    ``m``) and their variances: ω = 1/u sampled every ``step_deg`` and transformed."""
+    n_harm = len(m)
     grid = np.radians(np.arange(0.0, 720.0 - 1e-9, step_deg))
     u_cycle = coef[0] + np.cos(np.outer(grid / 2, m)) @ coef[d:d + n_harm] \
         + np.sin(np.outer(grid / 2, m)) @ coef[d + n_harm:]
