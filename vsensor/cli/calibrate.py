@@ -7,7 +7,10 @@ identified factors, their 1-σ and the inputs under ``"calibration"``) that
 its tooth angles are learned from them too (``"identified"."wheel"``,
 :mod:`vsensor.calibration.teeth`), and ``estimate --engine`` applies them. From two files on,
 the identified loss torques [N m] are fitted over speed and brake torque
-(``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file. The files must be at least two
+(``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file; with the files' transducers, the
+factors by which a crank-only estimate's 1-σ falls short of its error there are measured too
+(``"identified"."sigma_scale"``, :func:`vsensor.pipeline.calibrate.sigma_scales`), and
+``estimate --engine`` widens the crank-only 1-σ by them. The files must be at least two
 different working points of one engine (and ``--engine`` of the same layout). The engine
 file is written by the rule of every output: atomically, never over an input, an input's
 truth file or the ``--engine`` file, never over an existing file without ``--force``, never
@@ -127,6 +130,12 @@ def cmd_calibrate(args) -> int:
                   f"{lmap['brake_torque_range_nm'][1]:.0f} N m, {len(lmap['points'])} points")
         else:
             print("  loss map             none (the nominal loss models stay the prior)")
+        scales = (doc.get("identified") or {}).get("sigma_scale") or {}
+        for wheel, entry in scales.items():
+            fac = ", ".join(f"{k} x {f:.2f}" for k, f in entry["scale"].items())
+            print(f"  crank-only 1-sigma   {wheel}: {fac} ({entry['n']} instrumented cylinders)")
+        if not scales:
+            print("  crank-only 1-sigma   not widened (no transducers to measure the model error with)")
     return 0
 
 

@@ -75,6 +75,8 @@ __all__ = [
     "geometry_from_dict",
     "learned_wheel",
     "loss_map",
+    "sigma_scale",
+    "SIGMA_SCALE_KEYS",
     "with_learned_wheel",
     "apply_learned_wheel",
 ]
@@ -636,6 +638,55 @@ def loss_map(engine: EngineFile) -> dict | None:
                                    for r in cov)):
         raise VsensorError(f"{where}.covariance must be a {len(terms)} x {len(terms)} table of finite numbers")
     return lmap
+
+
+#: The summary quantities a model-error scale of the 1-σ may name (``identified.sigma_scale``).
+SIGMA_SCALE_KEYS = ("imep_pa", "ca50_deg", "p_max_pa", "theta_max_deg")
+
+
+def sigma_scale(engine: EngineFile, wheel: str) -> dict | None:
+    """The factors by which a crank-only estimate's 1-σ is to be widened on ``wheel``, as
+    ``vsensor calibrate`` measured them on its instrumented working points
+    (``identified.sigma_scale``, :func:`vsensor.pipeline.calibrate.sigma_scales`).
+
+    Parameters
+    ----------
+    engine : EngineFile
+        A loaded engine (:func:`load_engine`).
+    wheel : {"optical", "inductive"}
+        The wheel the estimate reads.
+
+    Returns
+    -------
+    dict or None
+        ``{"scale": {key: factor [-] ≥ 1}, "ratios": ..., "n": ..., "points": ...,
+        "rule": ...}`` for that wheel (keys of :data:`SIGMA_SCALE_KEYS`), or None when the
+        engine file has none for it.
+
+    Raises
+    ------
+    VsensorError
+        ``identified.sigma_scale`` is not a table, or a factor is not a finite number ≥ 1.
+    """
+    ident = (engine.data or {}).get("identified")
+    tab = ident.get("sigma_scale") if isinstance(ident, dict) else None
+    if tab is None:
+        return None
+    where = f"{engine.source}: identified.sigma_scale"
+    if not isinstance(tab, dict):
+        raise VsensorError(f"{where} must be a table of wheels, got {type(tab).__name__}")
+    entry = tab.get(wheel)
+    if entry is None:
+        return None
+    sc = entry.get("scale") if isinstance(entry, dict) else None
+    if not isinstance(sc, dict):
+        raise VsensorError(f"{where}.{wheel}.scale must be a table of factors")
+    for k, v in sc.items():
+        if k not in SIGMA_SCALE_KEYS:
+            raise VsensorError(f"{where}.{wheel}.scale names {k!r}; known: {', '.join(SIGMA_SCALE_KEYS)}")
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 1.0:
+            raise VsensorError(f"{where}.{wheel}.scale.{k} must be a finite number >= 1, got {v!r}")
+    return entry
 
 
 def with_learned_wheel(bench, engine: EngineFile):

@@ -19,8 +19,8 @@ import dataclasses
 from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.combustion import FitOptions, loss_map_prior
-from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize
-from vsensor.io.engine import EngineFile, loss_map, with_learned_wheel
+from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize, uncertainty_flags
+from vsensor.io.engine import EngineFile, loss_map, sigma_scale, with_learned_wheel
 from vsensor.signals.cad import default_wheel
 from vsensor.signals.channels import complete_channels
 from vsensor.spec import EngineSpec
@@ -162,8 +162,9 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     >>> res = estimate_bench(load_bench(bench_path(800, 1.0)), cylinders=[6])
     >>> round(res.summary[6]["imep_pa"] / 1e5)      # bar  # doctest: +SKIP
     """
-    lmap, lmap_source = None, None
+    lmap, lmap_source, engine_file = None, None, None
     if isinstance(engine, EngineFile):  # an engine file: its spec, the wheel and the loss map it learned
+        engine_file = engine
         bench = with_learned_wheel(bench, engine)
         lmap, lmap_source = loss_map(engine), engine.source
         engine = engine.spec
@@ -190,7 +191,48 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     res = registry.estimate(info, bench, spec, opts, context)
     if lmap is not None and res.measurement is not None:
         _state_loss_map(res, lmap, lmap_source)
+    if engine_file is not None and res.combustion is not None and res.measurement is not None:
+        _widen_sigma(res, engine_file)
     return res
+
+
+def _widen_sigma(res: BenchEstimate, engine: EngineFile) -> None:
+    """Widen a crank-only combustion estimate's 1-σ by the engine file's measured model-error
+    factors for its wheel (``identified.sigma_scale``,
+    :func:`vsensor.pipeline.calibrate.sigma_scales`), state it among the assumptions and
+    flag the cylinders that become too uncertain; ``res`` is modified in place. With
+    transducers in the fit nothing is widened (the factors were measured crank only) and
+    the assumptions say so."""
+    wheel = res.measurement.wheel
+    entry = sigma_scale(engine, wheel)
+    if entry is None:
+        return
+    sc = entry["scale"]
+    a = res.assumptions.setdefault("assumed", [])
+    if res.combustion.transducers:
+        a.append(assumed_entry("model-error scale of the 1-sigma", "not applied", "",
+                               f"the engine file {engine.source} (identified.sigma_scale.{wheel}) measured it crank "
+                               "only; the transducers in this fit hold the model"))
+        return
+    widened = {}
+    for c, row in res.summary.items():
+        if row.get("source") != "model fit":
+            continue
+        sg = row.get("sigma") or {}
+        for k, f in sc.items():
+            if sg.get(k) is not None:
+                sg[k] = float(sg[k]) * float(f)
+        widened[c] = row
+        est = res.estimates.get(c)
+        if est is not None and "p_max_pa" in sc:  # the trace's 1-σ as its peak's
+            est.sigma = est.sigma * float(sc["p_max_pa"])
+    a.append(assumed_entry("model-error scale of the 1-sigma", {k: float(v) for k, v in sc.items()}, "-",
+                           f"the engine file {engine.source} (identified.sigma_scale.{wheel}): the crank-only "
+                           f"1-sigma widened by these factors, measured on {entry.get('n', '?')} instrumented "
+                           f"cylinders of the calibration points ({', '.join(entry.get('points', []))}); the trace's "
+                           "1-sigma by the peak pressure's"))
+    flagged = {q.get("cylinder") for q in res.quality if q.get("flag") == "uncertain"}
+    res.quality += [q for q in uncertainty_flags(widened) if q["cylinder"] not in flagged]
 
 
 def _state_loss_map(res: BenchEstimate, lmap: dict, source: str) -> None:

@@ -15,7 +15,10 @@ of one engine it learns
   from the speed of the wheel the files have, with or without their pressure transducers;
 * a loss map, the identified loss torque [N m] over speed and brake torque
   (:func:`vsensor.calibration.mechanics.fit_loss_map`), which the combustion fit of every
-  later estimate with this engine file takes as its loss-torque prior.
+  later estimate with this engine file takes as its loss-torque prior;
+* how far a crank-only estimate's own 1-σ falls short of its error, measured on the
+  instrumented cylinders of the calibration points themselves (:func:`sigma_scales`): the
+  factors every later crank-only estimate with this engine file widens its 1-σ by.
 
 The result is an engine file (:meth:`EngineCalibration.document`, JSON) that
 ``vsensor estimate --engine`` and :func:`vsensor.pipeline.bench.estimate_bench` read: the
@@ -39,12 +42,18 @@ from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches
 from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import FitOptions, Problem, measure
-from vsensor.io.engine import EngineFile, apply_learned_wheel, load_engine
+from vsensor.estimators.builtin import recorded_cylinder
+from vsensor.io.engine import SIGMA_SCALE_KEYS, EngineFile, apply_learned_wheel, load_engine
+from vsensor.pipeline.bench import estimate_bench
 from vsensor.spec import engine_with_load
 from vsensor.signals.cad import default_wheel
 
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
-           "calibrate_engine", "spread_points"]
+           "sigma_scales", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN"]
+
+#: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
+#: 1-σ (Φ⁻¹(0.75)).
+HALF_NORMAL_MEDIAN = 0.6745
 
 
 @dataclass
@@ -67,6 +76,9 @@ class EngineCalibration:
         Wall time of the calibration [s].
     wheel_reference : {"optical", "crank"} or None
         What the wheel was learned against (:func:`learn_production_wheel`).
+    sigma_scale : dict or None
+        Per wheel, the crank-only 1-σ's model-error factors [-] (:func:`sigma_scales`), or
+        None (not measured).
     """
 
     mechanics: MechanicsCalibration
@@ -76,6 +88,7 @@ class EngineCalibration:
     sources: list = field(default_factory=list)
     time_s: float = 0.0
     wheel_reference: str | None = None
+    sigma_scale: dict | None = None
 
     def learned_wheel(self) -> dict | None:
         """The learned wheel as an engine file stores it (``identified.wheel``).
@@ -125,7 +138,8 @@ class EngineCalibration:
             "loss_map": ...}}`` (``identified.wheel`` only when a wheel was learned,
             ``identified.loss_map`` — the per-point loss torques [N m] fitted over speed and
             brake torque, :meth:`vsensor.calibration.mechanics.MechanicsCalibration.loss_map` —
-            from two working points on; ``identified`` only when either is there).
+            from two working points on; ``identified.sigma_scale`` — :func:`sigma_scales` —
+            where measured; ``identified`` only when any is there).
         """
         cal = self.mechanics
         labels = ([f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches] if benches is not None
@@ -143,6 +157,8 @@ class EngineCalibration:
         lmap = cal.loss_map()
         if lmap is not None:
             ident["loss_map"] = {**lmap, "files": list(self.sources)}
+        if self.sigma_scale:
+            ident["sigma_scale"] = self.sigma_scale
         if ident:
             doc["identified"] = ident
         return doc
@@ -373,8 +389,83 @@ def learn_balanced_orders(benches, cal: ToothCalibration, spec, opt: FitOptions 
                                records=records)
 
 
+def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), min_samples: int = 4) -> dict:
+    """How far a crank-only estimate's own 1-σ falls short of its error, per wheel, measured
+    on the instrumented cylinders of the calibration points (beyond the thesis).
+
+    The combustion fit's 1-σ (Gauss–Newton covariance, delta method) says what the speed
+    noise and the priors leave open. It cannot see the error of the model itself — a single
+    Wiebe against a pilot-plus-main burn, the shaft's description near its first mode —
+    which explains the speed harmonics equally well with a different trace. That error is
+    measured where the truth is at hand: at every calibration point each cylinder with a
+    transducer is estimated **crank only** with the calibrated engine ``engine`` and set
+    against its own pegged, cycle-averaged recording
+    (:func:`vsensor.estimators.builtin.recorded_cylinder`). For each quantity the ratios
+    r = abs(estimate − recording) / 1-σ are collected, and the factor is
+
+        f = max(1, median(r) / Φ⁻¹(0.75)),
+
+    the widening that makes the median ratio that of a normal error
+    (:data:`HALF_NORMAL_MEDIAN`); the median, not a high quantile, because a handful of
+    cylinders at the map's corners (where the calibration points are chosen,
+    :func:`spread_points`) would otherwise set it. A 1-σ is never narrowed. The calibration
+    points are in the sample that calibrated the mechanics, but they sit at the map's
+    edges, where the model is worst: the factors are an upper bound for points inside the
+    map rather than a tuned value.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        The calibration recordings, with their pressure transducers.
+    engine : vsensor.io.engine.EngineFile
+        The calibrated engine (:meth:`EngineCalibration.engine_file`).
+    wheels : sequence of str
+        The wheels to measure for (only those every recording has).
+    min_samples : int
+        Fewest cylinder ratios per quantity for a factor [-]; below it none is given.
+
+    Returns
+    -------
+    dict
+        ``{wheel: {"scale": {key: factor [-]}, "ratios": {key: [r, ...]}, "n": samples,
+        "points": ["rpm RPM load %", ...], "rule": ...}}`` for the keys of
+        :data:`vsensor.io.engine.SIGMA_SCALE_KEYS` (net IMEP [Pa], CA50 [deg], peak pressure
+        [Pa], its location [deg]); empty when the recordings have no transducer.
+    """
+    benches = [b for b in benches if b.pressure]
+    rec_key = {"imep_pa": "imep_net_pa"}
+    out = {}
+    for wheel in wheels:
+        have = [b for b in benches if len(b.optical_edge_times if wheel == "optical" else b.inductive_edge_times)]
+        if len(have) != len(benches) or not benches:
+            continue
+        ratios = {k: [] for k in SIGMA_SCALE_KEYS}
+        for b in have:
+            est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine)
+            for c in sorted(int(k) for k in b.pressure):
+                row = est.summary.get(c)
+                _, rm, why = recorded_cylinder(b, engine.spec, c, est.grid_deg)
+                if row is None or why is not None or rm is None:
+                    continue
+                for k in SIGMA_SCALE_KEYS:
+                    v, s, t = row.get(k), (row.get("sigma") or {}).get(k), rm.get(rec_key.get(k, k))
+                    if all(x is not None and math.isfinite(x) for x in (v, s, t)) and s > 0:
+                        ratios[k].append(abs(v - t) / s)
+        scale = {k: round(max(1.0, float(np.median(r)) / HALF_NORMAL_MEDIAN), 4)
+                 for k, r in ratios.items() if len(r) >= min_samples}
+        if scale:
+            out[wheel] = {"scale": scale, "ratios": {k: [round(x, 4) for x in r] for k, r in ratios.items()},
+                          "n": max(len(r) for r in ratios.values()),
+                          "points": [f"{b.rpm:g} RPM {100 * b.load:g} %" for b in have],
+                          "rule": "max(1, median(|crank-only estimate - pegged recording| / its 1-sigma) / 0.6745) "
+                                  "over the calibration points' instrumented cylinders "
+                                  "(vsensor.pipeline.calibrate.sigma_scales)"}
+    return out
+
+
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
-                     names=MECH_PARAMS, learn_wheel: bool = True, sources=None) -> EngineCalibration:
+                     names=MECH_PARAMS, learn_wheel: bool = True, sources=None,
+                     measure_sigma_scale: bool = True) -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
 
     Parameters
@@ -394,6 +485,9 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         (:func:`learn_production_wheel`).
     sources : sequence of str, optional
         The recordings' file names (recorded in the engine file).
+    measure_sigma_scale : bool
+        Measure how far the crank-only 1-σ falls short of its error on the recordings'
+        transducers (:func:`sigma_scales`; with ``transducers`` and recorded pressures only).
 
     Returns
     -------
@@ -420,6 +514,7 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     spec = benches[0].spec if engine is None else engine
     wheel = wheel or files_wheel(benches, sources)
     t0 = time.perf_counter()
+    raw = list(benches)
     teeth, reference = None, None
     if learn_wheel and all(len(b.inductive_edge_times) for b in benches):
         teeth, reference = learn_production_wheel(benches)
@@ -430,11 +525,14 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         benches = [apply_learned_wheel(b, _as_learned(teeth), "the recordings") for b in benches]
     meas = [measure(b, wheel=wheel) for b in benches]
     mech = calibrate_mechanics(meas, spec, FitOptions(use_transducers=transducers), names=tuple(names))
-    dt = time.perf_counter() - t0
     if not all(math.isfinite(f) for f, _ in mech.factors().values()):
         raise VsensorError("the mechanical calibration did not converge to finite factors")
-    return EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
-                             sources=sources, time_s=dt, wheel_reference=reference)
+    cal = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
+                            sources=sources, wheel_reference=reference)
+    if measure_sigma_scale and transducers and all(b.pressure for b in raw):
+        cal.sigma_scale = sigma_scales(raw, cal.engine_file(raw)) or None
+    cal.time_s = time.perf_counter() - t0
+    return cal
 
 
 def spread_points(setpoints, n: int = 4) -> list:

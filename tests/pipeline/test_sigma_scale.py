@@ -1,0 +1,107 @@
+"""The crank-only 1-σ widened by the model error the calibration measured on its own
+transducers (:func:`vsensor.pipeline.calibrate.sigma_scales`, ``identified.sigma_scale``)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from vsensor.errors import VsensorError
+from vsensor.io.bench import load_bench, load_truth, truth_path_for
+from vsensor.io.engine import load_engine, sigma_scale
+from vsensor.pipeline.bench import estimate_bench
+from vsensor.pipeline.calibrate import HALF_NORMAL_MEDIAN, calibrate_engine
+from vsensor.testcell.grid import bench_path
+
+CAL_POINTS = [(800, 1.0), (1200, 0.1), (1400, 1.0), (1900, 0.1)]
+HELD_OUT = [(800, 0.9), (1200, 0.5), (1600, 0.75), (1900, 0.5)]
+
+
+@pytest.fixture(scope="module")
+def calibration():
+    benches = [load_bench(bench_path(r, l)) for r, l in CAL_POINTS]
+    return calibrate_engine(benches), benches
+
+
+def _without_scale(doc):
+    doc = copy.deepcopy(doc)
+    doc["identified"].pop("sigma_scale")
+    return load_engine(doc)
+
+
+def test_factors_follow_their_rule_and_are_written(calibration):
+    cal, benches = calibration
+    doc = cal.document(benches)
+    tab = doc["identified"]["sigma_scale"]
+    assert set(tab) == {"inductive", "optical"}
+    for wheel, entry in tab.items():
+        assert entry["n"] == 2 * len(CAL_POINTS)  # two instrumented cylinders a point
+        for k, f in entry["scale"].items():
+            r = entry["ratios"][k]
+            assert f == pytest.approx(max(1.0, float(np.median(r)) / HALF_NORMAL_MEDIAN), abs=1e-4)
+            assert f >= 1.0
+    ef = load_engine(doc)
+    assert sigma_scale(ef, "inductive") == tab["inductive"]
+    assert sigma_scale(_without_scale(doc), "inductive") is None
+
+
+def test_crank_only_sigma_is_widened_and_stated_with_transducers_not(calibration):
+    cal, benches = calibration
+    doc = cal.document(benches)
+    ef, plain = load_engine(doc), _without_scale(doc)
+    scale = doc["identified"]["sigma_scale"]["inductive"]["scale"]
+    field = load_bench(bench_path(1200, 0.5))
+    wide = estimate_bench(field, engine=ef, wheel="inductive", transducers=False)
+    narrow = estimate_bench(field, engine=plain, wheel="inductive", transducers=False)
+    for c in wide.summary:
+        assert wide.summary[c]["imep_pa"] == narrow.summary[c]["imep_pa"]  # the estimate itself unchanged
+        for k, f in scale.items():
+            assert wide.summary[c]["sigma"][k] == pytest.approx(f * narrow.summary[c]["sigma"][k], rel=1e-12)
+        np.testing.assert_allclose(wide.estimates[c].sigma, scale["p_max_pa"] * narrow.estimates[c].sigma)
+    said = [a for a in wide.assumptions["assumed"] if a["what"] == "model-error scale of the 1-sigma"]
+    assert len(said) == 1 and json.loads(said[0]["value"]) == pytest.approx(scale)
+    with_tr = estimate_bench(field, engine=ef, wheel="inductive")
+    said = [a for a in with_tr.assumptions["assumed"] if a["what"] == "model-error scale of the 1-sigma"]
+    assert said and said[0]["value"] == "not applied"
+
+
+def test_widened_sigma_covers_the_peak_pressure_error_on_held_out_points(calibration):
+    """On held-out points the combustion fit's own 1-σ of the peak pressure covers its error
+    less than half the time on the production wheel (the model's error is invisible in the
+    speed); widened by the factor the calibration points measured, it covers it at least
+    about as often as a normal 1-σ should (≈ 68 %)."""
+    from vsensor.evaluation.metrics import combustion_errors
+    from vsensor.evaluation.scoring import true_cycle_averages
+
+    cal, benches = calibration
+    doc = cal.document(benches)
+    covered = {"wide": [], "narrow": []}
+    for name, ef in (("wide", load_engine(doc)), ("narrow", _without_scale(doc))):
+        for rpm, load in HELD_OUT:
+            path = bench_path(rpm, load)
+            bench = load_bench(path)
+            res = estimate_bench(bench, engine=ef, wheel="inductive", transducers=False)
+            p_true = true_cycle_averages(load_truth(truth_path_for(path)), res.grid_deg)[0]
+            for c, est in res.estimates.items():
+                e = combustion_errors(res.grid_deg, est.pressure, p_true[c - 1], bench.spec, bench.spec.tdc_deg[c - 1])
+                s = 100 * res.summary[c]["sigma"]["p_max_pa"] / res.summary[c]["p_max_pa"]
+                covered[name].append(abs(e["p_max_error_pct"]) <= s)
+    assert np.mean(covered["narrow"]) < 0.5
+    assert np.mean(covered["wide"]) >= 0.6
+
+
+@pytest.mark.parametrize("bad, what", [({"inductive": {"scale": {"p_max_pa": 0.5}}}, ">= 1"),
+                                       ({"inductive": {"scale": {"rpm": 2.0}}}, "names 'rpm'"),
+                                       ({"inductive": {"scale": [2.0]}}, "table of factors"),
+                                       ([1, 2], "table of wheels")])
+def test_a_bad_sigma_scale_is_refused_with_its_place(calibration, bad, what):
+    cal, benches = calibration
+    doc = copy.deepcopy(cal.document(benches))
+    doc["identified"]["sigma_scale"] = bad
+    ef = load_engine(doc)
+    with pytest.raises(VsensorError, match="identified.sigma_scale") as err:
+        sigma_scale(ef, "inductive")
+    assert what in str(err.value)
