@@ -8,6 +8,8 @@ its tooth angles are learned from them too (``"identified"."wheel"``,
 :mod:`vsensor.calibration.teeth`), and ``estimate --engine`` applies them. From two files on,
 the identified loss torques [N m] are fitted over speed and brake torque
 (``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file; with the files' transducers, the
+harmonic limit up to which the calibrated shaft is trusted is chosen on them
+(``"identified"."harmonics"``, :func:`vsensor.pipeline.calibrate.select_harmonic_limit`), and the
 factors by which a crank-only estimate's 1-σ falls short of its error there are measured too
 (``"identified"."sigma_scale"``, :func:`vsensor.pipeline.calibrate.sigma_scales`), and
 ``estimate --engine`` widens the crank-only 1-σ by them. The files must be at least two
@@ -130,6 +132,12 @@ def cmd_calibrate(args) -> int:
                   f"{lmap['brake_torque_range_nm'][1]:.0f} N m, {len(lmap['points'])} points")
         else:
             print("  loss map             none (the nominal loss models stay the prior)")
+        hl = (doc.get("identified") or {}).get("harmonics")
+        if hl:
+            lim = "every harmonic" if hl["f_max_hz"] is None else \
+                f"harmonics up to {hl['f_max_hz']:.0f} Hz ({hl['ratio']:g} x the first mode, {hl['first_mode_hz']:.0f} Hz)"
+            print(f"  harmonic limit       {lim}: score {min(r['score'] for r in hl['scores']):.3f} against "
+                  f"{next(r['score'] for r in hl['scores'] if r['ratio'] is None):.3f} with every harmonic")
         scales = (doc.get("identified") or {}).get("sigma_scale") or {}
         for wheel, entry in scales.items():
             fac = ", ".join(f"{k} x {f:.2f}" for k, f in entry["scale"].items())

@@ -77,6 +77,7 @@ __all__ = [
     "loss_map",
     "sigma_scale",
     "SIGMA_SCALE_KEYS",
+    "harmonic_limit",
     "with_learned_wheel",
     "apply_learned_wheel",
 ]
@@ -687,6 +688,40 @@ def sigma_scale(engine: EngineFile, wheel: str) -> dict | None:
         if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 1.0:
             raise VsensorError(f"{where}.{wheel}.scale.{k} must be a finite number >= 1, got {v!r}")
     return entry
+
+
+def harmonic_limit(engine: EngineFile) -> dict | None:
+    """The harmonic limit ``vsensor calibrate`` chose for the combustion fit
+    (``identified.harmonics``, :func:`vsensor.pipeline.calibrate.select_harmonic_limit`).
+
+    Parameters
+    ----------
+    engine : EngineFile
+        A loaded engine (:func:`load_engine`).
+
+    Returns
+    -------
+    dict or None
+        ``{"f_max_hz": limit [Hz] or None (every harmonic), "first_mode_hz", "ratio",
+        "scores", "rule", ...}``, or None when the engine file has none.
+
+    Raises
+    ------
+    VsensorError
+        ``identified.harmonics`` is not a table, or its ``f_max_hz`` is neither None nor a
+        positive finite number.
+    """
+    ident = (engine.data or {}).get("identified")
+    tab = ident.get("harmonics") if isinstance(ident, dict) else None
+    if tab is None:
+        return None
+    where = f"{engine.source}: identified.harmonics"
+    if not isinstance(tab, dict):
+        raise VsensorError(f"{where} must be a table, got {type(tab).__name__}")
+    f = tab.get("f_max_hz")
+    if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) or f <= 0):
+        raise VsensorError(f"{where}.f_max_hz must be a positive number of Hz or null, got {f!r}")
+    return tab
 
 
 def with_learned_wheel(bench, engine: EngineFile):

@@ -20,7 +20,7 @@ from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.combustion import FitOptions, loss_map_prior
 from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize, uncertainty_flags
-from vsensor.io.engine import EngineFile, loss_map, sigma_scale, with_learned_wheel
+from vsensor.io.engine import EngineFile, harmonic_limit, loss_map, sigma_scale, with_learned_wheel
 from vsensor.signals.cad import default_wheel
 from vsensor.signals.channels import complete_channels
 from vsensor.spec import EngineSpec
@@ -131,7 +131,10 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
         offsets, :func:`vsensor.io.engine.with_learned_wheel`) is applied to the bench, and
         its loss map (:func:`vsensor.io.engine.loss_map`) becomes the combustion fit's
         loss-torque prior (``FitOptions.loss_map``, unless ``fit_options`` brings its own;
-        stated in ``assumptions``). Without a load side the combustion fit uses
+        stated in ``assumptions``), its harmonic limit (:func:`vsensor.io.engine.harmonic_limit`)
+        the fit's ``FitOptions.f_max_hz`` (unless ``fit_options`` sets one), and its
+        model-error scale (:func:`vsensor.io.engine.sigma_scale`) widens a crank-only
+        fit's 1-σ (both stated in ``assumptions``). Without a load side the combustion fit uses
         the DC13 preset's assumed data sheet for the DC13 and ends any other engine's shaft
         at the flywheel (:func:`vsensor.spec.engine_with_load`, recorded in ``calibration``).
     transducers : bool, optional
@@ -179,6 +182,13 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
                                                                          loss_map=lmap))
     else:
         lmap = None
+    hlim = None if engine_file is None else harmonic_limit(engine_file)
+    if hlim is not None and hlim.get("f_max_hz") is not None and "fit_options" in info.option_names and \
+            (opts.fit_options is None or opts.fit_options.f_max_hz is None):
+        opts = dataclasses.replace(opts, fit_options=dataclasses.replace(opts.fit_options or FitOptions(),
+                                                                         f_max_hz=float(hlim["f_max_hz"])))
+    else:
+        hlim = None
     cyls = tuple(range(1, spec.n_cyl + 1)) if cylinders is None else tuple(int(c) for c in cylinders)
     for c in cyls:
         if not 1 <= c <= spec.n_cyl:
@@ -191,6 +201,12 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     res = registry.estimate(info, bench, spec, opts, context)
     if lmap is not None and res.measurement is not None:
         _state_loss_map(res, lmap, lmap_source)
+    if hlim is not None and res.measurement is not None:
+        res.assumptions.setdefault("assumed", []).append(assumed_entry(
+            "harmonic limit of the fit", float(hlim["f_max_hz"]), "Hz",
+            f"the engine file {engine_file.source} (identified.harmonics): harmonics above "
+            f"{hlim.get('ratio')} x the calibrated first torsional mode ({hlim.get('first_mode_hz')} Hz) left out, "
+            "chosen on the calibration points' transducers"))
     if engine_file is not None and res.combustion is not None and res.measurement is not None:
         _widen_sigma(res, engine_file)
     return res

@@ -16,6 +16,9 @@ of one engine it learns
 * a loss map, the identified loss torque [N m] over speed and brake torque
   (:func:`vsensor.calibration.mechanics.fit_loss_map`), which the combustion fit of every
   later estimate with this engine file takes as its loss-torque prior;
+* up to which frequency the shaft's description can be trusted (:func:`select_harmonic_limit`):
+  the harmonic limit whose crank-only estimates of the calibration points' instrumented
+  cylinders come closest to their recordings, applied to every later estimate;
 * how far a crank-only estimate's own 1-σ falls short of its error, measured on the
   instrumented cylinders of the calibration points themselves (:func:`sigma_scales`): the
   factors every later crank-only estimate with this engine file widens its 1-σ by.
@@ -41,7 +44,7 @@ from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, cal
 from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches, unidentified_order_amplitude
 from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
-from vsensor.estimators.combustion import FitOptions, Problem, measure
+from vsensor.estimators.combustion import FitOptions, Problem, first_elastic_mode_hz, measure
 from vsensor.estimators.builtin import recorded_cylinder
 from vsensor.io.engine import SIGMA_SCALE_KEYS, EngineFile, apply_learned_wheel, load_engine
 from vsensor.pipeline.bench import estimate_bench
@@ -49,7 +52,7 @@ from vsensor.spec import engine_with_load
 from vsensor.signals.cad import default_wheel
 
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
-           "sigma_scales", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN"]
+           "sigma_scales", "select_harmonic_limit", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
@@ -79,6 +82,9 @@ class EngineCalibration:
     sigma_scale : dict or None
         Per wheel, the crank-only 1-σ's model-error factors [-] (:func:`sigma_scales`), or
         None (not measured).
+    harmonics : dict or None
+        The harmonic limit chosen on the recordings (:func:`select_harmonic_limit`), or None
+        (not chosen: every harmonic is fitted).
     """
 
     mechanics: MechanicsCalibration
@@ -89,6 +95,7 @@ class EngineCalibration:
     time_s: float = 0.0
     wheel_reference: str | None = None
     sigma_scale: dict | None = None
+    harmonics: dict | None = None
 
     def learned_wheel(self) -> dict | None:
         """The learned wheel as an engine file stores it (``identified.wheel``).
@@ -138,8 +145,8 @@ class EngineCalibration:
             "loss_map": ...}}`` (``identified.wheel`` only when a wheel was learned,
             ``identified.loss_map`` — the per-point loss torques [N m] fitted over speed and
             brake torque, :meth:`vsensor.calibration.mechanics.MechanicsCalibration.loss_map` —
-            from two working points on; ``identified.sigma_scale`` — :func:`sigma_scales` —
-            where measured; ``identified`` only when any is there).
+            from two working points on; ``identified.harmonics`` — :func:`select_harmonic_limit` —
+            and ``identified.sigma_scale`` — :func:`sigma_scales` — where measured; ``identified`` only when any is there).
         """
         cal = self.mechanics
         labels = ([f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches] if benches is not None
@@ -157,6 +164,8 @@ class EngineCalibration:
         lmap = cal.loss_map()
         if lmap is not None:
             ident["loss_map"] = {**lmap, "files": list(self.sources)}
+        if self.harmonics:
+            ident["harmonics"] = self.harmonics
         if self.sigma_scale:
             ident["sigma_scale"] = self.sigma_scale
         if ident:
@@ -389,6 +398,103 @@ def learn_balanced_orders(benches, cal: ToothCalibration, spec, opt: FitOptions 
                                records=records)
 
 
+#: The error of each quantity that counts as one unit in :func:`select_harmonic_limit`'s
+#: score: the book's production targets (net IMEP 3 %, CA50 1.5°, peak pressure 6 %, its
+#: location 2°), so that the four quantities weigh alike.
+HARMONIC_SCORE_UNITS = {"imep_rel": 0.03, "ca50_deg": 1.5, "p_max_rel": 0.06, "theta_max_deg": 2.0}
+
+#: Candidate harmonic limits of :func:`select_harmonic_limit`, as multiples of the
+#: calibrated shaft's first elastic mode [-]; None fits every harmonic.
+HARMONIC_LIMIT_RATIOS = (0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2, 1.4, None)
+
+
+def _recording_errors(est, bench, spec) -> list:
+    """Per instrumented cylinder of ``bench``, the estimate's errors against its pegged
+    recording in the units of :data:`HARMONIC_SCORE_UNITS` [-]."""
+    out = []
+    for c in sorted(int(k) for k in bench.pressure):
+        row = est.summary.get(c)
+        _, rm, why = recorded_cylinder(bench, spec, c, est.grid_deg)
+        if row is None or why is not None or rm is None:
+            continue
+        e = {"imep_rel": row["imep_pa"] / rm["imep_net_pa"] - 1.0 if rm["imep_net_pa"] else float("nan"),
+             "ca50_deg": row["ca50_deg"] - rm["ca50_deg"],
+             "p_max_rel": row["p_max_pa"] / rm["p_max_pa"] - 1.0,
+             "theta_max_deg": row["theta_max_deg"] - rm["theta_max_deg"]}
+        out.append([abs(e[k]) / u for k, u in HARMONIC_SCORE_UNITS.items()])
+    return out
+
+
+def select_harmonic_limit(benches, engine: EngineFile, wheel: str, ratios=HARMONIC_LIMIT_RATIOS,
+                          n_harm: int | None = None) -> dict | None:
+    """Up to which frequency the calibrated shaft's description is trusted: chosen on the
+    calibration points' own transducers (beyond the thesis).
+
+    Near and above the shaft's first elastic mode the flywheel's response to each throw
+    depends on details a lumped description gets wrong — a fluid damper whose stiffness
+    grows with frequency, gears, the distribution of stiffness along the shaft — and the
+    calibrated factors cannot repair a wrong structure. Harmonics there can move the burn
+    more than they inform it. Each candidate limit (``ratios`` × the calibrated first
+    mode, :func:`vsensor.estimators.combustion.first_elastic_mode_hz`; None = every
+    harmonic) is tried on every calibration point **crank only**, and scored by the mean
+    of the instrumented cylinders' errors against their pegged recordings (net IMEP, CA50,
+    peak pressure and its location, each in units of :data:`HARMONIC_SCORE_UNITS`). The
+    lowest score wins; a tie goes to the limit with more harmonics. Candidates that fit the
+    same harmonics at every point are tried once.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        The calibration recordings with their transducers.
+    engine : vsensor.io.engine.EngineFile
+        The calibrated engine (without a harmonic limit of its own).
+    wheel : {"optical", "inductive"}
+        The wheel the crank-only estimates read.
+    ratios : sequence of float or None
+        Candidate limits as multiples of the first mode [-].
+    n_harm : int, optional
+        Harmonics of the fit (default ``FitOptions().n_harm``).
+
+    Returns
+    -------
+    dict or None
+        ``f_max_hz`` [Hz] (None: every harmonic), ``first_mode_hz`` [Hz], ``ratio`` [-],
+        ``scores`` (one row per candidate tried: ``ratio``, ``f_max_hz``, ``score`` [-],
+        ``n_cylinders``), ``wheel`` and ``rule``; None when no recording has a transducer.
+    """
+    benches = [b for b in benches if b.pressure]
+    if not benches:
+        return None
+    n_harm = FitOptions().n_harm if n_harm is None else int(n_harm)
+    f1 = first_elastic_mode_hz(engine.spec)
+    rows, seen = [], {}
+    for r in ratios:
+        f = None if r is None else float(r) * f1
+        key = tuple(tuple(k for k in range(1, n_harm + 1) if f is None or k * b.rpm / 120.0 <= f) for b in benches)
+        if key in seen:
+            continue
+        errs = []
+        for b in benches:
+            est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine,
+                                 fit_options=FitOptions(f_max_hz=f))  # the engine file's loss map added
+            errs += _recording_errors(est, b, engine.spec)
+        e = np.array(errs, float)
+        score = float(np.nanmean(e)) if e.size else float("nan")
+        seen[key] = len(rows)
+        rows.append({"ratio": r, "f_max_hz": None if f is None else round(f, 3), "score": round(score, 5),
+                     "n_cylinders": int(e.shape[0]) if e.size else 0})
+    finite = [x for x in rows if math.isfinite(x["score"])]
+    if not finite:
+        return None
+    best = min(finite, key=lambda x: (x["score"], -(np.inf if x["ratio"] is None else x["ratio"])))
+    return {"f_max_hz": best["f_max_hz"], "ratio": best["ratio"], "first_mode_hz": round(f1, 3), "wheel": wheel,
+            "scores": rows,
+            "rule": "the harmonic limit (a multiple of the calibrated first elastic mode, or none) whose crank-only "
+                    "estimates of the calibration points' instrumented cylinders come closest to their pegged "
+                    "recordings (mean error in units of 3 % IMEP, 1.5 deg CA50, 6 % peak pressure, 2 deg its "
+                    "location; vsensor.pipeline.calibrate.select_harmonic_limit)"}
+
+
 def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), min_samples: int = 4) -> dict:
     """How far a crank-only estimate's own 1-σ falls short of its error, per wheel, measured
     on the instrumented cylinders of the calibration points (beyond the thesis).
@@ -465,7 +571,7 @@ def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), m
 
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
                      names=MECH_PARAMS, learn_wheel: bool = True, sources=None,
-                     measure_sigma_scale: bool = True) -> EngineCalibration:
+                     measure_sigma_scale: bool = True, select_harmonics: bool = True) -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
 
     Parameters
@@ -488,6 +594,10 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     measure_sigma_scale : bool
         Measure how far the crank-only 1-σ falls short of its error on the recordings'
         transducers (:func:`sigma_scales`; with ``transducers`` and recorded pressures only).
+    select_harmonics : bool
+        Choose the harmonic limit up to which the calibrated shaft is trusted on the
+        recordings' transducers (:func:`select_harmonic_limit`, on the production wheel where
+        the files have it; with ``transducers`` and recorded pressures only).
 
     Returns
     -------
@@ -529,6 +639,9 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         raise VsensorError("the mechanical calibration did not converge to finite factors")
     cal = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
                             sources=sources, wheel_reference=reference)
+    if select_harmonics and transducers and all(b.pressure for b in raw):
+        prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
+        cal.harmonics = select_harmonic_limit(raw, cal.engine_file(raw), prod)
     if measure_sigma_scale and transducers and all(b.pressure for b in raw):
         cal.sigma_scale = sigma_scales(raw, cal.engine_file(raw)) or None
     cal.time_s = time.perf_counter() - t0

@@ -1,5 +1,7 @@
-"""The crank-only 1-σ widened by the model error the calibration measured on its own
-transducers (:func:`vsensor.pipeline.calibrate.sigma_scales`, ``identified.sigma_scale``)."""
+"""What the calibration's own transducers say of the model's error: the harmonic limit up to
+which the calibrated shaft is trusted (:func:`vsensor.pipeline.calibrate.select_harmonic_limit`,
+``identified.harmonics``) and the crank-only 1-σ widened by the error that is left
+(:func:`vsensor.pipeline.calibrate.sigma_scales`, ``identified.sigma_scale``)."""
 
 from __future__ import annotations
 
@@ -11,9 +13,10 @@ import pytest
 
 from vsensor.errors import VsensorError
 from vsensor.io.bench import load_bench, load_truth, truth_path_for
-from vsensor.io.engine import load_engine, sigma_scale
+from vsensor.estimators.combustion import FitOptions
+from vsensor.io.engine import harmonic_limit, load_engine, sigma_scale
 from vsensor.pipeline.bench import estimate_bench
-from vsensor.pipeline.calibrate import HALF_NORMAL_MEDIAN, calibrate_engine
+from vsensor.pipeline.calibrate import HALF_NORMAL_MEDIAN, calibrate_engine, select_harmonic_limit
 from vsensor.testcell.grid import bench_path
 
 CAL_POINTS = [(800, 1.0), (1200, 0.1), (1400, 1.0), (1900, 0.1)]
@@ -105,3 +108,66 @@ def test_a_bad_sigma_scale_is_refused_with_its_place(calibration, bad, what):
     with pytest.raises(VsensorError, match="identified.sigma_scale") as err:
         sigma_scale(ef, "inductive")
     assert what in str(err.value)
+
+
+def _worst_errors(res, bench, path):
+    from vsensor.evaluation.metrics import combustion_errors
+    from vsensor.evaluation.scoring import true_cycle_averages
+
+    p_true = true_cycle_averages(load_truth(truth_path_for(path)), res.grid_deg)[0]
+    errs = [combustion_errors(res.grid_deg, est.pressure, p_true[c - 1], bench.spec, bench.spec.tdc_deg[c - 1])
+            for c, est in res.estimates.items()]
+    return {k: max(abs(e[k]) for e in errs) for k in ("p_max_error_pct", "theta_max_error_deg")}
+
+
+def test_the_harmonic_limit_is_the_best_scored_and_applied(calibration):
+    cal, benches = calibration
+    h = cal.harmonics
+    assert h is not None and h["wheel"] == "inductive"
+    scores = [r["score"] for r in h["scores"]]
+    assert min(scores) == pytest.approx(next(r["score"] for r in h["scores"] if r["ratio"] == h["ratio"]))
+    assert len({r["f_max_hz"] for r in h["scores"]}) == len(h["scores"])  # each candidate tried once
+    assert h["f_max_hz"] == pytest.approx(h["ratio"] * h["first_mode_hz"], rel=1e-4)
+    ef = load_engine(cal.document(benches))
+    assert harmonic_limit(ef)["f_max_hz"] == h["f_max_hz"]
+    field = load_bench(bench_path(1900, 0.75))
+    res = estimate_bench(field, engine=ef, wheel="inductive", transducers=False)
+    said = [a for a in res.assumptions["assumed"] if a["what"] == "harmonic limit of the fit"]
+    assert len(said) == 1 and said[0]["value"] == f"{h['f_max_hz']:.6g} Hz"
+    # a limit the caller sets wins over the engine file's
+    own = estimate_bench(field, engine=ef, wheel="inductive", transducers=False,
+                         fit_options=FitOptions(f_max_hz=150.0))
+    assert not [a for a in own.assumptions["assumed"] if a["what"] == "harmonic limit of the fit"]
+    assert own.summary[1]["imep_pa"] != res.summary[1]["imep_pa"]
+
+
+def test_the_chosen_limit_improves_the_peak_on_held_out_high_speed_points(calibration):
+    """Near and above the first mode the test cell's shaft (a 21-node network, a fluid damper
+    whose stiffness grows with frequency, gears) differs from the estimator's nine-node chain;
+    the limit the calibration points chose — without any truth of the held-out points —
+    brings the worst cylinder's peak pressure and its location closer at 1600–1900 RPM than
+    fitting every harmonic."""
+    cal, benches = calibration
+    doc = cal.document(benches)
+    limited = load_engine(doc)
+    doc = copy.deepcopy(doc)
+    doc["identified"].pop("harmonics")
+    every = load_engine(doc)
+    for rpm, load in ((1600, 0.5), (1900, 0.5)):
+        path = bench_path(rpm, load)
+        bench = load_bench(path)
+        a = _worst_errors(estimate_bench(bench, engine=limited, wheel="inductive", transducers=False), bench, path)
+        b = _worst_errors(estimate_bench(bench, engine=every, wheel="inductive", transducers=False), bench, path)
+        assert a["p_max_error_pct"] < b["p_max_error_pct"] and a["theta_max_error_deg"] < b["theta_max_error_deg"]
+
+
+def test_no_transducers_no_harmonic_limit_and_a_bad_one_is_refused(calibration):
+    cal, benches = calibration
+    assert select_harmonic_limit([], load_engine(cal.document(benches)), "inductive") is None
+    doc = copy.deepcopy(cal.document(benches))
+    doc["identified"]["harmonics"]["f_max_hz"] = -5.0
+    with pytest.raises(VsensorError, match=r"identified.harmonics.f_max_hz must be a positive number"):
+        harmonic_limit(load_engine(doc))
+    doc["identified"]["harmonics"] = "all"
+    with pytest.raises(VsensorError, match="identified.harmonics must be a table"):
+        harmonic_limit(load_engine(doc))
