@@ -8,7 +8,9 @@ default block-arrow solver (``solver="schur"``) and the previous dense trust-reg
 over the whole Jacobian (``solver="dense"``) in the same run, for each number of points:
 the time per working point (target <= 5 s, and flat in the number of points: linear), its
 ratio to the recorded time (50 engine cycles per point) and previous / now, and the largest
-difference of the two results in units of the previous result's own 1-sigma. One core:
+difference of the two results in units of the previous result's own 1-sigma, and which
+solver produced the default result (``schur``, or ``dense`` where the block-arrow iteration
+stalled and fell back to it). One core:
 ``OPENBLAS_NUM_THREADS=1`` (set here before numpy is imported; with threaded BLAS on a busy
 machine the dense solve's SVD costs far more). Run:
 
@@ -70,7 +72,8 @@ def main(counts=(2, 4, 8), transducers: bool = True, data_dir=None) -> list:
     -------
     list of dict
         Per count: ``points``, ``now_s``, ``previous_s`` [s CPU], ``recorded_s`` [s],
-        ``nfev`` and ``previous_nfev`` [-], ``max_diff_sigma`` [-].
+        ``nfev`` and ``previous_nfev`` [-], ``max_diff_sigma`` [-], ``solver`` (the one
+        that produced the default result).
     """
     from vsensor.testcell.grid import bench_path  # the benchmark may generate the cell's points
 
@@ -90,16 +93,16 @@ def main(counts=(2, 4, 8), transducers: bool = True, data_dir=None) -> list:
         recorded = sum(b.n_cycles * 120.0 / b.rpm for b in benches[:n])
         rows.append({"points": n, "now_s": t["schur"], "previous_s": t["dense"], "recorded_s": recorded,
                      "nfev": cal["schur"].nfev, "previous_nfev": cal["dense"].nfev,
-                     "max_diff_sigma": agreement(cal["dense"], cal["schur"])})
+                     "max_diff_sigma": agreement(cal["dense"], cal["schur"]), "solver": cal["schur"].solver})
     print(f"mechanical calibration (calibrate_mechanics, {'with' if transducers else 'without'} transducers, "
           "every mechanical parameter), CPU time on one core; target <= 5 s per working point, linear")
     print(f"  {'points':>6} {'s/point':>8} {'x real time':>12} {'previous s/point':>17} {'previous/now':>13} "
-          f"{'nfev':>5} {'prev nfev':>9} {'max diff [1-sigma]':>19}")
+          f"{'nfev':>5} {'prev nfev':>9} {'max diff [1-sigma]':>19} {'solver':>7}")
     for r in rows:
         n = r["points"]
         print(f"  {n:6d} {r['now_s'] / n:8.3f} {r['recorded_s'] / r['now_s']:12.1f} {r['previous_s'] / n:17.3f} "
               f"{r['previous_s'] / r['now_s']:13.1f} {r['nfev']:5d} {r['previous_nfev']:9d} "
-              f"{r['max_diff_sigma']:19.4f}")
+              f"{r['max_diff_sigma']:19.4f} {r['solver']:>7}")
     return rows
 
 

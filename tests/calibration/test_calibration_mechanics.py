@@ -44,6 +44,33 @@ def test_calibration_recovers_a_known_stiffness_scale(solver):
     assert f["coupling_stiffness"][0] == pytest.approx(1.0, abs=0.05)
     assert cal.engine.stiffness[2] == pytest.approx(1.06 * SPEC.stiffness[2], rel=0.01)
     assert all(np.isfinite(cal.sigma_log))
+    assert cal.solver == solver and cal.quality == []  # converged: no fallback
+
+
+@pytest.mark.parametrize("max_nfev, why", [(15, "reached max_nfev"), (40, "stalled")])
+def test_a_stalled_schur_iteration_falls_back_to_the_dense_solver(max_nfev, why):
+    """Without the model error (rel_harm 0 on noise-free harmonics) the Schur iteration
+    creeps along the wall of the Wiebe trace's kink with a collapsing trust region (it ends
+    near stiffness 1.055, coupling 1.11, a cost 1e4 times the minimum's) while the residual
+    keeps a cosine of 0.5 with a column: the stall is detected — mid-iteration with enough
+    evaluations, at the end with few — and the dense solver's result from the same start
+    is returned, flagged, and recovers the parameters."""
+    from vsensor.calibration.mechanics import CalibrationWarning
+
+    true = apply_factors(SPEC, ("stiffness_scale",), [math.log(1.06)])
+    meas = [synthetic(true, TRUE_P, TRUE_G, rpm=r) for r in (1000.0, 1500.0, 1900.0)]
+    opt = FitOptions(rel_harm=0.0, sigma_harm=0.05, sigma_loss=200.0)
+    names = ("stiffness_scale", "coupling_stiffness")
+    with pytest.warns(CalibrationWarning, match=why):
+        cal = calibrate_mechanics(meas, SPEC, opt, names=names, max_nfev=max_nfev)
+    assert cal.solver == "dense"
+    assert [q["flag"] for q in cal.quality] == ["solver_fallback"] and why in cal.quality[0]["detail"]
+    f = cal.factors()
+    assert f["stiffness_scale"][0] == pytest.approx(1.06, abs=0.002)
+    assert f["coupling_stiffness"][0] == pytest.approx(1.0, abs=0.01)
+    dense = calibrate_mechanics(meas, SPEC, opt, names=names, max_nfev=max_nfev, solver="dense")
+    np.testing.assert_array_equal(cal.v, dense.v)  # the dense solver's own result, from the same start
+    assert cal.cost == dense.cost and cal.nfev > dense.nfev  # the stalled evaluations are counted
 
 
 def _agreement(a, b):

@@ -22,6 +22,17 @@ per point and one of the size of the mechanics — where the dense trust-region 
 the reference) grows with the cube of the points. 1-σ of the log factors from s²(JᵀJ)⁻¹
 as in the estimator (its blocks from the same Schur complement).
 
+The Levenberg–Marquardt iteration can stall where the cost is not smooth: on noise-free
+data the Wiebe trace's kink (a start of combustion with a shape below 1 crossing a grid
+sample) makes a wall the iteration creeps along with an ever smaller trust region. A stall
+is detected from the gradient, made dimensionless as the largest cosine between the
+residual and a Jacobian column (0 at an interior minimum): it stays above
+:data:`STALL_COSINE` while the cost no longer falls (by less than :data:`STALL_DECREASE`
+over :data:`STALL_EVALUATIONS` evaluations), or the iteration stops with it above. The
+dense solver then makes the result from the same start, and the result says so
+(``MechanicsCalibration.solver``, a ``solver_fallback`` quality flag and a
+:class:`CalibrationWarning`).
+
 The mean loss torque is fitted per working point (speed dependent); a single factor on the
 friction model's coefficients (Eq. 4.2–4.4) is then fitted to those by least squares and
 written into the calibrated engine.
@@ -41,6 +52,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +66,8 @@ from vsensor.models.torques import friction_torque
 from vsensor.spec import EngineSpec, engine_with_load
 
 __all__ = ["MECH_PARAMS", "LOAD_PARAMS", "LOSS_MAP_ORDER", "MechanicsCalibration", "apply_factors", "calibrate_mechanics",
-           "fit_loss_map", "loss_map_size"]
+           "fit_loss_map", "loss_map_size", "CalibrationWarning", "STALL_COSINE", "STALL_DECREASE",
+           "STALL_EVALUATIONS"]
 
 #: The identifiable mechanical parameters (log factors), in vector order.
 MECH_PARAMS = ("stiffness_scale", "damper_stiffness", "damper_damping", "coupling_stiffness",
@@ -63,6 +76,19 @@ MECH_PARAMS = ("stiffness_scale", "damper_stiffness", "damper_damping", "couplin
 #: The parameters of :data:`MECH_PARAMS` (and the extra scalable ones) that belong to the load
 #: side; an engine described without one identifies only the others.
 LOAD_PARAMS = ("coupling_stiffness", "coupling_damping", "dyno_inertia", "coupling_inertia", "shaft_stiffness")
+
+#: The Schur iteration has stalled (or stopped short of a minimum) while the residual keeps more
+#: than this cosine [-] with the Jacobian column of a parameter free to move (converged fits
+#: end below 1e-3, a stall at a kink near 0.5).
+STALL_COSINE = 0.1
+#: ... and the cost fell by less than this fraction [-] over the last :data:`STALL_EVALUATIONS`.
+STALL_DECREASE = 0.01
+#: The number of residual evaluations [-] over which a stall's cost decrease is judged.
+STALL_EVALUATIONS = 6
+
+
+class CalibrationWarning(UserWarning):
+    """The joint calibration fell back to the dense solver (the result says why)."""
 
 
 def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:
@@ -152,6 +178,12 @@ class MechanicsCalibration:
         Mean oil temperature [°C] of each working point.
     loss_sigmas : list of float
         1-σ [N m] of each fitted loss torque (from the joint fit's covariance).
+    solver : str
+        The solver that produced the result: ``"schur"`` or ``"dense"`` (asked for, or the
+        fallback after a stalled Schur iteration).
+    quality : list of dict
+        Quality flags ``{"flag", "detail"}``: ``solver_fallback`` when the Schur iteration
+        stalled and the dense solver made the result (the detail says why).
     """
 
     engine: EngineSpec
@@ -166,6 +198,8 @@ class MechanicsCalibration:
     brake_torques: list = dataclasses.field(default_factory=list)
     oil_degC: list = dataclasses.field(default_factory=list)
     loss_sigmas: list = dataclasses.field(default_factory=list)
+    solver: str = "schur"
+    quality: list = dataclasses.field(default_factory=list)
 
     def loss_map(self) -> dict | None:
         """The per-point loss torques fitted over speed and brake torque (:func:`fit_loss_map`).
@@ -219,18 +253,26 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
         The joint least squares: ``"schur"`` (default) the Levenberg–Marquardt iteration on
         the block-arrow normal equations (:func:`_joint_schur`, linear in the points);
         ``"dense"`` :func:`scipy.optimize.least_squares` on the whole Jacobian (the
-        previous implementation, kept as the reference).
+        previous implementation, kept as the reference). Where the Schur iteration stalls
+        (module docstring) the dense solver makes the result from the same start, with up
+        to ``max_nfev`` evaluations of its own.
 
     Returns
     -------
     MechanicsCalibration
         The calibrated engine, the log factors [-] with their 1-σ, the per-point loss
-        torques [N m] and the friction factor [-].
+        torques [N m] and the friction factor [-]; ``solver`` the solver that produced them
+        and ``quality`` a ``solver_fallback`` flag if that was the fallback.
 
     Raises
     ------
     vsensor.errors.VsensorError
         No measurement, an unknown parameter name or solver.
+
+    Warns
+    -----
+    CalibrationWarning
+        The Schur iteration stalled and the dense solver made the result.
     """
     if not measurements:
         raise VsensorError("calibrate_mechanics needs at least one measurement")
@@ -295,13 +337,21 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
         return Jm
 
     X0 = np.clip(np.concatenate([np.zeros(nm)] + xs), lo + 1e-9, hi - 1e-9)
+    quality, nfev_schur = [], 0
     if solver == "schur":
-        X, cost, nfev, n_res, cov_diag = _joint_schur(probs, set_engine, X0, lo, hi, nm, sizes, sigma_log,
-                                                      max_nfev, xtol=1e-6, ftol=1e-8)
-    else:
+        X, cost, nfev, n_res, cov_diag, stall = _joint_schur(probs, set_engine, X0, lo, hi, nm, sizes, sigma_log,
+                                                             max_nfev, xtol=1e-6, ftol=1e-8)
+        if stall is not None:  # fall back to the dense trust region from the same start
+            detail = (f"the block-arrow Levenberg-Marquardt iteration {stall} after {nfev} residual evaluations "
+                      f"(cost {cost:.6g}); the dense trust-region solver (solver='dense') made the result from "
+                      "the same start")
+            quality.append({"flag": "solver_fallback", "detail": detail})
+            warnings.warn(f"calibrate_mechanics: {detail}", CalibrationWarning, stacklevel=2)
+            solver, nfev_schur = "dense", nfev
+    if solver == "dense":
         sol = least_squares(fun, X0, jac=jac, bounds=(lo, hi), x_scale="jac", max_nfev=max_nfev, xtol=1e-6,
                             ftol=1e-8)
-        X, cost, nfev, n_res = sol.x, float(sol.cost), int(sol.nfev), sol.fun.size
+        X, cost, nfev, n_res = sol.x, float(sol.cost), nfev_schur + int(sol.nfev), sol.fun.size
         cov_diag = np.diag(np.linalg.pinv(sol.jac.T @ sol.jac))
     v, parts = split(X)
     s2 = 2 * cost / max(n_res - X.size, 1)
@@ -325,7 +375,8 @@ def calibrate_mechanics(measurements, spec: EngineSpec, opt: FitOptions = FitOpt
                                 friction_factor=ff, cost=float(cost), nfev=int(nfev),
                                 rpms=[float(m.rpm) for m in measurements],
                                 brake_torques=[float(m.brake_torque) for m in measurements],
-                                oil_degC=[float(m.oil_degC) for m in measurements], loss_sigmas=loss_sig)
+                                oil_degC=[float(m.oil_degC) for m in measurements], loss_sigmas=loss_sig,
+                                solver=solver, quality=quality)
 
 
 def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float, max_nfev: int,
@@ -383,6 +434,10 @@ def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float
         Number of residuals [-].
     cov_diag : ndarray
         diag((JᵀJ)⁻¹) at X (unscaled by the residual variance), same layout as X [-].
+    stall : str or None
+        None where the iteration converged; else why X is not a minimum (it stalled, or
+        stopped, with the residual's cosine to a free parameter's column above
+        :data:`STALL_COSINE`, :func:`_residual_cosine`).
     """
     n_pts = len(probs)
     ends = np.cumsum([nm] + list(sizes))
@@ -449,8 +504,20 @@ def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float
     d2 = None
     delta = None
     done = False
+    stall = None
+    accepted = [(nfev, cost)]  # (evaluations, cost) after each accepted step
     while nfev < max_nfev and not done:
         Js, Ws, tri, g, col2 = linearise(X, rs)
+        # a stall: the gradient is not small, yet the cost has hardly fallen over the last
+        # STALL_EVALUATIONS evaluations (the trust region collapses against a kink)
+        past = [(n_, c) for n_, c in accepted if n_ <= nfev - STALL_EVALUATIONS]
+        if past and past[-1][1] - cost < STALL_DECREASE * past[-1][1]:
+            cos = _residual_cosine(g, col2, cost, X, lo, hi)
+            if cos > STALL_COSINE:
+                stall = (f"stalled (the cost fell by {100 * (past[-1][1] - cost) / past[-1][1]:.2g} % over the "
+                         f"last {nfev - past[-1][0]} evaluations while the residual's cosine to a parameter's "
+                         f"column is {cos:.2g} > {STALL_COSINE:g})")
+                break
         d2 = np.maximum(col2, 1e-24) if d2 is None else np.maximum(d2, col2)  # running maximum
         # Coleman-Li scaling as scipy's trf: a variable moving towards a bound is scaled by
         # its distance to it, so the steps stay inside and shrink near the bound
@@ -495,6 +562,7 @@ def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float
             if actual > 0:
                 small_f = actual <= ftol * cost and pred <= ftol * cost
                 X, rs, cost = Xn, rn, cn
+                accepted.append((nfev, cost))
                 done = small_f or small_x
                 break
             if small_x:
@@ -503,6 +571,12 @@ def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float
     # diag((J^T J)^-1) at the solution from the block triangle R of J (parameters ordered
     # x_1 ... x_n, v): (J^T J)^-1 = R^-1 R^-T, R^-1 = [[R_xx^-1, -R_xx^-1 R_xv R_v^-1], [0, R_v^-1]]
     Js, Ws, tri, g, col2 = linearise(X, rs)
+    if stall is None:
+        cos = _residual_cosine(g, col2, cost, X, lo, hi)
+        if cos > STALL_COSINE:  # stopped (tolerances or max_nfev) where the gradient is not small
+            why = f"reached max_nfev = {max_nfev}" if nfev >= max_nfev else "stopped on its tolerances"
+            stall = (f"{why} short of a minimum (the residual's cosine to a parameter's column is {cos:.2g} "
+                     f"> {STALL_COSINE:g})")
     blocks, Rv = eliminate(tri, X[:nm], None, 0.0)
     Rv_inv = np.linalg.pinv(np.linalg.qr(Rv[:, :nm], mode="r"))
     cov = [np.sum(Rv_inv**2, axis=1)]
@@ -511,7 +585,37 @@ def _joint_schur(probs, set_engine, X0, lo, hi, nm: int, sizes, sigma_log: float
         T = Ri @ Rxv @ Rv_inv
         cov.append(np.sum(Ri**2, axis=1) + np.sum(T**2, axis=1))
     n_res = sum(r.size for r in rs) + nm
-    return X, float(cost), int(nfev), int(n_res), np.concatenate(cov)
+    return X, float(cost), int(nfev), int(n_res), np.concatenate(cov), stall
+
+
+def _residual_cosine(g, col2, cost: float, X, lo, hi) -> float:
+    """The gradient made dimensionless: max_j |g_j| / (‖J_j‖ ‖r‖) over the parameters free
+    to move along −g (farther than 1e-6 of their range from the bound it points to): the
+    largest cosine [-] between the residual and a Jacobian column (g = Jᵀr, ‖r‖² = 2 cost),
+    0 at an interior minimum, 1 where the residual lies along one column.
+
+    Parameters
+    ----------
+    g : ndarray
+        The cost's gradient Jᵀr.
+    col2 : ndarray
+        The Jacobian columns' squared norms ‖J_j‖².
+    cost : float
+        ½‖r‖² [-].
+    X, lo, hi : ndarray
+        The parameters and their bounds.
+
+    Returns
+    -------
+    float
+        The largest cosine [-] (0 with no free parameter or a zero residual).
+    """
+    room = np.where(g < 0, hi - X, X - lo)
+    free = room > 1e-6 * (hi - lo)
+    if cost <= 0.0 or not np.any(free):
+        return 0.0
+    cos = np.abs(g[free]) / (np.sqrt(np.maximum(col2[free], 1e-300)) * math.sqrt(2.0 * cost))
+    return float(np.max(cos))
 
 
 def _solve_upper(R, b):
