@@ -54,6 +54,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 
 from vsensor.conventions import per_cycle
 from vsensor.errors import VsensorError
@@ -385,7 +386,7 @@ class CycleModel:
         self.eq = 1j * 2 * math.pi * f * J_tot  # equivalent-torque scale: low and high orders alike
         self.A = A * self.eq[:, None]
         self.r, self.s = r, np.mod(r, N)
-        self._idx = _bin_layout(self.s, N)
+        self._idx = self._layout(self.s, N)
         sig_prior = np.empty(2 * n)
         sig_prior[0::2] = opt.sigma_soc_deg
         sig_prior[1::2] = opt.sigma_energy_rel * np.maximum(fit.params[:, 3], 1e-3)
@@ -397,11 +398,46 @@ class CycleModel:
         self.band = np.minimum((np.arange(r.size) * opt.n_bands) // max(r.size, 1), opt.n_bands - 1)
         self.noise = None if noise is None else np.asarray(noise, float)
         self._gains = None  # per-bin gains, made on first use when the noise is given
-        self._grad = _metric_gradients(fit, spec, meas)
         self._keys = tuple(dict.fromkeys(("imep_net_pa",) + tuple(opt.metrics)))
         unknown = set(self._keys) - set(METRIC_KEYS)
         if unknown:
             raise VsensorError(f"unknown per-cycle metrics {sorted(unknown)}: choose from {', '.join(METRIC_KEYS)}")
+        self._grad = _metric_gradients(fit, spec, meas)
+        self._yfac = self.eq / (N * self.n_per * self._sinc)  # D(r) -> y(r): the FFT's 1/(N n), boxcar, torque scale
+        self._prepare()
+
+    _layout = staticmethod(lambda s, N: _bin_layout(s, N))
+
+    def _prepare(self):
+        """What every record's solve shares (step 3, prepared once): the bins' equations M
+        (B, E, P) with unit weights and Mᴴ, the unit-weight pass's gains K = (Mᴴ M + Λ⁻¹)⁻¹ Mᴴ
+        (the same for every record), the noise band of every equation, the bins' weights in
+        the variance sum and the linearised metrics stacked over the keys."""
+        N, nb = self.N, self.opt.n_bands
+        idx = self._idx
+        M = _stack(self.A)[idx]  # (B, E, P); the padding rows are zero
+        self._M, self._MH = M, np.ascontiguousarray(M.conj().transpose(0, 2, 1))
+        self._eq_band = np.concatenate([self.band, self.band, [nb]])[idx]  # (B, E), the padding a band of its own
+        self._band_count = np.bincount(self.band, minlength=nb)[:nb]
+        self._lam = np.diag(1.0 / self.prior_var)
+        self._K1 = np.matmul(np.linalg.inv(np.matmul(self._MH, M) + self._lam[None]), self._MH)  # (B, P, E)
+        cb = np.full(idx.shape[0], 2.0)  # Σ_j over the N bins of a real sequence: bins 0 and N/2 once
+        cb[0] = 1.0
+        if N % 2 == 0:
+            cb[-1] = 1.0
+        self._var_w = cb / N**2
+        keys = self._keys
+        m0, g, s_mean = self._grad[:3]
+        self._lin = (np.stack([m0[k] for k in keys]), np.stack([g[k] for k in keys]),
+                     np.stack([s_mean[k] for k in keys]), np.array([k in _TIMING_KEYS for k in keys]))
+
+    def _band_noise(self, e2):
+        """RMS per band [N m] of the equations' squared residuals ``e2`` (B, E): NaN where a
+        band holds no harmonic."""
+        nb = self.opt.n_bands
+        tot = np.bincount(self._eq_band.ravel(), weights=e2.ravel(), minlength=nb + 1)[:nb]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.sqrt(tot / self._band_count)
 
     def solve(self, D):
         """Per-bin solution of one record spectrum ``D`` (:func:`record_spectrum`).
@@ -422,8 +458,56 @@ class CycleModel:
         noise : ndarray, shape (n_bands,)
             The residual scale per band [N m] (the given one, or the estimate).
         """
-        opt, N, n = self.opt, self.N, self.spec.n_cyl
-        y = np.asarray(D)[self.r] * self.eq
+        return self._solve_y(np.asarray(D)[self.r] * self.eq)
+
+    def _solve_y(self, y):
+        """:meth:`solve` of the model's harmonics y = D(r) · eq (R,) [N m], batched over the
+        bins: the unit-weight pass by the prepared gains, the weighted pass's normal
+        equations from the prepared equations (the algebra of :meth:`_solve_y_loops`)."""
+        N = self.N
+        v = _stack(y)[self._idx]  # (B, E)
+        M, MH = self._M, self._MH
+        if self.noise is not None:
+            noise = self.noise
+            if self._gains is None:
+                w2 = np.concatenate([np.where(self._band_count > 0, 1.0 / noise ** 2, 0.0), [0.0]])[self._eq_band]
+                C = np.linalg.inv(np.matmul(MH, M * w2[..., None]) + self._lam[None])
+                self._gains = (np.matmul(C, MH) * w2[:, None, :], np.real(np.einsum("bpp->bp", C)))
+            K, cdiag = self._gains
+            xb = np.matmul(K, v[..., None])[..., 0]
+        else:
+            xb = np.matmul(self._K1, v[..., None])[..., 0]  # pass 1: unit weights
+            e = v - np.matmul(M, xb[..., None])[..., 0]
+            noise = self._band_noise(e.real ** 2 + e.imag ** 2)
+            # pass 2: weights from the residual per band, s = 1/noise (an empty band weighs nothing)
+            sc = 1.0 / np.maximum(noise, 1e-12 * np.nanmax(noise))
+            w2 = np.concatenate([np.where(self._band_count > 0, sc ** 2, 0.0), [0.0]])[self._eq_band]  # (B, E)
+            C = np.linalg.inv(np.matmul(MH, M * w2[..., None]) + self._lam[None])
+            xb = np.matmul(C, np.matmul(MH, (w2 * v)[..., None]))[..., 0]
+            e = v - np.matmul(M, xb[..., None])[..., 0]
+            noise = self._band_noise(e.real ** 2 + e.imag ** 2)
+            cdiag = np.real(np.einsum("bpp->bp", C))
+        xw = scipy.fft.irfft(xb, n=N, axis=0)  # (N, 2n): w_j δx_j (a real sequence's bins 0 … N//2)
+        vx = self._var_w @ (2.0 * cdiag)  # E|X|^2 = var(re) + var(im) per bin, summed over the N bins
+        return self._deltas(xw, vx, noise)
+
+    def _deltas(self, xw, vx, noise):
+        """δx and its 1-σ from the windowed solution ``xw`` (N, 2n) and its variance ``vx``
+        (2n,): divided by the window at every firing, NaN below ``min_window``."""
+        N, n = self.N, self.spec.n_cyl
+        xw = xw.reshape(N, n, 2).transpose(1, 0, 2)
+        vx = vx.reshape(n, 2)
+        w_f = self.window
+        ok = w_f >= self.opt.min_window
+        with np.errstate(divide="ignore", invalid="ignore"):
+            delta = np.where(ok[..., None], xw / w_f[..., None], np.nan)
+            dsig = np.where(ok[..., None], np.sqrt(vx)[:, None, :] / w_f[..., None], np.nan)
+        return delta, dsig, noise
+
+    def _solve_y_loops(self, y):
+        """The previous :meth:`_solve_y`: the normal equations of every bin formed from its
+        equations for each record, two passes (kept as the reference)."""
+        opt, N = self.opt, self.N
         if self.noise is not None:
             noise = self.noise
             if self._gains is None:
@@ -441,14 +525,7 @@ class CycleModel:
                 scale = 1.0 / np.maximum(noise[self.band], 1e-12 * np.nanmax(noise))
         xw = np.fft.ifft(X, axis=0).real  # (N, 2n): w_j δx_j
         vx = (V[0] + 2 * V[1:(N + 1) // 2].sum(axis=0) + (V[N // 2] if N % 2 == 0 else 0.0)) / N**2
-        xw = xw.reshape(N, n, 2).transpose(1, 0, 2)
-        vx = vx.reshape(n, 2)
-        w_f = self.window
-        ok = w_f >= opt.min_window
-        with np.errstate(divide="ignore", invalid="ignore"):
-            delta = np.where(ok[..., None], xw / w_f[..., None], np.nan)
-            dsig = np.where(ok[..., None], np.sqrt(vx)[:, None, :] / w_f[..., None], np.nan)
-        return delta, dsig, noise
+        return self._deltas(xw, vx.ravel(), noise)
 
     def estimate(self, cycles, per, mean_cycle=None, detrend: bool = False, columns=None) -> CycleCombustion:
         """:class:`CycleCombustion` of the N consecutive ``cycles`` whose speed is ``per``
@@ -484,18 +561,61 @@ class CycleModel:
             raise VsensorError(f"per-cycle model prepared for {self.N} cycles x {self.n_per} samples, "
                                f"got speed of shape {per.shape}")
         dev = _deviation(per, mean_cycle, detrend)
-        D = np.zeros(self.r[-1] + 1, complex)
-        D[self.r] = np.fft.rfft(dev * self._w)[self.r] / (dev.size * self._sinc)
-        delta, dsig, noise = self.solve(D)
+        delta, dsig, noise = self._solve_record(dev)
         window = self.window
         cycles = np.asarray(cycles)
         if columns is not None:
             cols = np.asarray(columns, int)
             delta, dsig, window, cycles = delta[:, cols], dsig[:, cols], window[:, cols], cycles[cols]
-        metrics, sigma = _cycle_metrics(self.fit, self.spec, self.meas, delta, dsig, self.opt.exact_metrics,
-                                        self._grad, self._keys)
+        metrics, sigma = self._metrics(delta, dsig)
         return CycleCombustion(cycles=cycles, delta=delta, delta_sigma=dsig, metrics=metrics,
                                sigma=sigma, window=window, noise=noise, mean=self.fit.metrics, options=self.opt)
+
+
+    def _solve_record(self, dev):
+        """Steps 1 and 3 of a record's deviation ``dev`` (N n,) [rad/s]: its windowed
+        spectrum at the model's harmonics, the per-bin solve."""
+        F = scipy.fft.rfft(dev * self._w)
+        return self._solve_y(F[self.r] * self._yfac)
+
+    def _metrics(self, delta, dsig):
+        """The firings' metrics and 1-σ (:func:`_cycle_metrics`): linearised about the mean
+        for all metrics at once (stacked), or the exact traces with ``exact_metrics``."""
+        if self.opt.exact_metrics:
+            return _cycle_metrics(self.fit, self.spec, self.meas, delta, dsig, True, self._grad, self._keys)
+        return _linear_metrics(self._lin, self._keys, self.fit.params[:, 3], delta, dsig)
+
+
+class _ReferenceCycleModel(CycleModel):
+    """The previous implementation of :class:`CycleModel` (bin layout by a loop over the
+    bins, every record's normal equations formed from its equations, two passes; one NumPy
+    FFT; the metrics linearised key by key), kept as the reference of the tests and the
+    benchmarks. Same parameters and results (within rounding)."""
+
+    _layout = staticmethod(lambda s, N: _bin_layout_loop(s, N))
+
+    def _prepare(self):
+        pass
+
+    def _solve_y(self, y):
+        return self._solve_y_loops(y)
+
+    def _solve_record(self, dev):
+        D = np.zeros(self.r[-1] + 1, complex)
+        D[self.r] = np.fft.rfft(dev * self._w)[self.r] / (dev.size * self._sinc)
+        return self.solve(D)
+
+    def _metrics(self, delta, dsig):
+        return _cycle_metrics(self.fit, self.spec, self.meas, delta, dsig, self.opt.exact_metrics, self._grad,
+                              self._keys)
+
+
+def _per_cycle_combustion_reference(bench_or_speed, fit, spec, meas, options=CycleOptions(), wheel=None):
+    """:func:`per_cycle_combustion` by the previous implementation (:class:`_ReferenceCycleModel`)."""
+    options = cycle_window(spec, options)
+    cycles, per, pitch = record_cycles(bench_or_speed, wheel if wheel is not None else meas.wheel, options.step_deg,
+                                       options.offset_deg)
+    return _ReferenceCycleModel(fit, spec, meas, cycles.size, pitch, options).estimate(cycles, per)
 
 
 def record_cycles(bench_or_speed, wheel="optical", step_deg: float = 1.0, offset_deg: float = -90.0):
@@ -603,8 +723,8 @@ def per_cycle_combustion(bench_or_speed, fit: CombustionFit, spec: EngineSpec, m
 def _zero_padded_dft(x, n_total: int, k0: int, m: int) -> np.ndarray:
     """``numpy.fft.rfft(x, n=n_total)[..., k0:k0 + m]`` of a short real ``x`` (G samples,
     G ≪ n_total) by Bluestein's chirp z-transform: with nk = (n² + k² − (k − n)²)/2 the
-    bins are a convolution of length m + G − 1, made by FFTs of that length (a power of
-    two) instead of one of ``n_total``; the chirps' phases are taken modulo 2 n_total in
+    bins are a convolution of length m + G − 1, made by FFTs of that length (a fast
+    length, :func:`scipy.fft.next_fast_len`) instead of one of ``n_total``; the chirps' phases are taken modulo 2 n_total in
     integers, so the result equals the long FFT's to rounding (1e-15 relative).
 
     Parameters
@@ -623,15 +743,16 @@ def _zero_padded_dft(x, n_total: int, k0: int, m: int) -> np.ndarray:
     """
     x = np.asarray(x, float)
     g = x.shape[-1]
-    size = 1 << int(math.ceil(math.log2(m + g - 1)))
+    size = scipy.fft.next_fast_len(m + g - 1)
 
     def chirp(q):  # W^(q^2 / 2), W = exp(-2 pi i / n_total)
         q = np.asarray(q, np.int64)
         return np.exp(-1j * np.pi * ((q * q) % (2 * n_total)) / n_total)
 
-    a = np.fft.fft(x * chirp(np.arange(g)), size, axis=-1)
-    c = np.fft.fft(np.conj(chirp(k0 - (g - 1) + np.arange(m + g - 1))), size)
-    return np.fft.ifft(a * c, axis=-1)[..., g - 1:g - 1 + m] * chirp(k0 + np.arange(m))
+    cq = chirp(k0 - (g - 1) + np.arange(m + g - 1))
+    a = scipy.fft.fft(x * chirp(np.arange(g)), size, axis=-1)
+    c = scipy.fft.fft(np.conj(cq), size)
+    return scipy.fft.ifft(a * c, axis=-1)[..., g - 1:g - 1 + m] * cq[g - 1:]
 
 
 def _firing_window(w_rec, tdc, N, step_deg):
@@ -644,7 +765,26 @@ def _firing_window(w_rec, tdc, N, step_deg):
 def _bin_layout(s, N: int) -> np.ndarray:
     """Equations of every cycle-frequency bin b = 0 … N//2: indices (B, E) into the stacked
     vector [y; conj(y); 0] of the R record harmonics — bin b takes r ≡ b directly and
-    r ≡ −b conjugated (mod N); shorter rows are padded with the trailing zero (index 2R)."""
+    r ≡ −b conjugated (mod N); shorter rows are padded with the trailing zero (index 2R).
+    Every harmonic is in exactly one bin; vectorised (:func:`_bin_layout_loop` the loop)."""
+    s = np.asarray(s)
+    R = s.size
+    B = N // 2 + 1
+    direct = s <= N // 2
+    b = np.where(direct, s, N - s)  # the bin of every harmonic
+    code = np.where(direct, np.arange(R), R + np.arange(R))
+    # within a bin: the direct equations first, then the conjugated, each in harmonic order
+    order = np.lexsort((np.arange(R), ~direct, b))
+    b, code = b[order], code[order]
+    count = np.bincount(b, minlength=B)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    idx = np.full((B, max(1, int(count.max()) if R else 1)), 2 * R)
+    idx[b, np.arange(R) - start[b]] = code
+    return idx
+
+
+def _bin_layout_loop(s, N: int) -> np.ndarray:
+    """:func:`_bin_layout` by a loop over the bins (the previous implementation)."""
     R = s.size
     rows = []
     for b in range(N // 2 + 1):
@@ -779,6 +919,23 @@ def _cycle_metrics(fit: CombustionFit, spec: EngineSpec, meas, delta, dsig, exac
         sig[bad] = np.nan
         metrics[key], sigma[key] = val, sig
     return metrics, sigma
+
+
+def _linear_metrics(lin, keys, q_mean, delta, dsig):
+    """The linearised metrics of :func:`_cycle_metrics` for all keys at once: ``lin`` =
+    (m0 (K, n), ∇ (K, 2, n), mean fit's 1-σ (K, n), timing mask (K,)) stacked in the order
+    of ``keys``; ``q_mean`` (n,) the mean energies [kJ]; ``delta``, ``dsig`` (n, N, 2)."""
+    m0, g, s_mean, timing = lin
+    bad = ~np.isfinite(delta[..., 0])
+    d = np.where(bad[..., None], 0.0, delta)
+    weak = (q_mean[:, None] + d[..., 1]) < WEAK_FRACTION * q_mean[:, None]
+    g0, g1 = g[:, 0, :, None], g[:, 1, :, None]  # (K, n, 1)
+    val = m0[:, :, None] + g0 * d[None, ..., 0] + g1 * d[None, ..., 1]
+    sig = np.sqrt(s_mean[:, :, None] ** 2 + (g0 * dsig[None, ..., 0]) ** 2 + (g1 * dsig[None, ..., 1]) ** 2)
+    val[timing[:, None, None] & weak[None]] = np.nan
+    val[:, bad] = np.nan
+    sig[:, bad] = np.nan
+    return dict(zip(keys, val)), dict(zip(keys, sig))
 
 
 # ============================================================================ block by block
