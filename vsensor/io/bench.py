@@ -18,6 +18,7 @@ implemented below them.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -57,6 +58,7 @@ __all__ = [
     "save_working_point",
     "read_meta",
     "load_bench",
+    "load_bench_sha256",
     "load_truth",
     "validate_bench",
     "validate_truth",
@@ -593,18 +595,21 @@ class _Archive:
 
 class _LazyArrays(dict):
     """The arrays of a file as a mapping whose values are only inflated when looked up:
-    keys a validator ignores are never decompressed."""
+    keys a validator ignores are never decompressed. Keys of ``float64_keys`` (the
+    channels the validator converts to float64) are converted while they are read."""
 
-    def __init__(self, archive: _Archive, keys):
+    def __init__(self, archive: _Archive, keys, float64_keys=(), cache=None):
         super().__init__((k, None) for k in keys)
         self._archive = archive
-        self._cache = {}
+        self._float64 = frozenset(float64_keys)
+        self._cache = dict(cache or {})
 
     def __getitem__(self, key):
         if not dict.__contains__(self, key):
             raise KeyError(key)
         if key not in self._cache:
-            self._cache[key] = _read_array(self._archive, key, self._archive.path)
+            self._cache[key] = _read_array(self._archive, key, self._archive.path,
+                                           float64=key in self._float64)
         return self._cache[key]
 
     def get(self, key, default=None):
@@ -660,10 +665,13 @@ def _open_npz(path: Path) -> _Archive:
     return _Archive(path, fh, zf)
 
 
-def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None) -> np.ndarray:
+def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None,
+                float64: bool = False) -> np.ndarray:
     """One member, checked before it is inflated: the zip header's declared size and the
     .npy header's dtype and shape must stay within ``limit`` (default
-    :data:`MAX_ARRAY_BYTES`); Python objects (pickles) are refused unread."""
+    :data:`MAX_ARRAY_BYTES`); Python objects (pickles) are refused unread. ``float64``: a
+    stored numeric member is converted while it is read (the values of
+    ``astype(np.float64)``; a deflated one is returned as stored)."""
     limit = MAX_ARRAY_BYTES if limit is None else limit
     info = npz.members.get(key)
     if info is None:
@@ -671,9 +679,8 @@ def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None) -
     if info.file_size > limit:
         raise DataError(path, key, f"too large: {info.file_size} bytes decompressed "
                                    f"(limit {limit} bytes); not read")
-    if info.compress_type == zipfile.ZIP_STORED and not info.flag_bits & 0x1 \
-            and info.compress_size == info.file_size:
-        return _read_stored(npz, info, key, path, limit)
+    if _is_plain_stored(info):
+        return _read_stored(npz, info, key, path, limit, float64=float64)
     try:
         with npz._zf.open(info) as fp:
             shape, fortran, dtype, count, nbytes = _npy_header(fp, key, path, limit)
@@ -726,20 +733,30 @@ def _npy_header(fp, key: str, path: Path, limit: int):
 _LOCAL_HEADER = 30
 
 
-def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, limit: int) -> np.ndarray:
-    """A member stored without compression, read straight into its array: one read from
-    the file, no inflating and no intermediate copies. Its size is checked against the
-    zip directory and the .npy header, and its CRC-32 against the directory's, like a
-    deflated member's."""
+def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, limit: int,
+                 float64: bool = False, sha=None) -> np.ndarray:
+    """A member stored without compression, read straight into its array: no inflating
+    and no intermediate copy of the whole member. Its size is checked against the zip
+    directory and the .npy header, and its CRC-32 against the directory's, like a
+    deflated member's.
+
+    The data are read :data:`_CHUNK` bytes at a time (a chunk stays in the core's cache
+    while its CRC is updated, ``sha`` — a :mod:`hashlib` object, given to hash the file's
+    bytes in one pass — is fed, and a numeric member is converted to float64 when
+    ``float64`` asks for it: the values of ``astype(np.float64)``). The local header and
+    the .npy header are fed to ``sha`` as well, so that consecutive members hash the file's
+    bytes in order."""
     fh = npz._fh
     try:
         fh.seek(info.header_offset)
         head = fh.read(_LOCAL_HEADER)
         if len(head) != _LOCAL_HEADER or head[:4] != b"PK\x03\x04":
             raise DataError(path, key, "cannot be read: truncated or corrupt (bad zip member header)")
-        start = info.header_offset + _LOCAL_HEADER + int.from_bytes(head[26:28], "little") \
-            + int.from_bytes(head[28:30], "little")
-        fh.seek(start)
+        n_names = int.from_bytes(head[26:28], "little") + int.from_bytes(head[28:30], "little")
+        names = fh.read(n_names)
+        if len(names) != n_names:
+            raise DataError(path, key, "cannot be read: truncated or corrupt (bad zip member header)")
+        start = info.header_offset + _LOCAL_HEADER + n_names
         shape, fortran, dtype, count, nbytes = _npy_header(fh, key, path, limit)
         n_head = fh.tell() - start
         if n_head + nbytes != info.file_size:
@@ -748,8 +765,38 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
                                        f"{info.file_size - n_head})")
         fh.seek(start)
         header = fh.read(n_head)
-        arr = np.empty(count, dtype=dtype)
-        got = fh.readinto(arr.view(np.uint8)) if nbytes else 0
+        if sha is not None:
+            sha.update(head)
+            sha.update(names)
+            sha.update(header)
+        crc = zlib.crc32(header)
+        convert = float64 and dtype.kind in "fiu" and dtype != np.float64 and (len(shape) <= 1 or not fortran)
+        arr = np.empty(count, dtype=np.float64 if convert else dtype)
+        got = 0
+        if convert:  # through a scratch chunk: converted while it is in cache
+            scratch = np.empty(max(dtype.itemsize, min(_CHUNK, nbytes)), np.uint8)
+            per = scratch.size // dtype.itemsize
+            for i in range(0, count, per):
+                part = scratch[:min(per, count - i) * dtype.itemsize]
+                n = fh.readinto(part)
+                got += n
+                if n != part.size:
+                    break
+                crc = zlib.crc32(part, crc)
+                if sha is not None:
+                    sha.update(part)
+                np.copyto(arr[i:i + part.size // dtype.itemsize], part.view(dtype), casting="unsafe")
+        else:
+            raw = arr.view(np.uint8)
+            for i in range(0, nbytes, _CHUNK):
+                part = raw[i:i + _CHUNK]
+                n = fh.readinto(part)
+                got += n
+                if n != part.size:
+                    break
+                crc = zlib.crc32(part, crc)
+                if sha is not None:
+                    sha.update(part)
     except DataError:
         raise
     except RecursionError:
@@ -759,12 +806,73 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
                                    f"({type(e).__name__}: {e})") from None
     if got != nbytes:
         raise DataError(path, key, f"cannot be read: truncated or corrupt ({got} of {nbytes} bytes)")
-    if zlib.crc32(arr.view(np.uint8), zlib.crc32(header)) != info.CRC:
+    if crc != info.CRC:
         raise DataError(path, key, "cannot be read: corrupt (its CRC-32 does not match the zip "
                                    "directory's)")
-    if fortran:
+    if fortran and not convert:
         return arr.reshape(shape[::-1]).transpose().copy()
     return arr.reshape(shape)
+
+
+#: Bytes of a stored member read at a time (:func:`_read_stored`): small enough to stay in
+#: a core's L2 cache while the CRC, the hash and the conversion run over it.
+_CHUNK = 1 << 18
+
+
+def _is_plain_stored(info: zipfile.ZipInfo) -> bool:
+    """A member stored without compression or encryption (:func:`_read_stored` reads it)."""
+    return info.compress_type == zipfile.ZIP_STORED and not info.flag_bits & 0x1 \
+        and info.compress_size == info.file_size
+
+
+def _hash_span(fh, start: int, end: int | None, sha) -> int:
+    """Feed the file's bytes ``start`` … ``end`` (None: to its end) to ``sha``; returns
+    the offset reached."""
+    fh.seek(start)
+    pos = start
+    while end is None or pos < end:
+        block = fh.read(_CHUNK if end is None else min(_CHUNK, end - pos))
+        if not block:
+            break
+        sha.update(block)
+        pos += len(block)
+    return pos
+
+
+def _read_in_file_order(npz: _Archive, keys, float64_keys, path: Path) -> tuple[dict, str]:
+    """The members ``keys`` read (as :func:`_read_array` reads them, those of
+    ``float64_keys`` as float64) in one pass over the file that also gives the SHA-256 of
+    all its bytes: the members in the order they are stored, the bytes between and after
+    them (zip directory) hashed as they are. A member that is not read (another key, a
+    deflated one: read later from the archive) is hashed as stored. Where the members
+    overlap (no regular archive does) the file is hashed again from its start."""
+    sha = hashlib.sha256()
+    fh = npz._fh
+    out, pos, regular = {}, 0, True
+    for info in sorted(npz._zf.infolist(), key=lambda i: i.header_offset):
+        if info.header_offset < pos:
+            regular = False
+        key = info.filename[:-4] if info.filename.endswith(".npy") else None
+        if key in keys and npz.members.get(key) is info and _is_plain_stored(info) \
+                and info.file_size <= MAX_ARRAY_BYTES:
+            if regular:
+                _hash_span(fh, pos, info.header_offset, sha)
+            out[key] = _read_stored(npz, info, key, path, MAX_ARRAY_BYTES, float64=key in float64_keys,
+                                    sha=sha if regular else None)
+            pos = max(pos, fh.tell())
+        elif regular:
+            fh.seek(info.header_offset)
+            head = fh.read(_LOCAL_HEADER)
+            n_names = int.from_bytes(head[26:28], "little") + int.from_bytes(head[28:30], "little") \
+                if len(head) == _LOCAL_HEADER else 0
+            end = info.header_offset + _LOCAL_HEADER + n_names + info.compress_size
+            pos = _hash_span(fh, pos, end, sha)
+    if regular:
+        _hash_span(fh, pos, None, sha)
+    else:
+        sha = hashlib.sha256()
+        _hash_span(fh, 0, None, sha)
+    return out, sha.hexdigest()
 
 
 def _canonical_pressure_keys(keys, path) -> None:
@@ -775,9 +883,13 @@ def _canonical_pressure_keys(keys, path) -> None:
                                      f"without leading zeros ('pressure_cyl{int(m.group(1))}')")
 
 
-def _read_all(path: Path) -> tuple[dict, dict]:
-    """Open the archive at ``path``; returns (meta, arrays). ``arrays`` inflates each array
-    only when it is looked up (ignored keys are never decompressed), with bounded size."""
+def _read_all(path: Path, float64_keys=(), digest: bool = False):
+    """Open the archive at ``path``; returns (meta, arrays), and with ``digest`` (meta,
+    arrays, SHA-256 of the file's bytes as hex). ``arrays`` inflates each array only when
+    it is looked up (ignored keys are never decompressed), with bounded size, those of
+    ``float64_keys`` converted to float64 as they are read. ``digest`` reads the stored
+    members of ``float64_keys`` at once, in the same pass over the file that hashes it
+    (:func:`_read_in_file_order`)."""
     npz = _open_npz(path)
     try:
         keys = list(npz.files)
@@ -788,10 +900,15 @@ def _read_all(path: Path) -> tuple[dict, dict]:
                                           "metadata string under key 'meta')")
         meta = _parse_meta(_read_array(npz, "meta", path, MAX_META_BYTES), path)
         _canonical_pressure_keys(keys, path)
+        wanted = [k for k in keys if k != "meta"]
+        f64 = [k for k in wanted if k in float64_keys or _PRESSURE_KEY.match(k)] if float64_keys else []
+        if digest:
+            cache, sha = _read_in_file_order(npz, set(f64), set(f64), path)
     except BaseException:
         npz.close()
         raise
-    return meta, _LazyArrays(npz, [k for k in keys if k != "meta"])
+    lazy = _LazyArrays(npz, wanted, f64, cache if digest else None)
+    return (meta, lazy, sha) if digest else (meta, lazy)
 
 
 def _parse_meta(raw: np.ndarray, path: Path) -> dict:
@@ -897,11 +1014,44 @@ def load_bench(path) -> BenchData:
     >>> bench.rpm, bench.n_cycles
     (800.0, 50)
     """
+    return _load_bench(path, False)[0]
+
+
+def load_bench_sha256(path) -> tuple[BenchData, str]:
+    """:func:`load_bench`, and the SHA-256 of the file's bytes from the same pass over it.
+
+    The file is read once: its members in the order they are stored, every byte between
+    and after them (zip headers and directory) fed to the hash as it is read. The digest is
+    ``hashlib.sha256(path.read_bytes()).hexdigest()`` of the bytes the data were taken
+    from (an estimate's ``source_sha256``, the provenance ``vsensor score`` checks).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The bench file (as :func:`load_bench`).
+
+    Returns
+    -------
+    bench : BenchData
+        As :func:`load_bench` returns it.
+    sha256 : str
+        The file's SHA-256, 64 hexadecimal digits.
+
+    Raises
+    ------
+    vsensor.errors.DataError
+        As :func:`load_bench`.
+    """
+    return _load_bench(path, True)
+
+
+def _load_bench(path, digest: bool) -> tuple[BenchData, str | None]:
     path = Path(path)
     if path.name.endswith(_TRUTH_SUFFIX):
         raise DataError(path, None, "is a truth file; load_bench reads the bench file NAME.npz "
                                     "(estimators never read the truth)")
-    meta, lazy = _read_all(path)
+    got = _read_all(path, BENCH_CHANNELS, digest)
+    meta, lazy = got[0], got[1]
     try:
         arrays, meta = _validate_bench_content(lazy, meta, path)
         warnings = _plausibility.check_bench(arrays, meta, path)
@@ -924,7 +1074,7 @@ def load_bench(path) -> BenchData:
         coolant_temp_degC=arrays["coolant_temp_degC"],
         path=str(path),
         warnings=tuple(warnings),
-    )
+    ), (got[2] if digest else None)
 
 
 def load_truth(path) -> TruthData:
@@ -943,7 +1093,7 @@ def load_truth(path) -> TruthData:
         torques [N m] and the metadata.
     """
     path = truth_path_for(Path(path))
-    meta, lazy = _read_all(path)
+    meta, lazy = _read_all(path, TRUTH_CHANNELS)
     try:
         arrays, meta = _validate_truth_content(lazy, meta, path)
     finally:
@@ -973,6 +1123,8 @@ def _numeric(arr, key: str, path) -> np.ndarray:
 
 
 def _finite(a: np.ndarray, key: str, path, unit: str = "") -> None:
+    if a.dtype.kind == "f" and math.isfinite(np.add.reduce(a, axis=None)):
+        return  # a finite sum has no NaN or Inf in it (one would make it NaN or infinite)
     bad = ~np.isfinite(a)
     if bad.any():
         idx = np.flatnonzero(bad.ravel())
@@ -996,9 +1148,9 @@ def _ndim(a: np.ndarray, key: str, path, ndim: int) -> None:
 def _strictly_increasing(a: np.ndarray, key: str, path, unit: str) -> None:
     if a.size < 2:
         return
-    d = np.diff(a)
-    if (d > 0).all():
+    if np.greater(a[1:], a[:-1]).all():  # the finite values' differences > 0, without their array
         return
+    d = np.diff(a)
     eq = np.flatnonzero(d == 0)
     lt = np.flatnonzero(d < 0)
     first_eq = eq[0] if eq.size else None
