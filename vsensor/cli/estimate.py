@@ -45,7 +45,7 @@ from vsensor.estimators.separation import CRANKSHAFTS, OTHERS
 from vsensor.evaluation.scoring import score_estimate
 from vsensor.io import engine as engine_files
 from vsensor.io.atomic import plan_outputs
-from vsensor.io.bench import load_bench
+from vsensor.io.bench import load_bench_sha256
 from vsensor.io.estimate import load_estimate, save_estimate
 from vsensor.io.plausibility import require_processable
 from vsensor.pipeline.batch import find_recordings, per_cycle_arrays
@@ -116,7 +116,7 @@ def cmd_estimate(args) -> int:
     # the write rule (vsensor.io.atomic): never over an input or its truth file, never over an
     # existing file without --force, never over a file created meanwhile
     plan = plan_outputs([out], inputs=[src, args.engine], force=args.force, what="the estimate")
-    bench = load_bench(src)
+    bench, digest = load_bench_sha256(src)  # the file read once: its SHA-256 from the same bytes
     require_processable(bench, args.wheel)
     engine = engine_file(args.engine) if args.engine else None  # its spec and learned wheel
     cyls = parse_cylinders(args.cylinder, bench.spec.n_cyl)
@@ -137,7 +137,7 @@ def cmd_estimate(args) -> int:
             "assumed_channels": a["channels"],
             "inputs_used": a.get("inputs_used") or {}, "assumed": a.get("assumed") or [],
             "engine_defaults": bench.meta.get("engine_defaults") or {},
-            "source": str(src), "source_sha256": _sha256(src),
+            "source": str(src), "source_sha256": digest,
             "setpoint": {"speed_rpm": bench.rpm, "load_frac": bench.load},
             "warnings": list(bench.warnings), "quality": quality}
     meta.update(registry.options_meta(result))  # the method's own keys (others, transducers …)

@@ -637,41 +637,104 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     lo, hi = first_cycle * 4 * np.pi, (first_cycle + n_cycles) * 4 * np.pi
     a, b = ang[:-1], ang[1:]
     keep = (a >= lo - 1e-9) & (b <= hi + 1e-9)
-    a, b = a[keep], b[keep]
-    u = np.diff(t)[keep] / (b - a)  # interval mean of dt/dθ [s/rad], exact
+    i0, n_keep = int(np.argmax(keep)), int(np.count_nonzero(keep))
+    if n_keep and keep[i0:i0 + n_keep].all():  # consecutive intervals (increasing angles): views
+        a, b = a[i0:i0 + n_keep], b[i0:i0 + n_keep]
+        u = t[i0 + 1:i0 + n_keep + 1] - t[i0:i0 + n_keep]
+    else:
+        a, b = a[keep], b[keep]
+        u = np.diff(t)[keep]
+    u /= b - a  # interval mean of dt/dθ [s/rad], exact
     m = np.arange(1, n_harm + 1)
     if u.size < 2 * n_harm + drift_degree + 6:  # a few more intervals than unknowns
         raise VsensorError(f"{u.size} tooth intervals in {n_cycles} cycles: too few for {n_harm} harmonics")
-    z = (0.5 * (a + b) - 0.5 * (lo + hi)) / (0.5 * (hi - lo))  # −1 … 1 over the cycles used
-    drift = np.polynomial.legendre.legvander(z, drift_degree)  # column 0: the mean
+    d = drift_degree + 1
+    drift = _legendre_rows(a, b, 0.5 * (lo + hi), 0.5 * (hi - lo), drift_degree)  # (d, K), row 0: the mean
     # The Fourier columns of an interval depend only on where it lies in the cycle: intervals
     # one cycle apart share their row. The normal equations are summed per position
     # (P positions, P ≈ intervals per cycle) instead of per interval: O(K + P n²), not O(K n²).
-    group, first = _cycle_positions(a, b)
+    # A record of whole periods (every interval one cycle after another: a regular wheel)
+    # sums its (cycles, P) reshape; any other the positions found by their angles.
+    period = _whole_periods(a, b)
+    if period:
+        group, first = None, np.arange(period)
+        count = np.full(period, float(a.size // period))
+        sum_drift = drift.reshape(d, -1, period).sum(axis=1)
+        sum_u = u.reshape(-1, period).sum(axis=0)
+    else:
+        group, first = _cycle_positions(a, b)
+        count = np.bincount(group, minlength=first.size).astype(float)
+        sum_drift = np.stack([np.bincount(group, drift[j], first.size) for j in range(d)])
+        sum_u = np.bincount(group, u, first.size)
     zk = np.exp(0.5j * np.concatenate([a[first], b[first]]))  # e^{j m θ/2}: powers by products
     zm = np.cumprod(np.repeat(zk[:, None], n_harm, axis=1), axis=1)
     za, zb = zm[:first.size], zm[first.size:]
     den = (b[first] - a[first])[:, None] / 2 * m[None, :]
     F0 = np.hstack([(zb.imag - za.imag) / den, -(zb.real - za.real) / den])  # cos, sin means per position
-    count = np.bincount(group, minlength=first.size).astype(float)
-    d = drift_degree + 1
-    sum_drift = np.stack([np.bincount(group, drift[:, j], first.size) for j in range(d)], axis=1)
-    sum_u = np.bincount(group, u, first.size)
-    scale = np.sqrt(np.concatenate([np.sum(drift * drift, axis=0), count @ (F0 * F0)]))
-    Fn, Dn = F0 / scale[d:], drift / scale[:d]
-    sum_dn = sum_drift / scale[:d]
+    gram_d = drift @ drift.T  # the drift's own block, its diagonal the columns' squared norms
+    scale = np.sqrt(np.concatenate([np.diag(gram_d), count @ (F0 * F0)]))
+    Fn = F0 / scale[d:]
+    sum_dn = sum_drift / scale[:d, None]
     gram = np.empty((d + 2 * n_harm, d + 2 * n_harm))
-    gram[:d, :d] = Dn.T @ Dn
-    gram[:d, d:] = sum_dn.T @ Fn
+    gram[:d, :d] = gram_d / np.outer(scale[:d], scale[:d])
+    gram[:d, d:] = sum_dn @ Fn
     gram[d:, :d] = gram[:d, d:].T
     gram[d:, d:] = Fn.T @ (count[:, None] * Fn)
     g_inv = np.linalg.pinv(gram)  # normal equations: the columns are few, the intervals many
-    coef = g_inv @ np.concatenate([Dn.T @ u, Fn.T @ sum_u])
-    res = u - Dn @ coef[:d] - (Fn @ coef[d:])[group]
+    coef = g_inv @ np.concatenate([(drift @ u) / scale[:d], Fn.T @ sum_u])
+    res = (coef[:d] / scale[:d]) @ drift  # the drift's part of the fit, then the residual in place
+    np.subtract(u, res, out=res)
+    per_position = Fn @ coef[d:]
+    if period:
+        res.reshape(-1, period)[...] -= per_position
+    else:
+        res -= per_position[group]
     s2 = float(res @ res) / max(1, u.size - gram.shape[0])
     cov_diag = s2 * np.diag(g_inv) / scale ** 2
     coef = coef / scale
     return _speed_harmonics(coef, cov_diag, d, m, step_deg)
+
+
+def _legendre_rows(a, b, centre: float, half: float, degree: int) -> np.ndarray:
+    """Legendre polynomials P_0 … P_degree of the intervals' midpoints mapped onto −1 … 1,
+    ``z = ((a + b) / 2 − centre) / half``, one row each (shape (degree + 1, K)): the values
+    of ``numpy.polynomial.legendre.legvander(z, degree).T`` (the same recurrence), made in
+    place, row by row."""
+    z = a + b
+    z *= 0.5
+    z -= centre
+    z /= half
+    v = np.empty((degree + 1, z.size))
+    v[0] = 1.0
+    if degree > 0:
+        v[1] = z
+    for i in range(2, degree + 1):  # (2i − 1) z P_{i−1} − (i − 1) P_{i−2} = i P_i
+        np.multiply(v[i - 1], z, out=v[i])
+        v[i] *= 2 * i - 1
+        v[i] -= v[i - 2] * (i - 1)
+        v[i] /= i
+    return v
+
+
+def _whole_periods(a, b) -> int:
+    """The intervals' period P if the record is whole periods of one cycle: as many
+    intervals as there are in the first cycle, times a whole number, every interval one cycle
+    (within :data:`POSITION_TOL_RAD`) after the one P before it and as wide; else 0 (then
+    :func:`_cycle_positions` groups them)."""
+    k = a.size
+    period = int(np.count_nonzero(a < a[0] + CYCLE_RAD - 0.5 * POSITION_TOL_RAD))
+    if not 0 < period < k or k % period:
+        return 0
+    grid_a, width = a.reshape(-1, period), (b - a).reshape(-1, period)
+    da = grid_a - grid_a[0]
+    q = da / CYCLE_RAD
+    np.round(q, out=q)
+    q *= CYCLE_RAD
+    da -= q
+    if not np.abs(da).max() < POSITION_TOL_RAD:  # (NaN: not periodic either)
+        return 0
+    width -= width[0]
+    return period if np.abs(width).max() < POSITION_TOL_RAD else 0
 
 
 #: Two tooth intervals whose start angles (modulo the 720° cycle) and widths agree to this

@@ -555,6 +555,8 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
     if wheel.missing:
         t, steps = _repair_gapped(t, wheel, file, channel, quality, retime_displaced)
         return t, steps, quality
+    if not quality and _clean_pitches(t):  # nothing below would repair or refuse anything
+        return t, np.ones(t.size - 1), quality
     # extra pulses: off-pitch intervals that together make one tooth interval
     t = _drop_spurious(t, (1,), file, channel, quality)
     # missing pulses and dropouts: an interval spanning k pitches
@@ -615,6 +617,26 @@ def repair_edges(edge_times, wheel: Wheel, file: str = "bench", channel: str | N
         raise DataError(file, channel, f"interval after edge {i} is {q[i] * steps[i]:.2f} pitches after "
                                        "repair: lost and spurious edges too close together to repair")
     return t, steps, quality
+
+
+#: A wheel without a gap whose every interval lies within this fraction of a pitch of its
+#: running median (:func:`_clean_pitches`) holds no fault :func:`repair_edges` looks for.
+CLEAN_PITCH_TOL = 0.25
+
+
+def _clean_pitches(t) -> bool:
+    """Whether the edge times ``t`` [s] of a wheel without a gap are clean: every interval
+    within :data:`CLEAN_PITCH_TOL` of its running median. Then no check of
+    :func:`repair_edges` fires — no spurious edge (two intervals that are each at most a
+    quarter pitch off one pitch cannot merge into one: their sum is 1.5 … 2.5 pitches), no
+    missing pulse (every interval rounds to one pitch), no jitter burst (the same test) — and
+    its result is the edges unchanged, one pitch per interval, no flag: one pass instead of
+    the repair's dozens."""
+    dt = np.diff(t)
+    if not dt.size or not dt.min() > 0:
+        return False
+    r = dt / _running_median(dt)
+    return bool(np.abs(r - 1.0).max() <= CLEAN_PITCH_TOL)
 
 
 def _pitch_cost(r):
