@@ -569,6 +569,8 @@ class _Archive:
         self._fh = fh
         self._zf = zf
         self.members = {}
+        self.stats = {}  # key -> {"finite", "increasing"} of a float64 member as it was read
+        self.float64_keys = frozenset()  # members converted to float64 as they are read
         for info in zf.infolist():
             if info.filename.endswith(".npy"):
                 self.members.setdefault(info.filename[:-4], info)
@@ -601,19 +603,23 @@ class _LazyArrays(dict):
     def __init__(self, archive: _Archive, keys, float64_keys=(), cache=None):
         super().__init__((k, None) for k in keys)
         self._archive = archive
-        self._float64 = frozenset(float64_keys)
+        archive.float64_keys = frozenset(float64_keys)
         self._cache = dict(cache or {})
 
     def __getitem__(self, key):
         if not dict.__contains__(self, key):
             raise KeyError(key)
         if key not in self._cache:
-            self._cache[key] = _read_array(self._archive, key, self._archive.path,
-                                           float64=key in self._float64)
+            self._cache[key] = _read_array(self._archive, key, self._archive.path)
         return self._cache[key]
 
     def get(self, key, default=None):
         return self[key] if key in self else default
+
+    @property
+    def stats(self) -> dict:
+        """What the reader noted of the arrays as they were read (see :func:`_read_stored`)."""
+        return self._archive.stats
 
     def items(self):
         return [(k, self[k]) for k in self.keys()]
@@ -665,12 +671,11 @@ def _open_npz(path: Path) -> _Archive:
     return _Archive(path, fh, zf)
 
 
-def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None,
-                float64: bool = False) -> np.ndarray:
+def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None) -> np.ndarray:
     """One member, checked before it is inflated: the zip header's declared size and the
     .npy header's dtype and shape must stay within ``limit`` (default
-    :data:`MAX_ARRAY_BYTES`); Python objects (pickles) are refused unread. ``float64``: a
-    stored numeric member is converted while it is read (the values of
+    :data:`MAX_ARRAY_BYTES`); Python objects (pickles) are refused unread. A stored numeric
+    member of ``npz.float64_keys`` is converted while it is read (the values of
     ``astype(np.float64)``; a deflated one is returned as stored)."""
     limit = MAX_ARRAY_BYTES if limit is None else limit
     info = npz.members.get(key)
@@ -680,7 +685,7 @@ def _read_array(npz: _Archive, key: str, path: Path, limit: int | None = None,
         raise DataError(path, key, f"too large: {info.file_size} bytes decompressed "
                                    f"(limit {limit} bytes); not read")
     if _is_plain_stored(info):
-        return _read_stored(npz, info, key, path, limit, float64=float64)
+        return _read_stored(npz, info, key, path, limit, float64=key in npz.float64_keys)
     try:
         with npz._zf.open(info) as fp:
             shape, fortran, dtype, count, nbytes = _npy_header(fp, key, path, limit)
@@ -740,12 +745,14 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
     directory and the .npy header, and its CRC-32 against the directory's, like a
     deflated member's.
 
-    The data are read :data:`_CHUNK` bytes at a time (a chunk stays in the core's cache
-    while its CRC is updated, ``sha`` — a :mod:`hashlib` object, given to hash the file's
-    bytes in one pass — is fed, and a numeric member is converted to float64 when
-    ``float64`` asks for it: the values of ``astype(np.float64)``). The local header and
-    the .npy header are fed to ``sha`` as well, so that consecutive members hash the file's
-    bytes in order."""
+    The data are read :data:`_CHUNK` bytes at a time; while a chunk is in the core's cache
+    its CRC is updated, ``sha`` (a :mod:`hashlib` object, given to hash the file's bytes in
+    one pass; the local and .npy headers are fed to it too, so that consecutive members
+    hash the file in order) is fed, a numeric member is converted to float64 when
+    ``float64`` asks for it (the values of ``astype(np.float64)``), and of a 1-D float64
+    result whether its sum is finite (no NaN or Inf in it) and, stored as float64 (time
+    stamps, angles), whether its values increase are noted in ``npz.stats[key]`` (the
+    validator's checks, without another pass over the array)."""
     fh = npz._fh
     try:
         fh.seek(info.header_offset)
@@ -770,33 +777,33 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
             sha.update(names)
             sha.update(header)
         crc = zlib.crc32(header)
-        convert = float64 and dtype.kind in "fiu" and dtype != np.float64 and (len(shape) <= 1 or not fortran)
+        one_d = len(shape) <= 1 or not fortran
+        convert = float64 and dtype.kind in "fiu" and dtype != np.float64 and one_d
         arr = np.empty(count, dtype=np.float64 if convert else dtype)
+        stats = len(shape) == 1 and arr.dtype == np.float64
+        total, rising = 0.0, True
+        isz = dtype.itemsize
+        per = max(1, _CHUNK // isz)
+        scratch = np.empty(min(per, count) * isz, np.uint8) if convert else None
+        raw = None if convert else arr.view(np.uint8)
         got = 0
-        if convert:  # through a scratch chunk: converted while it is in cache
-            scratch = np.empty(max(dtype.itemsize, min(_CHUNK, nbytes)), np.uint8)
-            per = scratch.size // dtype.itemsize
-            for i in range(0, count, per):
-                part = scratch[:min(per, count - i) * dtype.itemsize]
-                n = fh.readinto(part)
-                got += n
-                if n != part.size:
-                    break
-                crc = zlib.crc32(part, crc)
-                if sha is not None:
-                    sha.update(part)
-                np.copyto(arr[i:i + part.size // dtype.itemsize], part.view(dtype), casting="unsafe")
-        else:
-            raw = arr.view(np.uint8)
-            for i in range(0, nbytes, _CHUNK):
-                part = raw[i:i + _CHUNK]
-                n = fh.readinto(part)
-                got += n
-                if n != part.size:
-                    break
-                crc = zlib.crc32(part, crc)
-                if sha is not None:
-                    sha.update(part)
+        for i in range(0, count, per):
+            j = min(count, i + per)
+            part = scratch[:(j - i) * isz] if convert else raw[i * isz:j * isz]
+            n = fh.readinto(part)
+            got += n
+            if n != part.size:
+                break
+            crc = zlib.crc32(part, crc)
+            if sha is not None:
+                sha.update(part)
+            if convert:
+                np.copyto(arr[i:j], part.view(dtype), casting="unsafe")
+            if stats:
+                vals = arr[i:j]
+                total += float(np.add.reduce(vals))
+                if rising and not convert:  # time stamps and angles are stored as float64
+                    rising = bool(np.greater(vals[1:], vals[:-1]).all()) and (i == 0 or vals[0] > arr[i - 1])
     except DataError:
         raise
     except RecursionError:
@@ -809,6 +816,8 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
     if crc != info.CRC:
         raise DataError(path, key, "cannot be read: corrupt (its CRC-32 does not match the zip "
                                    "directory's)")
+    if stats:
+        npz.stats[key] = {"finite": math.isfinite(total), "increasing": rising and not convert}
     if fortran and not convert:
         return arr.reshape(shape[::-1]).transpose().copy()
     return arr.reshape(shape)
@@ -1139,6 +1148,15 @@ def _finite(a: np.ndarray, key: str, path, unit: str = "") -> None:
                                    f"{'s' if idx.size > 1 else ''}, first at index {first})")
 
 
+def _noted(arrays, key: str, a: np.ndarray, what: str) -> bool:
+    """Whether the reader found ``what`` (``"finite"``: no NaN or Inf, ``"increasing"``:
+    strictly increasing) true of the array ``a`` of ``key`` as it read it (``arrays.stats``,
+    :func:`_read_stored`); False where it noted nothing (an in-memory bench, a deflated
+    member): the check is then made on the array."""
+    noted = (getattr(arrays, "stats", None) or {}).get(key)
+    return bool(noted and noted[what]) and a.dtype == np.float64 and a.ndim == 1
+
+
 def _ndim(a: np.ndarray, key: str, path, ndim: int) -> None:
     if a.ndim != ndim:
         what = {0: "a scalar", 1: "a 1-D array", 2: "a 2-D array"}[ndim]
@@ -1228,7 +1246,8 @@ def _validate_bench_content(arrays: dict, meta: dict, path) -> tuple[dict, dict]
                                        f"[{unit}]; book chapter 'Data')")
         a = _numeric(arrays[key], key, path)
         _ndim(a, key, path, 0 if kind == "scalar" else 1)
-        _finite(a, key, path)
+        if not _noted(arrays, key, a, "finite"):
+            _finite(a, key, path)
         out[key] = a
     # OPTIONAL_EMPTY channels may hold zero values (a bench without that sensor).
     if out["pressure_angle_deg"].size < 2:
@@ -1242,7 +1261,7 @@ def _validate_bench_content(arrays: dict, meta: dict, path) -> tuple[dict, dict]
     if n_opt and info["edges_per_rev"] is None:
         raise DataError(path, "meta", "missing key 'sensors.optical.edges_per_rev'")
     for key, (kind, unit, _) in BENCH_CHANNELS.items():
-        if kind in ("edges", "grid"):
+        if kind in ("edges", "grid") and not _noted(arrays, key, out[key], "increasing"):
             _strictly_increasing(out[key], key, path, unit)
     # Pressure channels: the cylinders listed in meta, or else every pressure_cyl{N} key.
     found = sorted(int(m.group(1)) for k in arrays if (m := _PRESSURE_KEY.match(k)))
@@ -1272,7 +1291,8 @@ def _validate_bench_content(arrays: dict, meta: dict, path) -> tuple[dict, dict]
             raise DataError(path, key, f"cylinder {c} does not exist on a {n_cyl}-cylinder engine")
         a = _numeric(arrays[key], key, path)
         _ndim(a, key, path, 1)
-        _finite(a, key, path)
+        if not _noted(arrays, key, a, "finite"):
+            _finite(a, key, path)
         out[key] = a
     for key, (kind, unit, _) in list(BENCH_CHANNELS.items()) + [
             (f"pressure_cyl{c}", ("on_grid", "Pa", "")) for c in cylinders]:
