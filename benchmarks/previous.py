@@ -11,7 +11,13 @@ current one in the same run (imported by ``bench_record.py`` and its child proce
 * the cycle-averaged channels without their per-cycle arrays, so that a recorded cylinder
   resamples its 0.1° channel again, as before;
 * every cycle resampled by interpolation (``vsensor.conventions.per_cycle`` without its
-  strided read of grid angles that are samples), as before.
+  strided read of grid angles that are samples), as before;
+* the bench file read, then read again for its SHA-256 (``vsensor estimate`` took the
+  digest from a second pass over the file, not from ``load_bench_sha256``'s one pass);
+* every gapless record through all of ``repair_edges``'s checks (no ``_clean_pitches``
+  shortcut);
+* the loader's finiteness and monotonicity checks as full passes with their temporaries
+  (``np.isfinite`` of every channel, ``np.diff`` of every time and angle array).
 
 Two earlier changes are not swapped here but measured by the benchmarks themselves: the
 bench file written deflated (``bench_record.py`` reads a deflated copy of the same file
@@ -49,6 +55,24 @@ def _cycle_metrics_loop(cycles, grid_deg, spec, tdc_deg):
     return out
 
 
+def _finite_isfinite(a, key, path, unit=""):
+    """The loader's finiteness check as before: ``np.isfinite`` of the whole channel."""
+    from vsensor.errors import DataError
+
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = np.flatnonzero(bad.ravel())
+        raise DataError(path, key, f"contains NaN or Inf ({idx.size} values, first at index {idx[0]})")
+
+
+def _increasing_diff(a, key, path, unit):
+    """The loader's monotonicity check as before: ``np.diff`` of the whole array."""
+    from vsensor.errors import DataError
+
+    if a.size >= 2 and not (np.diff(a) > 0).all():
+        raise DataError(path, key, "values must be strictly increasing")
+
+
 @contextlib.contextmanager
 def previous_implementation():
     """Run the previous implementation of the record path inside the ``with`` block.
@@ -56,13 +80,16 @@ def previous_implementation():
     Returns
     -------
     contextlib.AbstractContextManager
-        On entry the modules ``vsensor.signals.cad``, ``vsensor.estimators.combustion``,
-        ``vsensor.estimators.builtin`` and ``vsensor.conventions`` are patched in place; on
-        exit they are restored.
+        On entry the modules ``vsensor.signals.cad``, ``vsensor.signals.wheel``,
+        ``vsensor.estimators.combustion``, ``vsensor.estimators.builtin``,
+        ``vsensor.conventions``, ``vsensor.io.bench`` and ``vsensor.cli.estimate`` are
+        patched in place; on exit they are restored.
     """
     from vsensor import conventions
+    from vsensor.cli import estimate as cli_estimate
     from vsensor.estimators import builtin, combustion
-    from vsensor.signals import cad, channels
+    from vsensor.io import bench as io_bench
+    from vsensor.signals import cad, channels, wheel
 
     plain = channels.bench_cycle_channels
 
@@ -74,7 +101,12 @@ def previous_implementation():
                (builtin, "cycle_metrics", _cycle_metrics_loop),
                (combustion, "bench_cycle_channels", without_cycles),
                (builtin, "bench_cycle_channels", without_cycles),
-               (conventions, "_on_samples", lambda th, cycles, grid: None)]
+               (conventions, "_on_samples", lambda th, cycles, grid: None),
+               (cli_estimate, "load_bench_sha256", lambda src: (io_bench.load_bench(src), cli_estimate._sha256(src))),
+               (wheel, "_clean_pitches", lambda t: False),
+               (io_bench, "_noted", lambda arrays, key, a, what: False),
+               (io_bench, "_finite", _finite_isfinite),
+               (io_bench, "_strictly_increasing", _increasing_diff)]
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
     for mod, name, new in patches:
         setattr(mod, name, new)

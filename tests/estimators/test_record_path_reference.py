@@ -14,8 +14,11 @@
   (:func:`vsensor.conventions.per_cycle`) equal the interpolated ones to 1e-12 relative; an
   angle array that is not such a grid is interpolated as before.
 * A whole combustion estimate of a test-cell working point with the optimised functions
+  (the above, and a clean gapless record taken past ``repair_edges``'s checks at once)
   equals the estimate with the previous ones within 1e-6 of each value (IMEP, peak
-  pressure, CA50 and the traces; the fit's own tolerance is coarser).
+  pressure, CA50 and the traces; the fit's own tolerance is coarser); the loader's one
+  pass (``tests/io/test_bench_read_pass.py``) gives the arrays of the previous reader
+  exactly.
 """
 
 from __future__ import annotations
@@ -154,6 +157,7 @@ def _previous(monkeypatch):
     monkeypatch.setattr(builtin, "bench_cycle_channels", without_cycles)
     monkeypatch.setattr(builtin, "cycle_metrics", loop)
     monkeypatch.setattr(conventions, "_on_samples", lambda th, cycles, grid: None)
+    monkeypatch.setattr(wheel, "_clean_pitches", lambda t: False)  # every gapless record through all checks
 
 
 @pytest.mark.parametrize("wheel_name", ["optical", "inductive"])
