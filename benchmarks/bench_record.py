@@ -15,8 +15,11 @@ The previous implementation is measured in the same run and printed as previous 
 the same records written deflated, as ``simulate`` wrote them before (the reader inflates
 them), with the functions ``previous.py`` swaps back in (the dense least-squares speed
 harmonics, a recorded cylinder's metrics one cycle at a time, its 0.1° channel resampled a
-second time, every cycle resampled by interpolation). ``load_bench`` alone is printed for
-both files: reading a stored member and checking its CRC against inflating it. One core:
+second time, every cycle resampled by interpolation, the file read again for its SHA-256,
+every wheel record through all of the repair's checks, the loader's full-pass checks).
+``load_bench`` alone is printed for both files: reading a stored member and checking its CRC
+against inflating it; and reading with hashing: ``load_bench_sha256``'s one pass against
+``load_bench`` followed by a second pass for the SHA-256. One core:
 ``OPENBLAS_NUM_THREADS=1`` (set here before numpy is imported). Run:
 
     PYTHONPATH=. python benchmarks/bench_record.py [--repeat 3] [--long 60] [--short 12]
@@ -42,7 +45,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # previous.py beside t
 from previous import previous_implementation  # noqa: E402
 
 from vsensor.cli import main as vsensor_main  # noqa: E402
-from vsensor.io.bench import load_bench  # noqa: E402
+from vsensor.cli.estimate import _sha256  # noqa: E402
+from vsensor.io.bench import load_bench, load_bench_sha256  # noqa: E402
 from vsensor.pipeline.bench import estimate_bench  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,8 +81,9 @@ def estimate_seconds(bench: Path, out: Path, wheel: str, per_cycle: bool, repeat
     return best
 
 
-def load_seconds(path: Path, repeat: int = 3) -> float:
-    """CPU time of :func:`vsensor.io.bench.load_bench` on a bench file (best of ``repeat``) [s].
+def load_seconds(path: Path, repeat: int = 3, read=load_bench) -> float:
+    """CPU time of :func:`vsensor.io.bench.load_bench` (or ``read``) on a bench file (best of
+    ``repeat``) [s].
 
     Parameters
     ----------
@@ -86,6 +91,8 @@ def load_seconds(path: Path, repeat: int = 3) -> float:
         The ``.npz`` bench file.
     repeat : int
         Runs [-].
+    read : callable
+        What reads the file (default :func:`vsensor.io.bench.load_bench`).
 
     Returns
     -------
@@ -95,7 +102,7 @@ def load_seconds(path: Path, repeat: int = 3) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.process_time()
-        load_bench(path)
+        read(path)
         best = min(best, time.process_time() - t0)
     return best
 
@@ -142,7 +149,9 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
     -------
     dict
         ``{(wheel, per_cycle, impl): ms_per_cycle}``, ``"load_ms_per_cycle"`` and
-        ``"load_deflated_ms_per_cycle"`` (load_bench alone), ``"cycle_ms"`` [ms].
+        ``"load_deflated_ms_per_cycle"`` (load_bench alone), ``"hashed_ms_per_cycle"`` and
+        ``"hashed_twice_ms_per_cycle"`` (reading with the SHA-256 in one pass and in two),
+        ``"cycle_ms"`` [ms].
     """
     t_cycle = 120.0 / rpm
     fig = {"cycle_ms": 1e3 * t_cycle}
@@ -157,8 +166,11 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             old[n] = deflated_copy(paths[n], Path(tmp) / "deflated" / f"wp{n}.npz")
         out = Path(tmp) / "est.npz"
-        for key, files in (("load_ms_per_cycle", paths), ("load_deflated_ms_per_cycle", old)):
-            fig[key] = 1e3 * per * (load_seconds(files[n_long], repeat) - load_seconds(files[n_short], repeat))
+        for key, files, read in (("load_ms_per_cycle", paths, load_bench),
+                                 ("load_deflated_ms_per_cycle", old, load_bench),
+                                 ("hashed_ms_per_cycle", paths, load_bench_sha256),
+                                 ("hashed_twice_ms_per_cycle", paths, lambda p: (load_bench(p), _sha256(p)))):
+            fig[key] = 1e3 * per * (load_seconds(files[n_long], repeat, read) - load_seconds(files[n_short], repeat, read))
         for wheel in wheels:  # the mean fit's evaluations: constant cost each, whatever the record's length
             fig[("nfev", wheel)] = tuple(int(estimate_bench(load_bench(paths[n]), wheel=wheel).calibration["fit"]["nfev"])
                                          for n in (n_short, n_long))
@@ -193,6 +205,9 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
     ld, ld0 = fig["load_ms_per_cycle"], fig["load_deflated_ms_per_cycle"]
     print(f"  of which load_bench: {ld:.3f} ms/cycle from the stored file ({fig['cycle_ms'] / ld:.0f}x real time), "
           f"{ld0:.3f} ms/cycle from the deflated one (previous/now {ld0 / ld:.1f})")
+    h, h0 = fig["hashed_ms_per_cycle"], fig["hashed_twice_ms_per_cycle"]
+    print(f"  reading with the SHA-256: {h:.3f} ms/cycle in one pass (load_bench_sha256), {h0:.3f} ms/cycle "
+          f"read, then hashed (previous/now {h0 / h:.1f})")
     return fig
 
 
