@@ -137,6 +137,39 @@ def test_batched_metrics_equal_the_shared_analysis():
             assert mb[k][i] == pytest.approx(m[k], rel=1e-9, abs=1e-9), k
 
 
+def test_batched_metrics_equal_the_shared_analysis_over_many_burns_and_none():
+    """The burn angles of every trace at once: early, late, short, long and weak burns, a
+    motored trace (no heat released: NaN burn angles, zero heat) and a trace that only loses
+    heat, each against the shared analysis of that trace alone."""
+    from vsensor.estimators.combustion import METRIC_KEYS, metrics_batch
+
+    st = PressureSettings(step_deg=0.5)
+    g = make_grid(SPEC, st)
+    rng = np.random.default_rng(5)
+    P = np.repeat(TRUE_P[:1], 40, axis=0).copy()
+    P[:, 0] += rng.uniform(-12, 15, 40)       # start of combustion [deg]
+    P[:, 1] *= rng.uniform(0.4, 2.5, 40)      # duration
+    P[:, 2] = rng.uniform(0.3, 3.0, 40)       # shape
+    P[:, 3] *= rng.uniform(0.05, 1.5, 40)     # energy
+    P[-1, 3] = 0.0                            # motored
+    p = pressure_traces(P, np.repeat(TRUE_G[None], 40, axis=0), P_INT, P_EXH, SPEC, g, st)
+    from vsensor.analysis import HEAT_RELEASE_GAMMA
+
+    # polytropic below the heat-release exponent before TDC and above it after: loses heat throughout
+    lossy = 60e5 * (g.V.min() / g.V) ** np.where(g.phi_deg < 0, HEAT_RELEASE_GAMMA - 0.1, HEAT_RELEASE_GAMMA + 0.1)
+    p = np.vstack([p, p[-1:] * np.where(g.phi_deg > 0, 0.97, 1.0), lossy[None]])
+    mb = metrics_batch(p, g, SPEC)
+    assert np.isnan(mb["ca50_deg"][-1]) and mb["q_apparent_j"][-1] == 0.0  # no heat released
+    for i in range(p.shape[0]):
+        m = combustion_metrics(p[i], g.phi_deg, SPEC)
+        for k in METRIC_KEYS:
+            if np.isnan(m[k]):
+                assert np.isnan(mb[k][i]), (i, k)
+            else:
+                assert mb[k][i] == pytest.approx(m[k], rel=1e-9, abs=1e-9), (i, k)
+    assert mb["q_apparent_j"][-1] == combustion_metrics(p[-1], g.phi_deg, SPEC)["q_apparent_j"]
+
+
 # ---------------------------------------------------------------------------- on the test cell
 #: Stated bounds of the default estimate on the test cell (every cylinder). Measured on test
 #: cell 2.0 (21-node true shaft, distributed losses), worst cylinder at 800 RPM 50 % / 1900 RPM

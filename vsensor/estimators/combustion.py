@@ -1822,23 +1822,34 @@ def metrics_batch(p, grid: Grid, spec: EngineSpec, gamma: float = HEAT_RELEASE_G
     q = np.zeros((B, iw.size))
     np.cumsum(dq, axis=1, out=q[:, 1:])
     n0 = int(np.searchsorted(ph, 0.0)) + 1
+    # the burn from the cumulative heat's minimum before TDC (i0) to its maximum after it (i1),
+    # normalised and made non-decreasing; every trace at once (the same operations per trace)
+    i0 = np.argmin(q[:, :n0], axis=1)
+    col = np.arange(iw.size)[None, :]
+    i1 = np.argmax(np.where(col >= i0[:, None], q, -np.inf), axis=1)
+    q0 = q[r, i0]
+    rise = q[r, i1] - q0
+    burn = rise > 0
     for key in ("ca10_deg", "ca50_deg", "ca90_deg", "burn_duration_deg"):
         out[key] = np.full(B, np.nan)
-    out["q_apparent_j"] = np.zeros(B)
-    for b in range(B):
-        i0 = int(np.argmin(q[b, :n0]))
-        i1 = i0 + int(np.argmax(q[b, i0:]))
-        rise = q[b, i1] - q[b, i0]
-        if rise <= 0:
-            continue
-        qn = np.maximum.accumulate((q[b, i0:i1 + 1] - q[b, i0]) / rise)
-        sg = ph[i0:i1 + 1]
+    out["q_apparent_j"] = np.where(burn, rise, 0.0)
+    if burn.any():
+        rb, a0, a1 = r[burn], i0[burn], i1[burn]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            qn = (q[burn] - q0[burn, None]) / rise[burn, None]
+        qn = np.where(col < a0[:, None], -np.inf, np.where(col > a1[:, None], np.inf, qn))
+        np.maximum.accumulate(qn, axis=1, out=qn)
+        size = a1 - a0 + 1
+        rr = np.arange(rb.size)
         for lvl in (10, 50, 90):
-            k = min(max(int(np.searchsorted(qn, lvl / 100.0)), 1), qn.size - 1)
-            a, c = qn[k - 1], qn[k]
-            out[f"ca{lvl}_deg"][b] = sg[k - 1] + (sg[k] - sg[k - 1]) * ((lvl / 100.0 - a) / (c - a) if c > a else 0.0)
-        out["burn_duration_deg"][b] = out["ca90_deg"][b] - out["ca10_deg"][b]
-        out["q_apparent_j"][b] = rise
+            k = np.count_nonzero(qn < lvl / 100.0, axis=1) - a0  # the first sample at or above the level
+            k = np.minimum(np.maximum(k, 1), size - 1)
+            j = a0 + k
+            a, c = qn[rr, j - 1], qn[rr, j]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                frac = np.where(c > a, (lvl / 100.0 - a) / np.where(c > a, c - a, 1.0), 0.0)
+            out[f"ca{lvl}_deg"][rb] = ph[j - 1] + (ph[j] - ph[j - 1]) * frac
+        out["burn_duration_deg"][rb] = out["ca90_deg"][rb] - out["ca10_deg"][rb]
     return out
 
 
