@@ -552,6 +552,12 @@ def _from_mapping(data: dict, source: str) -> EngineFile:
     return ef
 
 
+def _identified(engine: EngineFile, name: str):
+    """``identified.<name>`` of an engine file as written (None where absent)."""
+    ident = (engine.data or {}).get("identified")
+    return ident.get(name) if isinstance(ident, dict) else None
+
+
 def learned_wheel(engine: EngineFile) -> dict | None:
     """The inductive wheel an engine file says was learned (``identified.wheel``), if it
     holds tooth offsets.
@@ -573,8 +579,7 @@ def learned_wheel(engine: EngineFile) -> dict | None:
     VsensorError
         ``identified.wheel`` is not a table, or its offsets are not one number per tooth.
     """
-    ident = (engine.data or {}).get("identified")
-    wheel = ident.get("wheel") if isinstance(ident, dict) else None
+    wheel = _identified(engine, "wheel")
     if wheel is None or not isinstance(wheel, dict) or wheel.get("tooth_offsets_deg") is None:
         return None
     offs = wheel["tooth_offsets_deg"]
@@ -610,8 +615,7 @@ def loss_map(engine: EngineFile) -> dict | None:
         ``identified.loss_map`` is not a table, names an unknown term, lacks a term's
         coefficient, or gives a non-finite number.
     """
-    ident = (engine.data or {}).get("identified")
-    lmap = ident.get("loss_map") if isinstance(ident, dict) else None
+    lmap = _identified(engine, "loss_map")
     if lmap is None:
         return None
     where = f"{engine.source}: identified.loss_map"
@@ -669,8 +673,7 @@ def sigma_scale(engine: EngineFile, wheel: str) -> dict | None:
     VsensorError
         ``identified.sigma_scale`` is not a table, or a factor is not a finite number ≥ 1.
     """
-    ident = (engine.data or {}).get("identified")
-    tab = ident.get("sigma_scale") if isinstance(ident, dict) else None
+    tab = _identified(engine, "sigma_scale")
     if tab is None:
         return None
     where = f"{engine.source}: identified.sigma_scale"
@@ -711,8 +714,7 @@ def harmonic_limit(engine: EngineFile) -> dict | None:
         ``identified.harmonics`` is not a table, or its ``f_max_hz`` is neither None nor a
         positive finite number.
     """
-    ident = (engine.data or {}).get("identified")
-    tab = ident.get("harmonics") if isinstance(ident, dict) else None
+    tab = _identified(engine, "harmonics")
     if tab is None:
         return None
     where = f"{engine.source}: identified.harmonics"
