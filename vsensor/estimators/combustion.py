@@ -116,6 +116,8 @@ __all__ = [
     "nominal_loss_torque",
     "throttling_dp_bar",
     "loss_map_prior",
+    "LEARNABLE_PRIORS",
+    "with_learned_priors",
     "make_grid",
     "dp_pump_prior",
     "wiebe",
@@ -686,6 +688,63 @@ def ignition_priors(spec: EngineSpec, opt: "FitOptions") -> "FitOptions":
         return opt
     defaults = {f.name: f.default for f in dataclasses.fields(FitOptions)}
     changes = {k: v for k, v in SPARK_PRIORS.items() if getattr(opt, k) == defaults[k]}
+    return dataclasses.replace(opt, **changes) if changes else opt
+
+
+#: The :class:`FitOptions` priors an engine's own calibration may replace
+#: (:func:`with_learned_priors`): properties of the engine, not of the working point — the
+#: engine-mean Wiebe shape, the trapping factor and the two exponents.
+LEARNABLE_PRIORS = ("prior_m", "prior_c_ivc", "prior_gamma_c", "prior_gamma_e")
+
+
+def with_learned_priors(opt: "FitOptions", priors: dict | None, where: str = "learned priors") -> "FitOptions":
+    """The fit's options with the priors an engine's calibration identified (beyond the thesis).
+
+    The defaults of :data:`LEARNABLE_PRIORS` are assumed values for any diesel. Fitted with
+    the pressure transducers of a few calibration points, the same single-zone model finds
+    the engine's own values (``vsensor calibrate``,
+    :func:`vsensor.pipeline.calibrate.learn_combustion_priors`): on the test cell's three
+    engines a trapping factor of 1.05–1.08 (ram and heating of the charge the model does not
+    describe) and an effective Wiebe shape of 1.1–1.7 (one Wiebe standing for the pilot and
+    the main burn), where the defaults say 1.0 ± 0.05 and 1.0 ± 0.5. Every field the caller
+    left at its default is replaced; a field the caller set is kept.
+
+    Parameters
+    ----------
+    opt : FitOptions
+        The fit's options.
+    priors : dict or None
+        ``{field: (mean, σ)}`` for fields of :data:`LEARNABLE_PRIORS` (units of the field:
+        all dimensionless), e.g. an engine file's ``identified.combustion_priors.priors``;
+        None or empty: ``opt`` unchanged.
+    where : str
+        Where the table came from, for the error message.
+
+    Returns
+    -------
+    FitOptions
+        ``opt``, or a copy with the learned priors in the fields left at their defaults.
+
+    Raises
+    ------
+    VsensorError
+        An unknown field, or a prior that is not a finite (mean, σ > 0) pair.
+    """
+    if not priors:
+        return opt
+    defaults = {f.name: f.default for f in dataclasses.fields(FitOptions)}
+    changes = {}
+    for k, v in priors.items():
+        if k not in LEARNABLE_PRIORS:
+            raise VsensorError(f"{where}: unknown prior {k!r}; learnable are {', '.join(LEARNABLE_PRIORS)}")
+        try:
+            mean, sig = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise VsensorError(f"{where}: prior {k!r} must be a pair (mean, sigma), got {v!r}") from None
+        if not (math.isfinite(mean) and math.isfinite(sig) and sig > 0):
+            raise VsensorError(f"{where}: prior {k!r} must be finite with a positive sigma, got {v!r}")
+        if tuple(getattr(opt, k)) == tuple(defaults[k]):
+            changes[k] = (mean, sig)
     return dataclasses.replace(opt, **changes) if changes else opt
 
 

@@ -18,7 +18,7 @@ import dataclasses
 
 from vsensor.errors import VsensorError
 from vsensor.estimators import registry
-from vsensor.estimators.combustion import FitOptions, loss_map_prior
+from vsensor.estimators.combustion import FitOptions, loss_map_prior, with_learned_priors
 from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize, uncertainty_flags
 from vsensor.io.engine import EngineFile, harmonic_limit, loss_map, sigma_scale, with_learned_wheel
 from vsensor.signals.cad import default_wheel
@@ -134,7 +134,10 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
         stated in ``assumptions``), its harmonic limit (:func:`vsensor.io.engine.harmonic_limit`)
         the fit's ``FitOptions.f_max_hz`` (unless ``fit_options`` sets one), and its
         model-error scale (:func:`vsensor.io.engine.sigma_scale`) widens a crank-only
-        fit's 1-σ (both stated in ``assumptions``). Without a load side the combustion fit uses
+        fit's 1-σ (both stated in ``assumptions``), and its learned combustion priors
+        (``identified.combustion_priors``, :func:`vsensor.estimators.combustion.with_learned_priors`)
+        replace the fit's default Wiebe-shape, trapping and exponent priors (unless
+        ``fit_options`` sets them; stated in ``assumptions``). Without a load side the combustion fit uses
         the DC13 preset's assumed data sheet for the DC13 and ends any other engine's shaft
         at the flywheel (:func:`vsensor.spec.engine_with_load`, recorded in ``calibration``).
     transducers : bool, optional
@@ -189,6 +192,14 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
                                                                          f_max_hz=float(hlim["f_max_hz"])))
     else:
         hlim = None
+    learned = _learned_priors(engine_file) if "fit_options" in info.option_names else None
+    if learned is not None:
+        base = opts.fit_options or FitOptions()
+        fo = with_learned_priors(base, learned["priors"], f"{engine_file.source}: identified.combustion_priors")
+        used = {k: v for k, v in learned["priors"].items() if getattr(fo, k) != getattr(base, k)}
+        learned = dict(learned, priors=used) if used else None
+        if used:
+            opts = dataclasses.replace(opts, fit_options=fo)
     cyls = tuple(range(1, spec.n_cyl + 1)) if cylinders is None else tuple(int(c) for c in cylinders)
     for c in cyls:
         if not 1 <= c <= spec.n_cyl:
@@ -207,9 +218,30 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
             f"the engine file {engine_file.source} (identified.harmonics): harmonics above "
             f"{hlim.get('ratio')} x the calibrated first torsional mode ({hlim.get('first_mode_hz')} Hz) left out, "
             "chosen on the calibration points' transducers"))
+    if learned is not None and res.measurement is not None:
+        res.assumptions.setdefault("assumed", []).append(assumed_entry(
+            "combustion priors", {k: [float(x) for x in v] for k, v in learned["priors"].items()}, "-",
+            f"the engine file {engine_file.source} (identified.combustion_priors): (mean, 1-sigma) learned on the "
+            f"transducers of the calibration points ({', '.join(learned.get('points', []))}) in place of the defaults"))
     if engine_file is not None and res.combustion is not None and res.measurement is not None:
         _widen_sigma(res, engine_file)
     return res
+
+
+def _learned_priors(engine: EngineFile | None) -> dict | None:
+    """The combustion priors an engine file says were learned (``identified.combustion_priors``,
+    :func:`vsensor.pipeline.calibrate.learn_combustion_priors`), or None; a table that is not
+    one raises :class:`~vsensor.errors.VsensorError` naming the file."""
+    if engine is None:
+        return None
+    ident = (engine.data or {}).get("identified")
+    tab = ident.get("combustion_priors") if isinstance(ident, dict) else None
+    if tab is None:
+        return None
+    if not isinstance(tab, dict) or not isinstance(tab.get("priors"), dict):
+        raise VsensorError(f"{engine.source}: identified.combustion_priors must be a table with a 'priors' table "
+                           "of field: [mean, sigma]")
+    return tab
 
 
 def _widen_sigma(res: BenchEstimate, engine: EngineFile) -> None:

@@ -44,7 +44,7 @@ from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, cal
 from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches, unidentified_order_amplitude
 from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
-from vsensor.estimators.combustion import FitOptions, Problem, first_elastic_mode_hz, measure
+from vsensor.estimators.combustion import LEARNABLE_PRIORS, FitOptions, Problem, first_elastic_mode_hz, measure
 from vsensor.estimators.builtin import recorded_cylinder
 from vsensor.io.engine import SIGMA_SCALE_KEYS, EngineFile, apply_learned_wheel, load_engine
 from vsensor.pipeline.bench import estimate_bench
@@ -52,7 +52,7 @@ from vsensor.spec import engine_with_load
 from vsensor.signals.cad import default_wheel
 
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
-           "sigma_scales", "select_harmonic_limit", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN"]
+           "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
@@ -85,6 +85,9 @@ class EngineCalibration:
     harmonics : dict or None
         The harmonic limit chosen on the recordings (:func:`select_harmonic_limit`), or None
         (not chosen: every harmonic is fitted).
+    priors : dict or None
+        The combustion fit's priors learned on the recordings' transducers
+        (:func:`learn_combustion_priors`), or None (not learned: the defaults).
     """
 
     mechanics: MechanicsCalibration
@@ -96,6 +99,7 @@ class EngineCalibration:
     wheel_reference: str | None = None
     sigma_scale: dict | None = None
     harmonics: dict | None = None
+    priors: dict | None = None
 
     def learned_wheel(self) -> dict | None:
         """The learned wheel as an engine file stores it (``identified.wheel``).
@@ -146,7 +150,9 @@ class EngineCalibration:
             ``identified.loss_map`` — the per-point loss torques [N m] fitted over speed and
             brake torque, :meth:`vsensor.calibration.mechanics.MechanicsCalibration.loss_map` —
             from two working points on; ``identified.harmonics`` — :func:`select_harmonic_limit` —
-            and ``identified.sigma_scale`` — :func:`sigma_scales` — where measured; ``identified`` only when any is there).
+            and ``identified.sigma_scale`` — :func:`sigma_scales` — where measured;
+            ``identified.combustion_priors`` — :func:`learn_combustion_priors` — where learned;
+            ``identified`` only when any is there).
         """
         cal = self.mechanics
         labels = ([f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches] if benches is not None
@@ -168,6 +174,8 @@ class EngineCalibration:
             ident["harmonics"] = self.harmonics
         if self.sigma_scale:
             ident["sigma_scale"] = self.sigma_scale
+        if self.priors:
+            ident["combustion_priors"] = self.priors
         if ident:
             doc["identified"] = ident
         return doc
@@ -569,9 +577,93 @@ def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), m
     return out
 
 
+def _engine_mean_m(fit, n: int) -> tuple[float, float]:
+    """The engine-mean Wiebe shape [-] of a fit and its own 1-σ [-] (its covariance)."""
+    m = float(np.mean(fit.params[:, 2]))
+    if fit.cov is None:
+        return m, float("nan")
+    idx = 4 * np.arange(n) + 2
+    return m, float(math.sqrt(max(float(np.sum(fit.cov[np.ix_(idx, idx)])) / n**2, 0.0)))
+
+
+def learn_combustion_priors(benches, engine: EngineFile, wheel: str, min_points: int = 2) -> dict | None:
+    """The combustion fit's engine priors, learned on the calibration points' transducers
+    (beyond the thesis).
+
+    The priors of :data:`vsensor.estimators.combustion.LEARNABLE_PRIORS` — the engine-mean
+    Wiebe shape m, the trapping factor c_ivc (p_IVC = c_ivc p_int) and the exponents γ_c,
+    γ_e — are properties of the engine and of how the single-zone model stands for it, not
+    of one working point; their defaults are assumed for any diesel. Crank only, the speed
+    harmonics tell them poorly, so the prior decides; with a transducer the pressure trace
+    tells them well. Each calibration point is fitted **with** its transducers on the
+    calibrated engine ``engine``, and for each parameter
+
+        mean = the mean over the points,   σ² = s² + mean(σ_fit²),
+
+    s the spread over the points (a load- or speed-dependent value shows there) and σ_fit
+    each fit's own 1-σ (its covariance); σ is never wider than the default's (the data
+    narrow a prior, never widen it). On the test cell's three engines the defaults
+    (c_ivc 1.0 ± 0.05, m 1.0 ± 0.5) sit 1–2 of their σ from what the transducers say
+    (c_ivc 1.05–1.08, m 1.1–1.7), and a crank-only fit pulled to them misplaces the burn:
+    peak pressure low and late at high speed.
+
+    Parameters
+    ----------
+    benches : sequence of vsensor.io.bench.BenchData
+        The calibration recordings, with their pressure transducers.
+    engine : vsensor.io.engine.EngineFile
+        The calibrated engine (:meth:`EngineCalibration.engine_file`, without learned priors).
+    wheel : {"optical", "inductive"}
+        The wheel the fits read.
+    min_points : int
+        Fewest recordings with transducers [-]; below it nothing is learned (no spread).
+
+    Returns
+    -------
+    dict or None
+        ``{"priors": {field: [mean, σ]}, "defaults": {field: [mean, σ]}, "values": {field:
+        [value per point]}, "points": ["rpm RPM load %", ...], "wheel", "rule"}`` (all
+        dimensionless), or None with fewer than ``min_points`` recordings with transducers.
+    """
+    benches = [b for b in benches if b.pressure]
+    if len(benches) < max(2, int(min_points)):
+        return None
+    defaults = FitOptions()
+    vals = {k: [] for k in LEARNABLE_PRIORS}
+    own = {k: [] for k in LEARNABLE_PRIORS}
+    glob_index = {"prior_c_ivc": 0, "prior_gamma_c": 1, "prior_gamma_e": 2}
+    for b in benches:
+        fit = estimate_bench(b, wheel=wheel, transducers=True, engine=engine).combustion
+        n = int(fit.params.shape[0])
+        m, sm = _engine_mean_m(fit, n)
+        vals["prior_m"].append(m)
+        own["prior_m"].append(sm)
+        for k, i in glob_index.items():
+            vals[k].append(float(fit.glob[i]))
+            own[k].append(float(math.sqrt(fit.cov[4 * n + i, 4 * n + i])) if fit.cov is not None else float("nan"))
+    priors = {}
+    for k in LEARNABLE_PRIORS:
+        v, sv = np.array(vals[k]), np.array(own[k])
+        if not np.all(np.isfinite(v)):
+            continue
+        own_var = float(np.mean(sv[np.isfinite(sv)] ** 2)) if np.any(np.isfinite(sv)) else 0.0
+        sigma = math.sqrt(float(np.var(v, ddof=1)) + own_var)
+        sigma = min(sigma, float(getattr(defaults, k)[1]))
+        if sigma > 0:
+            priors[k] = [round(float(v.mean()), 5), round(sigma, 5)]
+    if not priors:
+        return None
+    return {"priors": priors, "defaults": {k: list(getattr(defaults, k)) for k in priors},
+            "values": {k: [round(x, 5) for x in vals[k]] for k in priors},
+            "points": [f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches], "wheel": wheel,
+            "rule": "mean over the calibration points of the fit with their transducers; 1-sigma^2 = spread^2 + "
+                    "mean(fit's own 1-sigma^2), at most the default's (vsensor.pipeline.calibrate.learn_combustion_priors)"}
+
+
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
                      names=MECH_PARAMS, learn_wheel: bool = True, sources=None,
-                     measure_sigma_scale: bool = True, select_harmonics: bool = True) -> EngineCalibration:
+                     measure_sigma_scale: bool = True, select_harmonics: bool = True,
+                     learn_priors: bool = True) -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
 
     Parameters
@@ -598,6 +690,11 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         Choose the harmonic limit up to which the calibrated shaft is trusted on the
         recordings' transducers (:func:`select_harmonic_limit`, on the production wheel where
         the files have it; with ``transducers`` and recorded pressures only).
+    learn_priors : bool
+        Learn the combustion fit's engine priors (Wiebe shape, trapping factor, exponents)
+        on the recordings' transducers (:func:`learn_combustion_priors`, before the harmonic
+        limit and the 1-σ scale are chosen with them; with ``transducers`` and recorded
+        pressures only).
 
     Returns
     -------
@@ -639,8 +736,10 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         raise VsensorError("the mechanical calibration did not converge to finite factors")
     cal = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
                             sources=sources, wheel_reference=reference)
+    prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
+    if learn_priors and transducers and all(b.pressure for b in raw):
+        cal.priors = learn_combustion_priors(raw, cal.engine_file(raw), prod)
     if select_harmonics and transducers and all(b.pressure for b in raw):
-        prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
         cal.harmonics = select_harmonic_limit(raw, cal.engine_file(raw), prod)
     if measure_sigma_scale and transducers and all(b.pressure for b in raw):
         cal.sigma_scale = sigma_scales(raw, cal.engine_file(raw)) or None
