@@ -706,8 +706,9 @@ def with_learned_priors(opt: "FitOptions", priors: dict | None, where: str = "le
     :func:`vsensor.pipeline.calibrate.learn_combustion_priors`): on the test cell's three
     engines a trapping factor of 1.05–1.08 (ram and heating of the charge the model does not
     describe) and an effective Wiebe shape of 1.1–1.7 (one Wiebe standing for the pilot and
-    the main burn), where the defaults say 1.0 ± 0.05 and 1.0 ± 0.5. Every field the caller
-    left at its default is replaced; a field the caller set is kept.
+    the main burn), where the defaults say 1.0 ± 0.05 and 1.0 ± 0.5. Every field still at its
+    default is replaced; a field the caller set to another value is kept (as
+    :func:`ignition_priors` does).
 
     Parameters
     ----------
