@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from vsensor.io.bench import load_bench
-from vsensor.estimators.combustion import FitOptions
+from vsensor.estimators.combustion import FitOptions, with_learned_priors
 from vsensor.io.engine import apply_learned_wheel, harmonic_limit, learned_wheel, load_engine, loss_map
 from vsensor.pipeline.bench import estimate_bench
 from vsensor.pipeline.calibrate import calibrate_engine
@@ -31,10 +31,12 @@ def test_calibration_learns_the_wheel_and_estimates_apply_it(tmp_path):
     # crank only on another point, the production wheel: the engine file's wheel is applied
     field = load_bench(bench_path(1400, 0.75))
     via_engine = estimate_bench(field, engine=ef, wheel="inductive", transducers=False)
-    # (the engine file's loss map, the fit's loss-torque prior, and its harmonic limit, given by hand too)
+    # (the engine file's loss map, the fit's loss-torque prior, its harmonic limit and its learned
+    # combustion priors, given by hand too)
     f_max = (harmonic_limit(ef) or {}).get("f_max_hz")
-    by_hand = estimate_bench(apply_learned_wheel(field, wheel), engine=ef.spec, wheel="inductive",
-                             transducers=False, fit_options=FitOptions(loss_map=loss_map(ef), f_max_hz=f_max))
+    priors = doc["identified"]["combustion_priors"]["priors"]
+    by_hand = estimate_bench(apply_learned_wheel(field, wheel), engine=ef.spec, wheel="inductive", transducers=False,
+                             fit_options=with_learned_priors(FitOptions(loss_map=loss_map(ef), f_max_hz=f_max), priors))
     nominal = estimate_bench(field, engine=ef.spec, wheel="inductive", transducers=False)
     imep = lambda r: np.array([r.summary[c]["imep_pa"] for c in sorted(r.summary)])  # noqa: E731
     np.testing.assert_array_equal(imep(via_engine), imep(by_hand))
