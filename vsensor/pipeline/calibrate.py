@@ -16,6 +16,9 @@ of one engine it learns
 * a loss map, the identified loss torque [N m] over speed and brake torque
   (:func:`vsensor.calibration.mechanics.fit_loss_map`), which the combustion fit of every
   later estimate with this engine file takes as its loss-torque prior;
+* the combustion fit's engine priors (:func:`learn_combustion_priors`): the engine-mean Wiebe
+  shape, the trapping factor and the exponents, fitted with the calibration points'
+  transducers, in place of the assumed defaults of every later estimate;
 * up to which frequency the shaft's description can be trusted (:func:`select_harmonic_limit`):
   the harmonic limit whose crank-only estimates of the calibration points' instrumented
   cylinders come closest to their recordings, applied to every later estimate;
@@ -27,7 +30,8 @@ The result is an engine file (:meth:`EngineCalibration.document`, JSON) that
 ``vsensor estimate --engine`` and :func:`vsensor.pipeline.bench.estimate_bench` read: the
 calibrated :class:`~vsensor.spec.EngineSpec` under ``"engine"``, the learned wheel under
 ``"identified"."wheel"`` (applied to every bench estimated with it), the loss map under
-``"identified"."loss_map"`` (the combustion fit's loss-torque prior), and what was identified
+``"identified"."loss_map"`` (the combustion fit's loss-torque prior), the learned priors under
+``"identified"."combustion_priors"``, and what was identified
 from which inputs under ``"calibration"``.
 """
 
