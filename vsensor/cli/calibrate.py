@@ -8,6 +8,8 @@ its tooth angles are learned from them too (``"identified"."wheel"``,
 :mod:`vsensor.calibration.teeth`), and ``estimate --engine`` applies them. From two files on,
 the identified loss torques [N m] are fitted over speed and brake torque
 (``"identified"."loss_map"``), the combustion fit's loss-torque prior with that engine file; with the files' transducers, the
+combustion fit's engine priors (Wiebe shape, trapping factor, exponents) are learned from their fits
+(``"identified"."combustion_priors"``, :func:`vsensor.pipeline.calibrate.learn_combustion_priors`), the
 harmonic limit up to which the calibrated shaft is trusted is chosen on them
 (``"identified"."harmonics"``, :func:`vsensor.pipeline.calibrate.select_harmonic_limit`), and the
 factors by which a crank-only estimate's 1-σ falls short of its error there are measured too
@@ -132,6 +134,10 @@ def cmd_calibrate(args) -> int:
                   f"{lmap['brake_torque_range_nm'][1]:.0f} N m, {len(lmap['points'])} points")
         else:
             print("  loss map             none (the nominal loss models stay the prior)")
+        pri = (doc.get("identified") or {}).get("combustion_priors")
+        if pri:
+            print("  combustion priors    " + ", ".join(f"{k} {m:.3g} +/- {sd:.2g}" for k, (m, sd) in pri["priors"].items())
+                  + f" (learned on {len(pri['points'])} points' transducers)")
         hl = (doc.get("identified") or {}).get("harmonics")
         if hl:
             lim = "every harmonic" if hl["f_max_hz"] is None else \

@@ -78,6 +78,7 @@ __all__ = [
     "sigma_scale",
     "SIGMA_SCALE_KEYS",
     "harmonic_limit",
+    "combustion_priors",
     "with_learned_wheel",
     "apply_learned_wheel",
 ]
@@ -723,6 +724,35 @@ def harmonic_limit(engine: EngineFile) -> dict | None:
     f = tab.get("f_max_hz")
     if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) or f <= 0):
         raise VsensorError(f"{where}.f_max_hz must be a positive number of Hz or null, got {f!r}")
+    return tab
+
+
+def combustion_priors(engine: EngineFile) -> dict | None:
+    """The combustion fit's engine priors ``vsensor calibrate`` learned on its transducers
+    (``identified.combustion_priors``, :func:`vsensor.pipeline.calibrate.learn_combustion_priors`).
+
+    Parameters
+    ----------
+    engine : EngineFile
+        A loaded engine (:func:`load_engine`).
+
+    Returns
+    -------
+    dict or None
+        ``{"priors": {FitOptions field: [mean, 1-σ]}, "points": [...], ...}`` (dimensionless
+        priors), or None when the engine file has none.
+
+    Raises
+    ------
+    VsensorError
+        ``identified.combustion_priors`` is not a table with a ``priors`` table.
+    """
+    tab = _identified(engine, "combustion_priors")
+    if tab is None:
+        return None
+    if not isinstance(tab, dict) or not isinstance(tab.get("priors"), dict):
+        raise VsensorError(f"{engine.source}: identified.combustion_priors must be a table with a 'priors' table "
+                           "of field: [mean, sigma]")
     return tab
 
 

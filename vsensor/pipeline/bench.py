@@ -20,7 +20,7 @@ from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.combustion import FitOptions, loss_map_prior, with_learned_priors
 from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize, uncertainty_flags
-from vsensor.io.engine import EngineFile, harmonic_limit, loss_map, sigma_scale, with_learned_wheel
+from vsensor.io.engine import EngineFile, combustion_priors, harmonic_limit, loss_map, sigma_scale, with_learned_wheel
 from vsensor.signals.cad import default_wheel
 from vsensor.signals.channels import complete_channels
 from vsensor.spec import EngineSpec
@@ -192,7 +192,8 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
                                                                          f_max_hz=float(hlim["f_max_hz"])))
     else:
         hlim = None
-    learned = _learned_priors(engine_file) if "fit_options" in info.option_names else None
+    learned = combustion_priors(engine_file) if engine_file is not None and "fit_options" in info.option_names \
+        else None
     if learned is not None:
         base = opts.fit_options or FitOptions()
         fo = with_learned_priors(base, learned["priors"], f"{engine_file.source}: identified.combustion_priors")
@@ -226,22 +227,6 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
     if engine_file is not None and res.combustion is not None and res.measurement is not None:
         _widen_sigma(res, engine_file)
     return res
-
-
-def _learned_priors(engine: EngineFile | None) -> dict | None:
-    """The combustion priors an engine file says were learned (``identified.combustion_priors``,
-    :func:`vsensor.pipeline.calibrate.learn_combustion_priors`), or None; a table that is not
-    one raises :class:`~vsensor.errors.VsensorError` naming the file."""
-    if engine is None:
-        return None
-    ident = (engine.data or {}).get("identified")
-    tab = ident.get("combustion_priors") if isinstance(ident, dict) else None
-    if tab is None:
-        return None
-    if not isinstance(tab, dict) or not isinstance(tab.get("priors"), dict):
-        raise VsensorError(f"{engine.source}: identified.combustion_priors must be a table with a 'priors' table "
-                           "of field: [mean, sigma]")
-    return tab
 
 
 def _widen_sigma(res: BenchEstimate, engine: EngineFile) -> None:
