@@ -56,7 +56,8 @@ from vsensor.spec import engine_with_load
 from vsensor.signals.cad import default_wheel
 
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
-           "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN"]
+           "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN",
+           "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
