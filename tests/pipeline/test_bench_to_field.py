@@ -48,10 +48,12 @@ def test_calibration_learns_the_wheel_and_estimates_apply_it(tmp_path):
 
 def test_production_configuration_meets_its_targets_on_held_out_points():
     """The production configuration — the 60−2 wheel, crank only, after a calibration on four
-    instrumented points spread over the map — meets the book's production targets at the
-    median of held-out points (worst cylinder): the taught wheel is as good as the optical
-    disk it was taught against (the disk's own mark errors not copied onto it), and the
-    learned edges beside the gap are kept at low speed and full load."""
+    instrumented points spread over the map — meets the book's production targets at every
+    one of four held-out points from 800 to 1900 RPM (worst cylinder): the taught wheel is as
+    good as the optical disk it was taught against (the disk's own mark errors not copied
+    onto it), the learned edges beside the gap are kept at low speed and full load, and at
+    high speed the learned priors and the harmonic limit keep the peak from coming out low
+    and late."""
     from vsensor.evaluation.metrics import combustion_errors
     from vsensor.evaluation.scoring import PRODUCTION_TARGETS, true_cycle_averages
     from vsensor.io.bench import load_truth, truth_path_for
@@ -61,7 +63,7 @@ def test_production_configuration_meets_its_targets_on_held_out_points():
     ef = cal.engine_file()
     keys = ("imep_error_pct", "ca50_error_deg", "p_max_error_pct", "theta_max_error_deg")
     worst = []
-    for rpm, load in ((800, 0.9), (1200, 0.5), (1600, 0.75)):
+    for rpm, load in ((800, 0.9), (1200, 0.5), (1600, 0.75), (1900, 0.5)):
         path = bench_path(rpm, load)
         bench = load_bench(path)
         res = estimate_bench(bench, engine=ef, wheel="inductive", transducers=False)
@@ -71,9 +73,8 @@ def test_production_configuration_meets_its_targets_on_held_out_points():
         errs = [combustion_errors(res.grid_deg, est.pressure, p_true[c - 1], bench.spec, bench.spec.tdc_deg[c - 1])
                 for c, est in res.estimates.items()]
         worst.append([max(abs(e[k]) for e in errs) for k in keys])
-    median = np.median(np.array(worst), axis=0)
-    for k, m in zip(keys, median):
-        assert m <= PRODUCTION_TARGETS[k][2], (k, m, worst)
+    for k, col in zip(keys, np.array(worst).T):
+        assert np.all(col <= PRODUCTION_TARGETS[k][2]), (k, col)
 
 
 def test_an_engine_without_a_load_side_is_calibrated_and_its_wheel_applied(tmp_path):
