@@ -17,7 +17,9 @@ current one in the same run (imported by ``bench_record.py`` and its child proce
 * every gapless record through all of ``repair_edges``'s checks (no ``_clean_pitches``
   shortcut);
 * the loader's finiteness and monotonicity checks as full passes with their temporaries
-  (``np.isfinite`` of every channel, ``np.diff`` of every time and angle array).
+  (``np.isfinite`` of every channel, ``np.diff`` of every time and angle array);
+* every channel read into an allocation of its own (``vsensor.io.bench._part`` returning
+  None) instead of its part of one buffer for all of them.
 
 Two earlier changes are not swapped here but measured by the benchmarks themselves: the
 bench file written deflated (``bench_record.py`` reads a deflated copy of the same file
@@ -106,7 +108,8 @@ def previous_implementation():
                (wheel, "_clean_pitches", lambda t: False),
                (io_bench, "_noted", lambda arrays, key, a, what: False),
                (io_bench, "_finite", _finite_isfinite),
-               (io_bench, "_strictly_increasing", _increasing_diff)]
+               (io_bench, "_strictly_increasing", _increasing_diff),
+               (io_bench, "_part", lambda arena, offset, count, dtype: None)]
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
     for mod, name, new in patches:
         setattr(mod, name, new)

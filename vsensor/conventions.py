@@ -43,6 +43,10 @@ __all__ = [
     "rpm_to_rad_s",
     "rad_s_to_rpm",
     "per_cycle",
+    "complete_cycles",
+    "CyclePlan",
+    "cycle_plan",
+    "average_plan",
     "cycle_average",
     "cycle_mask",
     "shifted_window_mask",
@@ -108,10 +112,43 @@ def per_cycle(theta, values, step_deg: float = 0.5, skip_start: int = 1, skip_en
     return _per_cycle_deg(np.degrees(np.asarray(theta, dtype=float)), values, step_deg, skip_start, skip_end)
 
 
+def complete_cycles(theta_deg, skip_start: int = 1, skip_end: int = 1) -> np.ndarray:
+    """The complete engine cycles of a record that :func:`per_cycle` keeps.
+
+    Cycle k spans [720k, 720(k+1)) deg; the record's first ``skip_start`` and last
+    ``skip_end`` cycles (partial ones counted) are dropped, and of the rest only those the
+    record covers whole are kept.
+
+    Parameters
+    ----------
+    theta_deg : array_like, shape (N,)
+        Unwrapped crank angle [deg], increasing.
+    skip_start, skip_end : int
+        Cycles [-] dropped at the record's start and end.
+
+    Returns
+    -------
+    ndarray of int
+        The kept cycles' indices k (consecutive, possibly none).
+    """
+    th = np.asarray(theta_deg, dtype=float)
+    first, last = float(th[0]), float(th[-1])
+    k0 = math.floor(first / 720.0 + 1e-9)  # the record's first (often partial) cycle
+    k1 = math.ceil(last / 720.0 - 1e-9)  # one past the record's last cycle
+    cycles = np.arange(k0 + skip_start, k1 - skip_end)
+    return cycles[(cycles * 720.0 >= first - 1e-9) & ((cycles + 1) * 720.0 <= last + 1e-9)]
+
+
+#: Cycles [-] of grid angles :func:`_on_samples` compares at a time (its temporaries stay in
+#: the core's cache).
+_BLOCK_CYCLES = 8
+
+
 def _on_samples(th, cycles, grid):
     """``(start, stride)`` if every angle of ``cycles`` x ``grid`` [deg] is a sample of the
     increasing ``th`` [deg] (within 1e-8 of its step): the cycles are then read as strided
-    slices, which is what :func:`numpy.interp` gives there, without the search. Else None."""
+    slices, which is what :func:`numpy.interp` gives there, without the search. Else None.
+    The angles are compared :data:`_BLOCK_CYCLES` cycles at a time."""
     n = th.size
     if n < 2 or grid.size < 1:
         return None
@@ -126,36 +163,126 @@ def _on_samples(th, cycles, grid):
     if r < 1 or per != r * grid.size or abs(per * s - 720.0) > 1e-8 * s or i0 < 0 \
             or i0 + r * (m - 1) > n - 1 or np.any(np.diff(cycles) != 1):
         return None
-    d = th[i0: i0 + r * (m - 1) + 1: r].reshape(cycles.size, grid.size) - grid
-    d -= (cycles * 720.0)[:, None]
+    on = th[i0: i0 + r * (m - 1) + 1: r].reshape(cycles.size, grid.size)
     tol = 1e-8 * s
-    if d.max() > tol or d.min() < -tol:
-        return None
+    for b in range(0, cycles.size, _BLOCK_CYCLES):
+        d = on[b:b + _BLOCK_CYCLES] - grid
+        d -= (cycles[b:b + _BLOCK_CYCLES] * 720.0)[:, None]
+        if d.max() > tol or d.min() < -tol:
+            return None
     return i0, r
+
+
+class CyclePlan:
+    """Where a record's complete cycles lie on a 0–720° grid: made once for an angle axis
+    (:func:`cycle_plan`), applied to every channel sampled on it.
+
+    Attributes
+    ----------
+    grid_deg : ndarray, shape (G,)
+        The 0–720° grid [deg].
+    cycles : ndarray of int, shape (n_cycles,)
+        The kept cycles' indices k (:func:`complete_cycles`).
+    on_samples : tuple of int or None
+        ``(start, stride)`` [-] where every grid angle of every kept cycle is a sample of the
+        axis (the cycles are then strided slices of a channel), else None (interpolated).
+    angles_deg : ndarray or None
+        The continuous angles [deg] interpolated at, shape (n_cycles · G,), where
+        ``on_samples`` is None.
+    theta_deg : ndarray, shape (N,)
+        The record's angle axis [deg].
+    """
+
+    def __init__(self, theta_deg, grid_deg, cycles, on_samples):
+        self.theta_deg = theta_deg
+        self.grid_deg = grid_deg
+        self.cycles = cycles
+        self.on_samples = on_samples
+        self.angles_deg = None if on_samples is not None else \
+            (cycles[:, None] * 720.0 + grid_deg[None, :]).ravel()
+
+    def _view(self, v):
+        i0, r = self.on_samples
+        stop = i0 + r * (self.cycles.size * self.grid_deg.size - 1) + 1
+        return v[..., i0:stop:r].reshape(v.shape[:-1] + (self.cycles.size, self.grid_deg.size))
+
+    def take(self, values) -> np.ndarray:
+        """Every kept cycle of a channel on the grid (a new array).
+
+        Parameters
+        ----------
+        values : array_like, shape (N,) or (M, N)
+            The channel on the plan's angle axis.
+
+        Returns
+        -------
+        ndarray, shape (n_cycles, G) or (M, n_cycles, G)
+            The channel's values at the grid angles of every kept cycle.
+        """
+        v = np.asarray(values, dtype=float)
+        if self.on_samples is not None:  # the grid's angles are samples: a strided copy, as interp there
+            return self._view(v).copy()
+        shape = (self.cycles.size, self.grid_deg.size)
+        if v.ndim == 1:
+            return np.interp(self.angles_deg, self.theta_deg, v).reshape(shape)
+        return np.stack([np.interp(self.angles_deg, self.theta_deg, row).reshape(shape) for row in v])
+
+    def mean(self, values) -> np.ndarray:
+        """The cycle average of a channel: ``take(values).mean(axis=-2)``, without the copy
+        where the grid's angles are samples.
+
+        Parameters
+        ----------
+        values : array_like, shape (N,) or (M, N)
+            The channel on the plan's angle axis.
+
+        Returns
+        -------
+        ndarray, shape (G,) or (M, G)
+            Its mean over the kept cycles on the grid.
+        """
+        v = np.asarray(values, dtype=float)
+        if self.on_samples is not None:
+            return self._view(v).mean(axis=-2)
+        return self.take(v).mean(axis=-2)
+
+
+def cycle_plan(theta_deg, grid_deg, skip_start: int = 1, skip_end: int = 1) -> CyclePlan:
+    """The :class:`CyclePlan` of an angle axis and a 0–720° grid: the complete cycles kept
+    (:func:`complete_cycles`) and whether the grid's angles are samples of the axis, found
+    once for every channel on that axis.
+
+    Parameters
+    ----------
+    theta_deg : array_like, shape (N,)
+        Unwrapped crank angle [deg] of the samples, increasing.
+    grid_deg : array_like, shape (G,)
+        The uniform 0–720° grid [deg], starting at 0.
+    skip_start, skip_end : int
+        Cycles [-] dropped at the record's start and end.
+
+    Returns
+    -------
+    CyclePlan
+        The cycles and how to read them.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        No complete cycle is left after dropping the edges.
+    """
+    th = np.asarray(theta_deg, dtype=float)
+    grid = np.asarray(grid_deg, dtype=float)
+    cycles = complete_cycles(th, skip_start, skip_end)
+    if cycles.size == 0:
+        raise VsensorError("record too short: no complete cycle left after dropping the edges")
+    return CyclePlan(th, grid, cycles, _on_samples(th, cycles, grid))
 
 
 def _per_cycle_deg(th, values, step_deg, skip_start, skip_end):
     """:func:`per_cycle` with the crank angle ``th`` in degrees."""
-    v = np.asarray(values, dtype=float)
-    grid = np.arange(0.0, 720.0 - 1e-9, step_deg)
-    k0 = math.floor(th[0] / 720.0 + 1e-9)  # the record's first (often partial) cycle
-    k1 = math.ceil(th[-1] / 720.0 - 1e-9)  # one past the record's last cycle
-    cycles = np.arange(k0 + skip_start, k1 - skip_end)
-    cycles = cycles[(cycles * 720.0 >= th[0] - 1e-9) & ((cycles + 1) * 720.0 <= th[-1] + 1e-9)]
-    if cycles.size == 0:
-        raise VsensorError("record too short: no complete cycle left after dropping the edges")
-    on = _on_samples(th, cycles, grid)
-    if on is not None:  # the grid's angles are samples: a strided copy, as interp there
-        i0, r = on
-        stop = i0 + r * (cycles.size * grid.size - 1) + 1
-        out = v[..., i0:stop:r].reshape(v.shape[:-1] + (cycles.size, grid.size)).copy()
-        return grid, cycles, out
-    ang = (cycles[:, None] * 720.0 + grid[None, :]).ravel()
-    if v.ndim == 1:
-        out = np.interp(ang, th, v).reshape(cycles.size, grid.size)
-    else:
-        out = np.stack([np.interp(ang, th, row).reshape(cycles.size, grid.size) for row in v])
-    return grid, cycles, out
+    plan = cycle_plan(th, np.arange(0.0, 720.0 - 1e-9, step_deg), skip_start, skip_end)
+    return plan.grid_deg, plan.cycles, plan.take(values)
 
 
 def cycle_mask(angle_deg, cycle: int = 0) -> np.ndarray:
@@ -208,21 +335,50 @@ def own_angle_deg(theta_deg, tdc_deg: float = 0.0) -> np.ndarray:
     return np.mod(rel + 360.0, 720.0) - 360.0
 
 
+def _average_grid(grid_deg) -> tuple[np.ndarray, float]:
+    grid = np.asarray(grid_deg, dtype=float)
+    step = float(grid[1] - grid[0]) if grid.size > 1 else 720.0
+    if abs(grid[0]) > 1e-9 or abs(grid.size * step - 720.0) > 1e-6 * step:
+        raise VsensorError("cycle_average: grid_deg must be the uniform 0-720 deg grid starting at 0")
+    return grid, step
+
+
+def average_plan(angle_deg, grid_deg) -> CyclePlan:
+    """The :class:`CyclePlan` :func:`cycle_average` uses: the record's first and last cycles
+    dropped, the uniform 0–720° ``grid_deg`` checked; for several channels on one angle axis.
+
+    Parameters
+    ----------
+    angle_deg : array_like, shape (N,)
+        Continuous crank angle [deg] of the samples (0 at cylinder 1's TDC of the first cycle).
+    grid_deg : array_like, shape (G,)
+        The uniform 0–720° grid [deg], starting at 0.
+
+    Returns
+    -------
+    CyclePlan
+        Its :meth:`CyclePlan.mean` and :meth:`CyclePlan.take` give what :func:`cycle_average` gives.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        ``grid_deg`` is not that grid, or no complete cycle is left.
+    """
+    _, step = _average_grid(grid_deg)
+    try:  # the grid as per_cycle makes it from its step
+        return cycle_plan(np.asarray(angle_deg, dtype=float), np.arange(0.0, 720.0 - 1e-9, step), 1, 1)
+    except VsensorError as e:
+        raise VsensorError(f"cycle_average: {e}") from None
+
+
 def cycle_average(values, angle_deg, grid_deg):
     """Cycle-average a channel sampled at the continuous crank angle ``angle_deg`` [deg]
     (0 at cylinder 1's TDC of the first cycle) onto the 0–720° ``grid_deg`` (uniform,
     starting at 0), with the record's first and last cycles dropped exactly as the CAD
     torque's (:func:`vsensor.conventions.per_cycle`). Returns ``(mean, per_cycle)`` with shapes
-    (N,) and (n_used, N)."""
-
-    grid = np.asarray(grid_deg, dtype=float)
-    step = float(grid[1] - grid[0]) if grid.size > 1 else 720.0
-    if abs(grid[0]) > 1e-9 or abs(grid.size * step - 720.0) > 1e-6 * step:
-        raise VsensorError("cycle_average: grid_deg must be the uniform 0-720 deg grid starting at 0")
-    try:
-        _, _, per = _per_cycle_deg(np.asarray(angle_deg, dtype=float), values, step, 1, 1)
-    except VsensorError as e:
-        raise VsensorError(f"cycle_average: {e}") from None
+    (N,) and (n_used, N). Several channels on one axis: :func:`average_plan` once, then its
+    :meth:`CyclePlan.take` and :meth:`CyclePlan.mean` per channel."""
+    per = average_plan(angle_deg, grid_deg).take(values)
     return per.mean(axis=0), per
 
 

@@ -92,7 +92,7 @@ from scipy.linalg import eigh
 from scipy.optimize import least_squares
 
 from vsensor.analysis import HEAT_RELEASE_GAMMA, HEAT_RELEASE_WINDOW_DEG
-from vsensor.conventions import per_cycle
+from vsensor.conventions import complete_cycles
 from vsensor.errors import VsensorError
 from vsensor.models.crankshaft import torsional_matrices
 from vsensor.models.kinematics import cylinder_volume, piston_acceleration, piston_velocity
@@ -377,6 +377,10 @@ class Grid:
         Grid step [rad].
     gas_shape : ndarray, shape (N,)
         (s'/r)² [-], the shape of the valve-flow pressure drop.
+    derived : dict
+        What :func:`pressure_traces` derives from the grid and its
+        :class:`PressureSettings` once (the closed part's volumes, the gas-exchange shapes),
+        keyed by the settings; filled when first needed.
     """
 
     phi_deg: np.ndarray
@@ -388,6 +392,7 @@ class Grid:
     i_evo: int
     step_rad: float
     gas_shape: np.ndarray  # (s'/r)^2 [-]
+    derived: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 _GRIDS: dict = {}
@@ -529,35 +534,56 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
     p_int = np.asarray(p_int, float)
     if p_int.ndim:  # one intake pressure per trace
         p_int = np.broadcast_to(p_int.reshape(-1), (B,))[:, None]
-    phi = grid.phi_deg
+    d = _trace_pieces(grid, settings)
     i0, i1 = grid.i_ivc, grid.i_evo
-    ph = phi[i0:i1 + 1][None, :]
     soc, dur, m, q = (params[:, k:k + 1] for k in range(4))
     c_ivc, g_c, g_e, dp_pump = (glob[:, k:k + 1] for k in range(NG))
-    xb, dxb = wiebe(ph, soc, dur, m)
+    # the Wiebe function where any trace burns: before the earliest start x_b and dx_b are 0
+    # exactly ((φ − φ_s)/Δφ clipped to 0), so they are only evaluated from there on
+    ph = d["ph"]
+    first = float(np.min(soc)) if B else 0.0
+    j0 = max(int(np.searchsorted(ph[0], first)) - 1, 0) if math.isfinite(first) else 0
+    xb = np.zeros((B, ph.shape[1]))
+    dxb = np.zeros((B, ph.shape[1]))
+    xb[:, j0:], dxb[:, j0:] = wiebe(ph[:, j0:], soc, dur, m)
     gam = g_c + (g_e - g_c) * xb
-    dlnV = np.diff(grid.lnV[i0:i1 + 1])[None, :]
     lnE = np.zeros((B, i1 + 1 - i0))
-    np.cumsum(0.5 * (gam[:, 1:] + gam[:, :-1]) * dlnV, axis=1, out=lnE[:, 1:])
+    np.cumsum(0.5 * (gam[:, 1:] + gam[:, :-1]) * d["dlnV"], axis=1, out=lnE[:, 1:])
     E = np.exp(lnE)
-    V = grid.V[i0:i1 + 1][None, :]
-    integrand = E * (gam - 1.0) * (q * (1e3 * 180.0 / math.pi)) * dxb / V  # J/rad / m^3 * E
+    integrand = E * (gam - 1.0) * (q * (1e3 * 180.0 / math.pi)) * dxb / d["V"]  # J/rad / m^3 * E
     I = np.zeros_like(lnE)
     np.cumsum(0.5 * (integrand[:, 1:] + integrand[:, :-1]) * grid.step_rad, axis=1, out=I[:, 1:])
     p_ivc = c_ivc * p_int
     p_closed = (p_ivc + I) / E
-    out = np.empty((B, phi.size))
-    shape = grid.gas_shape
-    pre = phi[:i0]
-    out[:, :i0] = p_int - 1e5 * dp_pump * (shape[:i0] * (pre < -180.0))[None, :]
-    ramp = np.clip((pre + 180.0) / (settings.ivc_deg + 180.0), 0.0, 1.0)[None, :]
-    out[:, :i0] += (p_ivc - p_int) * ramp
+    out = np.empty((B, grid.phi_deg.size))
+    out[:, :i0] = p_int - 1e5 * dp_pump * d["intake_shape"]
+    out[:, :i0] += (p_ivc - p_int) * d["ramp"]
     out[:, i0:i1 + 1] = p_closed
-    post = phi[i1 + 1:]
-    dec = np.exp(-(post - settings.evo_deg) / settings.blowdown_deg)[None, :]
-    exh = p_exh + 1e5 * dp_pump * (shape[i1 + 1:] * (post > 180.0))[None, :]
-    out[:, i1 + 1:] = exh + (p_closed[:, -1:] - exh) * dec
+    exh = p_exh + 1e5 * dp_pump * d["exhaust_shape"]
+    out[:, i1 + 1:] = exh + (p_closed[:, -1:] - exh) * d["decay"]
     return out
+
+
+def _trace_pieces(grid: Grid, settings: PressureSettings) -> dict:
+    """The parts of :func:`pressure_traces` that depend on the grid and the settings only,
+    made once per grid and settings (``grid.derived``): the closed part's angles [deg],
+    ln V steps and volumes [m³], the valve-flow shapes of the intake and exhaust strokes
+    [-], the trapping ramp [-] and the blow-down decay [-]."""
+    d = grid.derived.get(settings)
+    if d is None:
+        phi = grid.phi_deg
+        i0, i1 = grid.i_ivc, grid.i_evo
+        shape = grid.gas_shape
+        pre = phi[:i0]
+        post = phi[i1 + 1:]
+        d = {"ph": phi[i0:i1 + 1][None, :], "dlnV": np.diff(grid.lnV[i0:i1 + 1])[None, :],
+             "V": grid.V[i0:i1 + 1][None, :],
+             "intake_shape": (shape[:i0] * (pre < -180.0))[None, :],
+             "ramp": np.clip((pre + 180.0) / (settings.ivc_deg + 180.0), 0.0, 1.0)[None, :],
+             "exhaust_shape": (shape[i1 + 1:] * (post > 180.0))[None, :],
+             "decay": np.exp(-(post - settings.evo_deg) / settings.blowdown_deg)[None, :]}
+        grid.derived[settings] = d
+    return d
 
 
 def intake_inputs(glob, p_ref: float, identify: bool):
@@ -902,7 +928,11 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
     """
     spec = bench.spec
     w, name, th, om, quality, te, ang = _wheel_speed(bench, wheel)
-    grid, cycles, per = per_cycle(th, om, step_deg=step_deg)
+    # the complete cycles of vsensor.conventions.per_cycle (only which: the speed is not resampled)
+    cycles = complete_cycles(np.degrees(th))
+    if cycles.size == 0:
+        raise VsensorError("record too short: no complete cycle left after dropping the edges")
+    grid = np.arange(0.0, 720.0 - 1e-9, step_deg)
     # the mean cycle's harmonics fitted to the tooth intervals themselves (no interpolation
     # between teeth, the gap's width exact, the record's drift removed), with their noise
     c, c_sigma = cycle_speed_harmonics(ang, te, n_harm, int(cycles[0]), int(cycles.size), step_deg=step_deg)
@@ -1358,7 +1388,10 @@ class Problem:
         ndarray, shape (B,)
             Net IMEP [Pa].
         """
-        return np.sum(0.5 * (p + np.roll(p, -1, axis=1)) * self.dv[None, :], axis=1) / self.spec.displacement_per_cylinder
+        pn = np.empty_like(p)  # the next sample, periodic (np.roll(p, -1, axis=1))
+        pn[:, :-1] = p[:, 1:]
+        pn[:, -1] = p[:, 0]
+        return np.sum(0.5 * (p + pn) * self.dv[None, :], axis=1) / self.spec.displacement_per_cylinder
 
     def prior_residual(self, x):
         """The prior residuals [-]: each cylinder's parameters about the engine mean, the
@@ -1419,6 +1452,9 @@ class Problem:
     def residual(self, x):
         """The whole residual vector [-] (data, then priors) of a parameter vector.
 
+        The traces, harmonics and IMEPs are kept for :meth:`jacobian` at the same ``x``
+        (the solver asks for the Jacobian where it has just evaluated the residual).
+
         Parameters
         ----------
         x : ndarray, shape (4 n_cyl + 5,)
@@ -1431,13 +1467,27 @@ class Problem:
         """
         P, gl, loss = self.unpack(x)
         p = self.traces(P, gl)
-        return np.concatenate([self.data_residual(loss, p, self.harmonics(p), self.imeps(p)), self.prior_residual(x)])
+        c, im = self.harmonics(p), self.imeps(p)
+        self._at = (np.array(x, float), self.spec, p, c, im)
+        return np.concatenate([self.data_residual(loss, p, c, im), self.prior_residual(x)])
+
+    def _model_at(self, x):
+        """Traces, harmonics and IMEPs at ``x``: those :meth:`residual` kept if it was
+        evaluated at this ``x`` (and engine) last, else computed."""
+        at = getattr(self, "_at", None)
+        if at is not None and at[1] is self.spec and at[0].shape == np.shape(x) and np.array_equal(at[0], x):
+            return at[2], at[3], at[4]
+        P, gl, _ = self.unpack(x)
+        p = self.traces(P, gl)
+        return p, self.harmonics(p), self.imeps(p)
 
     def jacobian(self, x):
         """Forward differences, batched where the model is linear: each per-cylinder
         parameter moves only its own trace and the harmonic residual is linear in each
         throw's torque harmonics, so the 4 n_cyl cylinder columns cost 4 trace evaluations
         (all cylinders at once) and the 4 global columns 4 more; priors analytically cheap.
+        The unperturbed traces are those of :meth:`residual` at the same ``x``; the columns
+        are filled for all eight perturbations at once.
 
         Parameters
         ----------
@@ -1451,18 +1501,11 @@ class Problem:
         """
         opt, n, M = self.opt, self.n, self.opt.n_harm
         P, gl, loss = self.unpack(x)
-        p0 = self.traces(P, gl)
-        c0 = self.harmonics(p0)
-        im0 = self.imeps(p0)
+        p0, c0, im0 = self._model_at(x)
         nd = self.n_data
-        pr0 = self.prior_residual(x)
-        Jm = np.zeros((nd + pr0.size, x.size))
+        Jm = np.zeros((nd + 4 * n + 7, x.size))
         kb = 2 * M
         vfac = self.spec.displacement_per_cylinder / (4 * math.pi) / opt.sigma_balance
-        rows, row = {}, kb + (1 if opt.use_balance else 0)
-        for cyl, (gi, _) in self.tr.items():
-            rows[cyl] = (row, gi)
-            row += gi.size
         steps = [0.05, 0.1, 0.01, 0.005 * max(1.0, abs(P[:, 3].mean())), 1e-4, 1e-4, 1e-4, 1e-3]
         # all eight perturbations in one batched trace evaluation
         PP = np.repeat(P[None], 8, axis=0)
@@ -1478,29 +1521,28 @@ class Problem:
         t1 = throw_torque(p1.reshape(8 * n, -1), self.grid, self.spec, self.meas.omega_mean)
         c1 = (np.fft.rfft(t1, axis=1)[:, 1:M + 1] / t1.shape[1]).reshape(8, n, M) * _phase(self.spec, M)[None, :, 1:]
         im1 = self.imeps(p1.reshape(8 * n, -1)).reshape(8, n)
-        for k, h in enumerate(steps):
-            dc = (c1[k] - c0) / h
-            dim = (im1[k] - im0) / h
-            dp = (p1[k] - p0) / h
-            if k < 4:
-                cols = 4 * np.arange(n) + k
-                dh = self.GS * dc
-                Jm[:M, cols] = dh.real.T
-                Jm[M:2 * M, cols] = dh.imag.T
-                if opt.use_balance:
-                    Jm[kb, cols] = dim * vfac
-                for cyl, (r0, gi) in rows.items():
-                    Jm[r0:r0 + gi.size, cols[cyl - 1]] = dp[cyl - 1, gi] / opt.sigma_p
-            else:
-                col = 4 * n + (k - 4)
-                dh = np.sum(self.GS * dc, axis=0)
-                Jm[:M, col], Jm[M:2 * M, col] = dh.real, dh.imag
-                if opt.use_balance:
-                    Jm[kb, col] = np.sum(dim) * vfac
-                for cyl, (r0, gi) in rows.items():
-                    Jm[r0:r0 + gi.size, col] = dp[cyl - 1, gi] / opt.sigma_p
+        H = np.asarray(steps)
+        dh = self.GS[None] * ((c1 - c0[None]) / H[:, None, None])  # (8, n, M)
+        dim = (im1 - im0[None]) / H[:, None]  # (8, n)
+        # the cylinder columns 4 i + k (k < 4): each cylinder's own harmonics
+        cyl = dh[:4].transpose(2, 1, 0).reshape(M, 4 * n)
+        Jm[:M, :4 * n] = cyl.real
+        Jm[M:2 * M, :4 * n] = cyl.imag
+        # the global columns: every cylinder's harmonics summed
+        glob = np.sum(dh[4:], axis=1).T  # (M, NG)
+        Jm[:M, 4 * n:4 * n + NG] = glob.real
+        Jm[M:2 * M, 4 * n:4 * n + NG] = glob.imag
         if opt.use_balance:
+            Jm[kb, :4 * n] = (dim[:4] * vfac).T.reshape(-1)
+            Jm[kb, 4 * n:4 * n + NG] = np.sum(dim[4:], axis=1) * vfac
             Jm[kb, 4 * n + NG] = -1.0 / opt.sigma_balance
+        row = kb + (1 if opt.use_balance else 0)
+        for c, (gi, _) in self.tr.items():
+            dp = (p1[:, c - 1, gi] - p0[c - 1, gi][None, :]) / H[:, None]  # (8, len(gi))
+            rows = slice(row, row + gi.size)
+            Jm[rows, 4 * (c - 1):4 * c] = (dp[:4] / opt.sigma_p).T
+            Jm[rows, 4 * n:4 * n + NG] = (dp[4:] / opt.sigma_p).T
+            row += gi.size
         Jm[nd:] = self._prior_jacobian(P)
         return Jm
 

@@ -738,21 +738,13 @@ def _npy_header(fp, key: str, path: Path, limit: int):
 _LOCAL_HEADER = 30
 
 
-def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, limit: int,
-                 float64: bool = False, sha=None) -> np.ndarray:
-    """A member stored without compression, read straight into its array: no inflating
-    and no intermediate copy of the whole member. Its size is checked against the zip
-    directory and the .npy header, and its CRC-32 against the directory's, like a
-    deflated member's.
-
-    The data are read :data:`_CHUNK` bytes at a time; while a chunk is in the core's cache
-    its CRC is updated, ``sha`` (a :mod:`hashlib` object, given to hash the file's bytes in
-    one pass; the local and .npy headers are fed to it too, so that consecutive members
-    hash the file in order) is fed, a numeric member is converted to float64 when
-    ``float64`` asks for it (the values of ``astype(np.float64)``), and of a 1-D float64
-    result whether its sum is finite (no NaN or Inf in it) and, stored as float64 (time
-    stamps, angles), whether its values increase are noted in ``npz.stats[key]`` (the
-    validator's checks, without another pass over the array)."""
+def _stored_layout(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, limit: int) -> tuple:
+    """Where a stored member's data lie and what they hold, from its local zip header and
+    its .npy header (both checked: the sizes must agree with the zip directory's). Returns
+    ``(head, names, header, start, shape, fortran, dtype, count, nbytes)``: the raw bytes of
+    the local header, of its name and extra fields and of the .npy header, the offset of the
+    .npy header, then the array's shape, order, dtype, element and byte counts; the file
+    is left positioned at the member's data."""
     fh = npz._fh
     try:
         fh.seek(info.header_offset)
@@ -772,14 +764,55 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
                                        f"{info.file_size - n_head})")
         fh.seek(start)
         header = fh.read(n_head)
+    except DataError:
+        raise
+    except RecursionError:
+        raise DataError(path, key, "cannot be read: corrupt .npy header") from None
+    except Exception as e:  # struct.error, ValueError ... from a damaged member
+        raise DataError(path, key, f"cannot be read: truncated or corrupt "
+                                   f"({type(e).__name__}: {e})") from None
+    return head, names, header, start, shape, fortran, dtype, count, nbytes
+
+
+def _converts(layout: tuple, float64: bool) -> bool:
+    """Whether :func:`_read_stored` converts the member of ``layout`` to float64 as it reads it."""
+    shape, fortran, dtype = layout[4], layout[5], layout[6]
+    return float64 and dtype.kind in "fiu" and dtype != np.float64 and (len(shape) <= 1 or not fortran)
+
+
+def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, limit: int,
+                 float64: bool = False, sha=None, layout: tuple | None = None,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """A member stored without compression, read straight into its array: no inflating
+    and no intermediate copy of the whole member. Its size is checked against the zip
+    directory and the .npy header, and its CRC-32 against the directory's, like a
+    deflated member's.
+
+    The data are read :data:`_CHUNK` bytes at a time; while a chunk is in the core's cache
+    its CRC is updated, ``sha`` (a :mod:`hashlib` object, given to hash the file's bytes in
+    one pass; the local and .npy headers are fed to it too, so that consecutive members
+    hash the file in order) is fed, a numeric member is converted to float64 when
+    ``float64`` asks for it (the values of ``astype(np.float64)``), and of a 1-D float64
+    result whether its sum is finite (no NaN or Inf in it) and, stored as float64 (time
+    stamps, angles), whether its values increase are noted in ``npz.stats[key]`` (the
+    validator's checks, without another pass over the array). ``layout`` is the member's
+    :func:`_stored_layout` where it was read before; ``out`` a 1-D array of the result's
+    dtype and element count to read into (a part of one buffer for all the members
+    :func:`_read_in_file_order` reads: one allocation, not one per channel)."""
+    fh = npz._fh
+    if layout is None:
+        layout = _stored_layout(npz, info, key, path, limit)
+    else:
+        fh.seek(layout[3] + len(layout[2]))
+    head, names, header, start, shape, fortran, dtype, count, nbytes = layout
+    try:
         if sha is not None:
             sha.update(head)
             sha.update(names)
             sha.update(header)
         crc = zlib.crc32(header)
-        one_d = len(shape) <= 1 or not fortran
-        convert = float64 and dtype.kind in "fiu" and dtype != np.float64 and one_d
-        arr = np.empty(count, dtype=np.float64 if convert else dtype)
+        convert = _converts(layout, float64)
+        arr = np.empty(count, dtype=np.float64 if convert else dtype) if out is None else out
         stats = len(shape) == 1 and arr.dtype == np.float64
         total, rising = 0.0, True
         isz = dtype.itemsize
@@ -806,8 +839,6 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
                     rising = bool(np.greater(vals[1:], vals[:-1]).all()) and (i == 0 or vals[0] > arr[i - 1])
     except DataError:
         raise
-    except RecursionError:
-        raise DataError(path, key, "cannot be read: corrupt .npy header") from None
     except Exception as e:  # struct.error, ValueError ... from a damaged member
         raise DataError(path, key, f"cannot be read: truncated or corrupt "
                                    f"({type(e).__name__}: {e})") from None
@@ -848,26 +879,46 @@ def _hash_span(fh, start: int, end: int | None, sha) -> int:
     return pos
 
 
-def _read_in_file_order(npz: _Archive, keys, float64_keys, path: Path) -> tuple[dict, str]:
+def _read_in_file_order(npz: _Archive, keys, float64_keys, path: Path,
+                        digest: bool = True) -> tuple[dict, str | None]:
     """The members ``keys`` read (as :func:`_read_array` reads them, those of
     ``float64_keys`` as float64) in one pass over the file that also gives the SHA-256 of
     all its bytes: the members in the order they are stored, the bytes between and after
     them (zip directory) hashed as they are. A member that is not read (another key, a
     deflated one: read later from the archive) is hashed as stored. Where the members
-    overlap (no regular archive does) the file is hashed again from its start."""
-    sha = hashlib.sha256()
+    overlap (no regular archive does) the file is hashed again from its start. Without
+    ``digest`` nothing is hashed (the digest returned is None).
+
+    The members' headers are read first; the arrays are then read into one buffer
+    (:data:`_ALIGN`-aligned parts of it, one allocation for all channels instead of one
+    each: the operating system maps a large buffer in huge pages, without a page fault per
+    4 kB of every channel). The arrays are views of that buffer."""
+    sha = hashlib.sha256() if digest else None
     fh = npz._fh
-    out, pos, regular = {}, 0, True
-    for info in sorted(npz._zf.infolist(), key=lambda i: i.header_offset):
-        if info.header_offset < pos:
-            regular = False
+    out, pos, regular = {}, 0, digest
+    order = sorted(npz._zf.infolist(), key=lambda i: i.header_offset)
+    plan, size = {}, 0
+    for info in order:
         key = info.filename[:-4] if info.filename.endswith(".npy") else None
         if key in keys and npz.members.get(key) is info and _is_plain_stored(info) \
                 and info.file_size <= MAX_ARRAY_BYTES:
+            layout = _stored_layout(npz, info, key, path, MAX_ARRAY_BYTES)
+            f64 = key in float64_keys
+            dt = np.dtype(np.float64) if _converts(layout, f64) else layout[6]
+            plan[key] = (layout, f64, size, dt)
+            size += -(-layout[7] * dt.itemsize // _ALIGN) * _ALIGN
+    arena = np.empty(size, np.uint8)
+    for info in order:
+        if digest and info.header_offset < pos:
+            regular = False
+        key = info.filename[:-4] if info.filename.endswith(".npy") else None
+        if key in plan and npz.members.get(key) is info:
+            layout, f64, off, dt = plan.pop(key)
             if regular:
                 _hash_span(fh, pos, info.header_offset, sha)
-            out[key] = _read_stored(npz, info, key, path, MAX_ARRAY_BYTES, float64=key in float64_keys,
-                                    sha=sha if regular else None)
+            part = _part(arena, off, layout[7], dt)
+            out[key] = _read_stored(npz, info, key, path, MAX_ARRAY_BYTES, float64=f64,
+                                    sha=sha if regular else None, layout=layout, out=part)
             pos = max(pos, fh.tell())
         elif regular:
             fh.seek(info.header_offset)
@@ -876,12 +927,24 @@ def _read_in_file_order(npz: _Archive, keys, float64_keys, path: Path) -> tuple[
                 if len(head) == _LOCAL_HEADER else 0
             end = info.header_offset + _LOCAL_HEADER + n_names + info.compress_size
             pos = _hash_span(fh, pos, end, sha)
+    if not digest:
+        return out, None
     if regular:
         _hash_span(fh, pos, None, sha)
     else:
         sha = hashlib.sha256()
         _hash_span(fh, 0, None, sha)
     return out, sha.hexdigest()
+
+
+def _part(arena: np.ndarray, offset: int, count: int, dtype: np.dtype) -> np.ndarray:
+    """``count`` elements of ``dtype`` of the byte buffer ``arena`` from ``offset`` on (a view)."""
+    return arena[offset:offset + count * dtype.itemsize].view(dtype)
+
+
+#: Alignment [bytes] of each array in the buffer :func:`_read_in_file_order` reads into
+#: (a cache line).
+_ALIGN = 64
 
 
 def _canonical_pressure_keys(keys, path) -> None:
@@ -898,7 +961,8 @@ def _read_all(path: Path, float64_keys=(), digest: bool = False):
     it is looked up (ignored keys are never decompressed), with bounded size, those of
     ``float64_keys`` converted to float64 as they are read. ``digest`` reads the stored
     members of ``float64_keys`` at once, in the same pass over the file that hashes it
-    (:func:`_read_in_file_order`)."""
+    (:func:`_read_in_file_order`); without it they are read at once too, in file order into
+    one buffer, unhashed."""
     npz = _open_npz(path)
     try:
         keys = list(npz.files)
@@ -911,12 +975,11 @@ def _read_all(path: Path, float64_keys=(), digest: bool = False):
         _canonical_pressure_keys(keys, path)
         wanted = [k for k in keys if k != "meta"]
         f64 = [k for k in wanted if k in float64_keys or _PRESSURE_KEY.match(k)] if float64_keys else []
-        if digest:
-            cache, sha = _read_in_file_order(npz, set(f64), set(f64), path)
+        cache, sha = _read_in_file_order(npz, set(f64), set(f64), path, digest)
     except BaseException:
         npz.close()
         raise
-    lazy = _LazyArrays(npz, wanted, f64, cache if digest else None)
+    lazy = _LazyArrays(npz, wanted, f64, cache)
     return (meta, lazy, sha) if digest else (meta, lazy)
 
 

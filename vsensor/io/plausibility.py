@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from vsensor.analysis import imep as net_imep
-from vsensor.conventions import cycle_average
+from vsensor.conventions import average_plan
 from vsensor.errors import DataError, VsensorError
 from vsensor.signals.wheel import Wheel, edge_angles_from_times, repair_edges
 from vsensor.spec import EngineSpec
@@ -443,9 +443,14 @@ def _check_optical_cover(t, epr, first, grid, file) -> None:
 def _check_channels(arrays, grid, spec, file, warnings) -> list[str]:
     """Pressures, per-cycle channels and temperatures (each only if recorded)."""
     lim = engine_limits(spec)
-    # pressures: units, dead or inverted transducers
-    for key in sorted(k for k in arrays if k.startswith("pressure_cyl")):
-        _check_cylinder_pressure(arrays[key], key, grid, spec, file, warnings, lim)
+    # pressures: units, dead or inverted transducers; where their cycles lie found once for all
+    keys = sorted(k for k in arrays if k.startswith("pressure_cyl"))
+    try:
+        plan = average_plan(grid, _IMEP_GRID) if keys else None
+    except VsensorError:  # fewer cycles than the average needs: require_processable says so
+        plan = None
+    for key in keys:
+        _check_cylinder_pressure(arrays[key], key, grid, spec, file, warnings, lim, plan)
     for key in ("intake_pressure", "exhaust_pressure"):
         p = arrays[key]
         if p.size == 0:
@@ -487,10 +492,15 @@ def _check_channels(arrays, grid, spec, file, warnings) -> list[str]:
     return warnings
 
 
-def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim) -> None:
+#: The 0–720° grid [deg] of the cycle average whose net IMEP is checked.
+_IMEP_GRID = np.arange(0.0, 720.0, 0.5)
+
+
+def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim, plan=None) -> None:
     """One cylinder's pressure: units, a dead or inverted transducer, its swing against the
     engine's compression peak and type, its net IMEP (:func:`check_imep`) and the offset
-    drift."""
+    drift. ``plan``: the :func:`vsensor.conventions.average_plan` of ``grid`` on
+    :data:`_IMEP_GRID` (None: no complete cycle to average)."""
     lo_e, lo_w, hi_w, hi_e = lim["peak_pressure_pa"]
     pmax = float(np.max(p))
     pmin = float(np.min(p))
@@ -515,13 +525,9 @@ def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim) -> None:
     cyl = int(key[len("pressure_cyl"):])
     tdc = spec.tdc_deg[cyl - 1] if 1 <= cyl <= spec.n_cyl else 0.0
     # net IMEP of the cycle average (a constant transducer offset does not change it)
-    try:
-        g = np.arange(0.0, 720.0, 0.5)
-        mean, _ = cycle_average(p, grid, g)
-    except VsensorError:  # fewer cycles than the average needs: require_processable says so
-        mean = None
+    mean = plan.mean(p) if plan is not None else None
     if mean is not None and np.all(np.isfinite(mean)):
-        check_imep(float(net_imep(mean, g, spec, tdc_deg=tdc)), spec, key, file, warnings)
+        check_imep(float(net_imep(mean, _IMEP_GRID, spec, tdc_deg=tdc)), spec, key, file, warnings)
     # offset drift: the pressure at the start of compression (own angle -180 deg) per cycle
     k0 = math.ceil((grid[0] - tdc + 180.0) / 720.0)
     k = np.arange(k0, max(k0, math.floor((grid[-1] - tdc + 180.0) / 720.0) + 2))
@@ -599,11 +605,11 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings, cam=Non
             inside = ind_t[(ind_t > opt_t[0]) & (ind_t < opt_t[-1])]
             if te.size and inside.size:
                 pitch = 360.0 / teeth
-                ang = first_deg + np.interp(te, opt_t, np.arange(opt_t.size)) * 360.0 / epr
+                ang = first_deg + _edge_position(te, opt_t) * 360.0 / epr
                 dev = ((ang - gap_end + 180.0) % 360.0) - 180.0
                 # the wheel's frame from all its edges (a displaced edge beside the gap moves
                 # only itself), the whole pitches from the first edge after the gap
-                every = first_deg + np.interp(inside, opt_t, np.arange(opt_t.size)) * 360.0 / epr
+                every = first_deg + _edge_position(inside, opt_t) * 360.0 / epr
                 frame = float(np.median(((every - gap_end + 0.5 * pitch) % pitch) - 0.5 * pitch))
                 d = frame + pitch * round((float(np.median(dev)) - frame) / pitch)
                 if abs(d) > 0.5 * pitch:
@@ -628,6 +634,15 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings, cam=Non
     if cover < 0.9:
         warnings.append(f"optical_edge_times: the optical edges cover {max(cover, 0) * 100:.0f} % "
                         "of the inductive record")
+
+
+def _edge_position(t, edges) -> np.ndarray:
+    """Where the times ``t`` [s] fall between the increasing ``edges`` [s], in edges [-]
+    (``np.interp(t, edges, np.arange(edges.size))``, by a search of the sorted edges, without
+    the index array)."""
+    j = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, edges.size - 2)
+    e0 = edges[j]
+    return j + (t - e0) / (edges[j + 1] - e0)
 
 
 def _check_gap_against_cam(ind_t, cam, teeth, missing, gap_end, meta, file, warnings) -> None:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsensor.analysis import imep, peg
-from vsensor.conventions import PEGGING_WINDOW_DEG, cycle_average
+from vsensor.conventions import PEGGING_WINDOW_DEG, average_plan
 from vsensor.errors import DataError
 from vsensor.models.torques import auxiliary_torque, friction_torque
 from vsensor.spec import EngineSpec
@@ -96,7 +96,10 @@ def bench_cycle_channels(bench, grid_deg) -> CycleChannels:
     """Cycle-averaged bench channels: the manifold pressures and every measured cylinder
     pressure, pegged to the intake pressure (:func:`vsensor.analysis.peg`).
 
-    Missing manifold pressures are first replaced by :func:`complete_channels`.
+    Missing manifold pressures are first replaced by :func:`complete_channels`. Where the
+    channels lie on the cycles is found once for all of them
+    (:func:`vsensor.conventions.average_plan`); the exhaust pressure is averaged without a
+    copy of its cycles.
 
     Parameters
     ----------
@@ -114,14 +117,15 @@ def bench_cycle_channels(bench, grid_deg) -> CycleChannels:
     if not (len(bench.intake_pressure) and len(bench.exhaust_pressure)):
         bench = complete_channels(bench)
     spec = bench.spec
-    a = np.asarray(bench.pressure_angle_deg, dtype=float)
-    p_int, per_int = cycle_average(bench.intake_pressure, a, grid_deg)
-    p_exh, _ = cycle_average(bench.exhaust_pressure, a, grid_deg)
+    plan = average_plan(bench.pressure_angle_deg, grid_deg)
+    per_int = plan.take(bench.intake_pressure)
+    p_int = per_int.mean(axis=0)
+    p_exh = plan.mean(bench.exhaust_pressure)
     press, per_cyl = {}, {}
     for cyl, trace in bench.pressure.items():
         cyl = int(cyl)
-        mean, per_cyl[cyl] = cycle_average(trace, a, grid_deg)
-        press[cyl] = peg(mean, grid_deg, p_int, tdc_deg=spec.tdc_deg[cyl - 1])
+        per_cyl[cyl] = plan.take(trace)
+        press[cyl] = peg(per_cyl[cyl].mean(axis=0), grid_deg, p_int, tdc_deg=spec.tdc_deg[cyl - 1])
     return CycleChannels(np.asarray(grid_deg, dtype=float), p_int, p_exh, press, per_int, per_cyl)
 
 
