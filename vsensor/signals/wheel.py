@@ -631,10 +631,19 @@ def _clean_pitches(t) -> bool:
     quarter pitch off one pitch cannot merge into one: their sum is 1.5 … 2.5 pitches), no
     missing pulse (every interval rounds to one pitch), no jitter burst (the same test) — and
     its result is the edges unchanged, one pitch per interval, no flag: one pass instead of
-    the repair's dozens."""
+    the repair's dozens. Where the longest interval is within the tolerance of the shortest,
+    no running median is needed: it lies between them."""
     dt = np.diff(t)
-    if not dt.size or not dt.min() > 0:
+    if not dt.size:
         return False
+    lo, hi = dt.min(), dt.max()
+    if not lo > 0:
+        return False
+    # every running median lies between the shortest and the longest interval: where those
+    # are within the tolerance of each other (a margin for the rounding of the ratios), so
+    # is every interval of its median, without the filter
+    if hi <= lo * (1.0 + CLEAN_PITCH_TOL) * (1.0 - 1e-12):
+        return True
     r = dt / _running_median(dt)
     return bool(np.abs(r - 1.0).max() <= CLEAN_PITCH_TOL)
 
