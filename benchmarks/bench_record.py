@@ -11,6 +11,11 @@ per-cycle step and writing the estimate, the input's SHA-256 included (the impor
 start-up do not grow with the record). Its ratio to the engine cycle (63 ms at 1900 RPM)
 is the real-time factor (target >= 100x).
 
+The mean fit works on the cycle's harmonics: its cost does not grow with the record, but
+its number of evaluations differs from one record to another (the solver's path). The
+fit's own CPU time on the short and the long record (best of ``--repeat``, the arguments
+the estimator gave it) is printed, and the figure without that difference beside it.
+
 The previous implementation is measured in the same run and printed as previous / now:
 the same records written deflated, as ``simulate`` wrote them before (the reader inflates
 them), with the functions ``previous.py`` swaps back in (the dense least-squares speed
@@ -79,6 +84,48 @@ def estimate_seconds(bench: Path, out: Path, wheel: str, per_cycle: bool, repeat
             raise RuntimeError(f"vsensor {' '.join(argv)} failed")
         best = min(best, time.process_time() - t0)
     return best
+
+
+def fit_seconds(bench_file: Path, wheel: str, repeat: int = 3) -> tuple[float, int]:
+    """CPU time of the mean fit (:func:`vsensor.estimators.combustion.fit_working_point`)
+    with the arguments ``vsensor estimate`` gives it on ``bench_file`` (best of ``repeat``)
+    [s], and its number of evaluations [-].
+
+    Parameters
+    ----------
+    bench_file : Path
+        The bench file.
+    wheel : str
+        ``"optical"`` or ``"inductive"``.
+    repeat : int
+        Runs [-].
+
+    Returns
+    -------
+    (float, int)
+        CPU seconds [s] and evaluations [-].
+    """
+    from vsensor.estimators import builtin, combustion
+
+    calls = []
+    fit = builtin.fit_working_point
+
+    def capture(*args, **kwargs):
+        calls.append((args, kwargs))
+        return fit(*args, **kwargs)
+
+    builtin.fit_working_point = capture
+    try:
+        estimate_bench(load_bench(bench_file), wheel=wheel)
+    finally:
+        builtin.fit_working_point = fit
+    args, kwargs = calls[0]
+    best, nfev = float("inf"), 0
+    for _ in range(repeat):
+        t0 = time.process_time()
+        nfev = combustion.fit_working_point(*args, **kwargs).nfev
+        best = min(best, time.process_time() - t0)
+    return best, int(nfev)
 
 
 def load_seconds(path: Path, repeat: int = 3, read=load_bench) -> float:
@@ -151,7 +198,8 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
         ``{(wheel, per_cycle, impl): ms_per_cycle}``, ``"load_ms_per_cycle"`` and
         ``"load_deflated_ms_per_cycle"`` (load_bench alone), ``"hashed_ms_per_cycle"`` and
         ``"hashed_twice_ms_per_cycle"`` (reading with the SHA-256 in one pass and in two),
-        ``"cycle_ms"`` [ms].
+        ``("fit", wheel)``: ((CPU s, evaluations) of the short record's mean fit, of the
+        long one's), ``"cycle_ms"`` [ms].
     """
     t_cycle = 120.0 / rpm
     fig = {"cycle_ms": 1e3 * t_cycle}
@@ -171,9 +219,8 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
                                  ("hashed_ms_per_cycle", paths, load_bench_sha256),
                                  ("hashed_twice_ms_per_cycle", paths, lambda p: (load_bench(p), _sha256(p)))):
             fig[key] = 1e3 * per * (load_seconds(files[n_long], repeat, read) - load_seconds(files[n_short], repeat, read))
-        for wheel in wheels:  # the mean fit's evaluations: constant cost each, whatever the record's length
-            fig[("nfev", wheel)] = tuple(int(estimate_bench(load_bench(paths[n]), wheel=wheel).calibration["fit"]["nfev"])
-                                         for n in (n_short, n_long))
+        for wheel in wheels:  # the mean fit: its cost and evaluations on either record
+            fig[("fit", wheel)] = tuple(fit_seconds(paths[n], wheel, repeat) for n in (n_short, n_long))
         impls = ("now", "previous") if previous else ("now",)
         estimate_seconds(paths[n_short], out, wheels[0], True, 1)  # warm-up: imports, caches
         for wheel in wheels:
@@ -187,21 +234,23 @@ def main(repeat: int = 3, n_long: int = 60, n_short: int = 12, wheels=("optical"
           f"CPU per additional engine cycle ({n_long} against {n_short} cycles, best of {repeat}); "
           f"an engine cycle lasts {fig['cycle_ms']:.1f} ms; target <= {fig['cycle_ms'] / 100:.2f} ms/cycle "
           "= 100x real time")
-    print(f"  {'wheel':<10} {'per-cycle':<10} {'ms/cycle':>9} {'x real time':>12}"
+    print(f"  {'wheel':<10} {'per-cycle':<10} {'ms/cycle':>9} {'x real time':>12} {'w/o fit':>8}"
           + (f" {'previous ms':>12} {'previous x':>11} {'previous/now':>13}" if previous else ""))
     for wheel in wheels:
+        (ta, _), (tb, _) = fig[("fit", wheel)]
         for pc in (False, True):
             ms = fig[(wheel, pc, "now")]
-            line = f"  {wheel:<10} {('yes' if pc else 'no'):<10} {ms:9.2f} {fig['cycle_ms'] / ms:12.0f}"
+            line = (f"  {wheel:<10} {('yes' if pc else 'no'):<10} {ms:9.2f} {fig['cycle_ms'] / ms:12.0f} "
+                    f"{ms - 1e3 * (tb - ta) * per:8.2f}")
             if previous:
                 ms0 = fig[(wheel, pc, "previous")]
                 line += f" {ms0:12.2f} {fig['cycle_ms'] / ms0:11.0f} {ms0 / ms:13.1f}"
             print(line)
     for wheel in wheels:
-        a, b = fig[("nfev", wheel)]
-        print(f"  {wheel}: the mean fit took {a} and {b} evaluations on the short and the long record (each costs "
-              f"the same ~2 ms whatever the length: {b - a:+d} of them move that wheel's figures by about "
-              f"{2.0 * (b - a) * per:+.2f} ms/cycle)")
+        (ta, a), (tb, b) = fig[("fit", wheel)]
+        print(f"  {wheel}: the mean fit took {a} and {b} evaluations, {1e3 * ta:.1f} and {1e3 * tb:.1f} ms of CPU, "
+              f"on the short and the long record ({1e3 * ta / a:.2f} and {1e3 * tb / b:.2f} ms per evaluation; "
+              f"the difference is {1e3 * (tb - ta) * per:+.3f} ms/cycle of the figure, 'w/o fit' the figure without it)")
     ld, ld0 = fig["load_ms_per_cycle"], fig["load_deflated_ms_per_cycle"]
     print(f"  of which load_bench: {ld:.3f} ms/cycle from the stored file ({fig['cycle_ms'] / ld:.0f}x real time), "
           f"{ld0:.3f} ms/cycle from the deflated one (previous/now {ld0 / ld:.1f})")

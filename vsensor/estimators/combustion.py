@@ -534,18 +534,37 @@ def pressure_traces(params, glob, p_int: float, p_exh: float, spec: EngineSpec, 
     p_int = np.asarray(p_int, float)
     if p_int.ndim:  # one intake pressure per trace
         p_int = np.broadcast_to(p_int.reshape(-1), (B,))[:, None]
+    return _traces_from_burn(params, glob, p_int, p_exh, grid, settings, _burn(params, grid, settings))
+
+
+def _burn(params, grid: Grid, settings: PressureSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The Wiebe burned fraction x_b [-] and dx_b/dφ [1/deg] of parameter sets (B, 4) on the
+    closed part of the grid (IVC … EVO), shape (B, n_closed) each: :func:`wiebe` where any
+    of them burns. Before the earliest start both are 0 exactly ((φ − φ_s)/Δφ clipped to
+    0), so they are only evaluated from there on."""
     d = _trace_pieces(grid, settings)
-    i0, i1 = grid.i_ivc, grid.i_evo
-    soc, dur, m, q = (params[:, k:k + 1] for k in range(4))
-    c_ivc, g_c, g_e, dp_pump = (glob[:, k:k + 1] for k in range(NG))
-    # the Wiebe function where any trace burns: before the earliest start x_b and dx_b are 0
-    # exactly ((φ − φ_s)/Δφ clipped to 0), so they are only evaluated from there on
+    B = params.shape[0]
+    soc, dur, m = (params[:, k:k + 1] for k in range(3))
     ph = d["ph"]
     first = float(np.min(soc)) if B else 0.0
     j0 = max(int(np.searchsorted(ph[0], first)) - 1, 0) if math.isfinite(first) else 0
     xb = np.zeros((B, ph.shape[1]))
     dxb = np.zeros((B, ph.shape[1]))
     xb[:, j0:], dxb[:, j0:] = wiebe(ph[:, j0:], soc, dur, m)
+    return xb, dxb
+
+
+def _traces_from_burn(params, glob, p_int, p_exh: float, grid: Grid, settings: PressureSettings,
+                      burn: tuple) -> np.ndarray:
+    """:func:`pressure_traces` of parameter sets (B, 4) whose burn ``(x_b, dx_b)``
+    (:func:`_burn`) is known; ``glob`` (B, 4) and ``p_int`` (float, or (B, 1)) as there
+    after broadcasting."""
+    d = _trace_pieces(grid, settings)
+    B = params.shape[0]
+    i0, i1 = grid.i_ivc, grid.i_evo
+    q = params[:, 3:4]
+    c_ivc, g_c, g_e, dp_pump = (glob[:, k:k + 1] for k in range(NG))
+    xb, dxb = burn
     gam = g_c + (g_e - g_c) * xb
     lnE = np.zeros((B, i1 + 1 - i0))
     np.cumsum(0.5 * (gam[:, 1:] + gam[:, :-1]) * d["dlnV"], axis=1, out=lnE[:, 1:])
@@ -1466,20 +1485,32 @@ class Problem:
             Residuals [-].
         """
         P, gl, loss = self.unpack(x)
-        p = self.traces(P, gl)
+        p, burn = self._traces_burn(P, gl)
         c, im = self.harmonics(p), self.imeps(p)
-        self._at = (np.array(x, float), self.spec, p, c, im)
+        self._at = (np.array(x, float), self.spec, p, c, im, burn)
         return np.concatenate([self.data_residual(loss, p, c, im), self.prior_residual(x)])
 
+    def _traces_burn(self, P, gl):
+        """:meth:`traces` of the cylinders' parameters ``P`` (n_cyl, 4) and the globals, with
+        their burn (:func:`_burn`)."""
+        P = np.asarray(P, float)
+        burn = _burn(P, self.grid, self.opt.settings)
+        g, p_int = intake_inputs(gl, self.meas.p_int, self.identify)
+        g = np.broadcast_to(np.asarray(g, float), (P.shape[0], NG))
+        p_int = np.asarray(p_int, float)
+        if p_int.ndim:
+            p_int = np.broadcast_to(p_int.reshape(-1), (P.shape[0],))[:, None]
+        return _traces_from_burn(P, g, p_int, self.meas.p_exh, self.grid, self.opt.settings, burn), burn
+
     def _model_at(self, x):
-        """Traces, harmonics and IMEPs at ``x``: those :meth:`residual` kept if it was
-        evaluated at this ``x`` (and engine) last, else computed."""
+        """Traces, harmonics, IMEPs and burn at ``x``: those :meth:`residual` kept if it
+        was evaluated at this ``x`` (and engine) last, else computed."""
         at = getattr(self, "_at", None)
         if at is not None and at[1] is self.spec and at[0].shape == np.shape(x) and np.array_equal(at[0], x):
-            return at[2], at[3], at[4]
+            return at[2:]
         P, gl, _ = self.unpack(x)
-        p = self.traces(P, gl)
-        return p, self.harmonics(p), self.imeps(p)
+        p, burn = self._traces_burn(P, gl)
+        return p, self.harmonics(p), self.imeps(p), burn
 
     def jacobian(self, x):
         """Forward differences, batched where the model is linear: each per-cylinder
@@ -1501,7 +1532,7 @@ class Problem:
         """
         opt, n, M = self.opt, self.n, self.opt.n_harm
         P, gl, loss = self.unpack(x)
-        p0, c0, im0 = self._model_at(x)
+        p0, c0, im0, burn0 = self._model_at(x)
         nd = self.n_data
         Jm = np.zeros((nd + 4 * n + 7, x.size))
         kb = 2 * M
@@ -1516,8 +1547,16 @@ class Problem:
             else:
                 GG[k, :, k - 4] += h
         g1, p_int1 = intake_inputs(GG.reshape(8 * n, NG), self.meas.p_int, self.identify)
-        p1 = pressure_traces(PP.reshape(8 * n, 4), g1, p_int1, self.meas.p_exh,
-                             self.spec, self.grid, opt.settings).reshape(8, n, -1)
+        g1 = np.broadcast_to(np.asarray(g1, float), (8 * n, NG))
+        p_int1 = np.asarray(p_int1, float)
+        if p_int1.ndim:
+            p_int1 = p_int1.reshape(-1)[:, None]
+        # the burn moves with the start, duration and shape only: the energy's and the
+        # globals' perturbations burn as x does
+        xb3, dxb3 = _burn(PP[:3].reshape(3 * n, 4), self.grid, opt.settings)
+        burn1 = (np.concatenate([xb3, np.tile(burn0[0], (5, 1))]), np.concatenate([dxb3, np.tile(burn0[1], (5, 1))]))
+        p1 = _traces_from_burn(PP.reshape(8 * n, 4), g1, p_int1, self.meas.p_exh, self.grid, opt.settings,
+                               burn1).reshape(8, n, -1)
         t1 = throw_torque(p1.reshape(8 * n, -1), self.grid, self.spec, self.meas.omega_mean)
         c1 = (np.fft.rfft(t1, axis=1)[:, 1:M + 1] / t1.shape[1]).reshape(8, n, M) * _phase(self.spec, M)[None, :, 1:]
         im1 = self.imeps(p1.reshape(8 * n, -1)).reshape(8, n)
