@@ -907,7 +907,9 @@ def _read_in_file_order(npz: _Archive, keys, float64_keys, path: Path,
             dt = np.dtype(np.float64) if _converts(layout, f64) else layout[6]
             plan[key] = (layout, f64, size, dt)
             size += -(-layout[7] * dt.itemsize // _ALIGN) * _ALIGN
-    arena = np.empty(size, np.uint8)
+    arena = np.empty(size + _ALIGN, np.uint8)
+    shift = -arena.ctypes.data % _ALIGN  # every part starts on a cache line
+    arena = arena[shift:shift + size]
     for info in order:
         if digest and info.header_offset < pos:
             regular = False

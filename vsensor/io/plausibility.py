@@ -538,8 +538,8 @@ def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim, plan=None)
         w = max(1, int(round(10.0 / step)))
         inner = (idx >= w) & (idx + w < n)  # whole windows: one median over all of them
         lows = np.empty(idx.size)
-        if inner.any():
-            lows[inner] = np.median(p[idx[inner, None] + np.arange(-w, w + 1)], axis=1)
+        if inner.any():  # the median of 2w + 1 finite samples: the middle one of each window
+            lows[inner] = np.partition(p[idx[inner, None] + np.arange(-w, w + 1)], w, axis=1)[:, w]
         for j in np.flatnonzero(~inner):
             lows[j] = np.median(p[max(0, idx[j] - w): idx[j] + w + 1])
         trend = np.polyfit(np.arange(lows.size), lows, 1)[0] * (lows.size - 1)
