@@ -29,7 +29,8 @@ current one in the same run (imported by ``bench_record.py`` and its child proce
 * the mean fit's ``pressure_traces`` (the Wiebe function over the whole closed part, the
   grid's pieces made anew each call), ``Problem.residual`` keeping nothing,
   ``Problem.jacobian`` evaluating the traces at ``x`` again and filling its columns one
-  perturbation at a time, ``Problem.imeps`` with ``np.roll``.
+  perturbation at a time, ``Problem.imeps`` with ``np.roll``;
+* the per-cycle misfire check's engine medians one cycle at a time.
 
 Two earlier changes are not swapped here but measured by the benchmarks themselves: the
 bench file written deflated (``bench_record.py`` reads a deflated copy of the same file
@@ -110,6 +111,27 @@ def _cycles_by_resampling(theta_deg):
     from vsensor import conventions
 
     return conventions._per_cycle_deg(np.asarray(theta_deg, float), theta_deg, 0.5, 1, 1)[1]
+
+
+def _detect_misfires_loop(res, sigmas=None, fraction=None):
+    """``detect_misfires`` as before: the cycle's engine median one cycle at a time."""
+    from vsensor.estimators import misfire
+
+    sigmas = misfire.MISFIRE_SIGMAS if sigmas is None else sigmas
+    fraction = misfire.MISFIRE_FRACTION if fraction is None else fraction
+    cyc = np.asarray(res.cycle)
+    v = np.asarray(res.imep_pa, float)
+    med = np.empty_like(v)
+    for j in np.unique(cyc):
+        m = cyc == j
+        med[m] = np.median(v[m])
+    d = v - med
+    s = misfire._robust_std(d)
+    thr = np.maximum(sigmas * s, fraction * np.abs(med))
+    flag = d < -thr
+    events = [(int(c), int(j)) for c, j in zip(np.asarray(res.cylinder)[flag], cyc[flag])]
+    return {"events": events, "flag": flag, "deviation_pa": d, "median_pa": med, "sigma_pa": s,
+            "threshold_pa": thr}
 
 
 def _edge_position_interp(t, edges):
@@ -242,14 +264,16 @@ def previous_implementation():
         On entry the modules ``vsensor.signals.cad``, ``vsensor.signals.wheel``,
         ``vsensor.signals.channels``, ``vsensor.estimators.combustion`` (and its
         ``Problem``), ``vsensor.estimators.builtin``, ``vsensor.estimators.cyclefit``,
-        ``vsensor.conventions``, ``vsensor.io.bench``, ``vsensor.io.plausibility`` and
-        ``vsensor.cli.estimate`` are patched in place; on exit they are restored.
+        ``vsensor.conventions``, ``vsensor.io.bench``, ``vsensor.io.plausibility``,
+        ``vsensor.pipeline.batch`` and ``vsensor.cli.estimate`` are patched in place; on
+        exit they are restored.
     """
     from vsensor import conventions
     from vsensor.cli import estimate as cli_estimate
     from vsensor.estimators import builtin, combustion, cyclefit
     from vsensor.io import bench as io_bench
     from vsensor.io import plausibility
+    from vsensor.pipeline import batch
     from vsensor.signals import cad, channels, wheel
 
     plain = channels.bench_cycle_channels
@@ -278,7 +302,8 @@ def previous_implementation():
                (cyclefit, "pressure_traces", _pressure_traces),
                (combustion.Problem, "residual", _residual),
                (combustion.Problem, "jacobian", _jacobian),
-               (combustion.Problem, "imeps", _imeps)]
+               (combustion.Problem, "imeps", _imeps),
+               (batch, "detect_misfires", _detect_misfires_loop)]
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
     for mod, name, new in patches:
         setattr(mod, name, new)

@@ -196,6 +196,39 @@ def test_clean_pitches_without_the_running_median_agree_with_it():
     assert not wheel._clean_pitches(np.array([0.0, 1.0, 1.0, 2.0]))  # a repeated stamp
 
 
+# ----------------------------------------------------------------------------- misfires
+def test_misfires_with_the_medians_per_row_equal_the_loop():
+    from vsensor.estimators.misfire import detect_misfires
+
+    class Flat:
+        pass
+
+    rng = np.random.default_rng(11)
+    loop = _previous_module()._detect_misfires_loop
+    found = 0
+    for case in range(24):
+        n = int(rng.integers(4, 40))
+        r = Flat()
+        r.cycle, r.cylinder = np.repeat(np.arange(1, n + 1), 6), np.tile(np.arange(1, 7), n)
+        r.imep_pa = rng.normal(20e5, 0.4e5, 6 * n)
+        if case % 2 == 0:
+            r.imep_pa[rng.integers(6 * n)] = 0.5e5  # a misfire
+        if case % 3 == 0:
+            r.imep_pa[rng.integers(6 * n)] = np.nan
+        if case % 4 == 0:  # firings in another order
+            o = rng.permutation(6 * n)
+            r.cycle, r.cylinder, r.imep_pa = r.cycle[o], r.cylinder[o], r.imep_pa[o]
+        if case % 5 == 0:  # a cycle short of a firing: the loop again
+            r.cycle, r.cylinder, r.imep_pa = r.cycle[1:], r.cylinder[1:], r.imep_pa[1:]
+        got, ref = detect_misfires(r), loop(r)
+        assert got["events"] == ref["events"], case
+        for k in ("flag", "deviation_pa", "median_pa", "threshold_pa"):
+            np.testing.assert_array_equal(got[k], ref[k], err_msg=f"{case} {k}")
+        assert got["sigma_pa"] == ref["sigma_pa"] or (np.isnan(got["sigma_pa"]) and np.isnan(ref["sigma_pa"]))
+        found += len(got["events"])
+    assert found >= 6  # the planted misfires are found
+
+
 # ----------------------------------------------------------------------------- plausibility
 def test_edge_positions_equal_interpolation():
     edges = np.cumsum(np.random.default_rng(3).uniform(0.9e-4, 1.1e-4, 5000))

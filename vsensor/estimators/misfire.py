@@ -63,9 +63,14 @@ def detect_misfires(res, sigmas: float = MISFIRE_SIGMAS, fraction: float = MISFI
     cyc = np.asarray(res.cycle)
     v = np.asarray(res.imep_pa, float)
     med = np.empty_like(v)
-    for j in np.unique(cyc):
-        m = cyc == j
-        med[m] = np.median(v[m])
+    uniq, inv, count = np.unique(cyc, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    if count.size and (count == count[0]).all():  # as many firings in every cycle: one median per row
+        med[:] = np.median(v[np.argsort(inv, kind="stable")].reshape(uniq.size, count[0]), axis=1)[inv]
+    else:
+        for j in uniq:
+            m = cyc == j
+            med[m] = np.median(v[m])
     d = v - med
     s = _robust_std(d)
     thr = np.maximum(sigmas * s, fraction * np.abs(med))
