@@ -698,17 +698,23 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
 def _legendre_rows(a, b, centre: float, half: float, degree: int) -> np.ndarray:
     """Legendre polynomials P_0 … P_degree of the intervals' midpoints mapped onto −1 … 1,
     ``z = ((a + b) / 2 − centre) / half``, one row each (shape (degree + 1, K)): the values
-    of ``numpy.polynomial.legendre.legvander(z, degree).T`` (the same recurrence), made in
-    place, row by row."""
-    z = a + b
-    z *= 0.5
-    z -= centre
-    z /= half
-    v = np.empty((degree + 1, z.size))
+    of ``numpy.polynomial.legendre.legvander(z, degree).T`` (to rounding), made in place,
+    row by row; P_2 = (3 z² − 1)/2 and P_3 = z (5 P_2 − 2)/3 in three passes each."""
+    v = np.empty((degree + 1, np.size(a)))
     v[0] = 1.0
-    if degree > 0:
-        v[1] = z
-    for i in range(2, degree + 1):  # (2i − 1) z P_{i−1} − (i − 1) P_{i−2} = i P_i
+    z = v[1] if degree > 0 else np.empty(np.size(a))
+    np.add(a, b, out=z)
+    z -= 2.0 * centre
+    z *= 0.5 / half
+    if degree > 1:
+        np.multiply(z, z, out=v[2])
+        v[2] *= 1.5
+        v[2] -= 0.5
+    if degree > 2:
+        np.multiply(v[2], 5.0 / 3.0, out=v[3])
+        v[3] -= 2.0 / 3.0
+        v[3] *= z
+    for i in range(4, degree + 1):  # (2i − 1) z P_{i−1} − (i − 1) P_{i−2} = i P_i
         np.multiply(v[i - 1], z, out=v[i])
         v[i] *= 2 * i - 1
         v[i] -= v[i - 2] * (i - 1)
@@ -720,21 +726,26 @@ def _whole_periods(a, b) -> int:
     """The intervals' period P if the record is whole periods of one cycle: as many
     intervals as there are in the first cycle, times a whole number, every interval one cycle
     (within :data:`POSITION_TOL_RAD`) after the one P before it and as wide; else 0 (then
-    :func:`_cycle_positions` groups them)."""
+    :func:`_cycle_positions` groups them). Row c of the (cycles, P) layout is compared with
+    row 0 moved by c cycles; where that fails, by the nearest whole number of cycles."""
     k = a.size
     period = int(np.count_nonzero(a < a[0] + CYCLE_RAD - 0.5 * POSITION_TOL_RAD))
     if not 0 < period < k or k % period:
         return 0
-    grid_a, width = a.reshape(-1, period), (b - a).reshape(-1, period)
+    grid_a = a.reshape(-1, period)
     da = grid_a - grid_a[0]
-    q = da / CYCLE_RAD
-    np.round(q, out=q)
-    q *= CYCLE_RAD
-    da -= q
-    if not np.abs(da).max() < POSITION_TOL_RAD:  # (NaN: not periodic either)
-        return 0
+    da -= (CYCLE_RAD * np.arange(da.shape[0]))[:, None]
+    if not (da.max() < POSITION_TOL_RAD and da.min() > -POSITION_TOL_RAD):
+        da = grid_a - grid_a[0]
+        q = da / CYCLE_RAD
+        np.round(q, out=q)
+        q *= CYCLE_RAD
+        da -= q
+        if not np.abs(da).max() < POSITION_TOL_RAD:  # (NaN: not periodic either)
+            return 0
+    width = b.reshape(-1, period) - grid_a
     width -= width[0]
-    return period if np.abs(width).max() < POSITION_TOL_RAD else 0
+    return period if (width.max() < POSITION_TOL_RAD and width.min() > -POSITION_TOL_RAD) else 0
 
 
 #: Two tooth intervals whose start angles (modulo the 720° cycle) and widths agree to this
