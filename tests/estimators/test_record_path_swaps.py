@@ -218,8 +218,12 @@ def test_misfires_with_the_medians_per_row_equal_the_loop():
         if case % 4 == 0:  # firings in another order
             o = rng.permutation(6 * n)
             r.cycle, r.cylinder, r.imep_pa = r.cycle[o], r.cylinder[o], r.imep_pa[o]
-        if case % 5 == 0:  # a cycle short of a firing: the loop again
+        if case % 5 == 0:  # a cycle short of a firing
             r.cycle, r.cylinder, r.imep_pa = r.cycle[1:], r.cylinder[1:], r.imep_pa[1:]
+        if case % 6 == 1:  # cylinder by cylinder, the first and last cycles short (a per-cycle result's layout)
+            o = np.lexsort((r.cycle, r.cylinder))
+            keep = ~(((r.cycle[o] == 1) & (r.cylinder[o] <= 2)) | ((r.cycle[o] == n) & (r.cylinder[o] >= 4)))
+            r.cycle, r.cylinder, r.imep_pa = r.cycle[o][keep], r.cylinder[o][keep], r.imep_pa[o][keep]
         got, ref = detect_misfires(r), loop(r)
         assert got["events"] == ref["events"], case
         for k in ("flag", "deviation_pa", "median_pa", "threshold_pa"):

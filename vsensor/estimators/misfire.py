@@ -65,12 +65,16 @@ def detect_misfires(res, sigmas: float = MISFIRE_SIGMAS, fraction: float = MISFI
     med = np.empty_like(v)
     uniq, inv, count = np.unique(cyc, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
-    if count.size and (count == count[0]).all():  # as many firings in every cycle: one median per row
-        med[:] = np.median(v[np.argsort(inv, kind="stable")].reshape(uniq.size, count[0]), axis=1)[inv]
-    else:
-        for j in uniq:
-            m = cyc == j
-            med[m] = np.median(v[m])
+    if count.size:  # the cycles with the most firings as one median per row, the others one by one
+        sv = v[np.argsort(inv, kind="stable")]  # grouped by cycle, each in its own order
+        start = np.concatenate([[0], np.cumsum(count)[:-1]])
+        med_c = np.empty(uniq.size)
+        k = int(count.max())
+        full = np.flatnonzero(count == k)
+        med_c[full] = np.median(sv[start[full, None] + np.arange(k)], axis=1)
+        for j in np.flatnonzero(count != k):
+            med_c[j] = np.median(sv[start[j]:start[j] + count[j]])
+        med[:] = med_c[inv]
     d = v - med
     s = _robust_std(d)
     thr = np.maximum(sigmas * s, fraction * np.abs(med))
