@@ -315,3 +315,25 @@ def test_the_reader_fills_one_buffer_with_disjoint_arrays(tmp_path):
         own = load_bench(path)
     assert own.pressure[1].base is None or own.pressure[1].base is not own.pressure[6].base
     np.testing.assert_array_equal(own.pressure[6], keep)
+
+
+@pytest.mark.parametrize("where, value, what", [(-1, np.inf, "Inf"), (0, -np.inf, "Inf"), (100, np.nan, "NaN"),
+                                                (100, np.inf, "Inf")])
+def test_rising_channels_with_an_infinity_or_nan_are_refused(tmp_path, where, value, what):
+    """A rising channel's finiteness is read from its ends: an infinity can only sit there,
+    a NaN (or an infinity inside) stops it rising and is found by its sum."""
+    import zipfile
+
+    from builders import write_npz
+    from vsensor.io.bench import load_bench
+
+    arrays, meta = bench_content(make_bench(n_cycles=4))
+    t = np.asarray(arrays["optical_edge_times"], float).copy()
+    t[where] = value
+    arrays["optical_edge_times"] = t
+    path = tmp_path / "wp.npz"
+    write_npz(path, arrays, meta)
+    with zipfile.ZipFile(path) as z:
+        assert z.getinfo("optical_edge_times.npy").compress_type == zipfile.ZIP_STORED
+    with pytest.raises(DataError, match=f"optical_edge_times.*{what}"):
+        load_bench(path)

@@ -793,9 +793,10 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
     one pass; the local and .npy headers are fed to it too, so that consecutive members
     hash the file in order) is fed, a numeric member is converted to float64 when
     ``float64`` asks for it (the values of ``astype(np.float64)``), and of a 1-D float64
-    result whether its sum is finite (no NaN or Inf in it) and, stored as float64 (time
-    stamps, angles), whether its values increase are noted in ``npz.stats[key]`` (the
-    validator's checks, without another pass over the array). ``layout`` is the member's
+    result whether it is finite (its sum is: no NaN or Inf in it; of values that rise,
+    stored as float64 (time stamps, angles), its first and last values are) and whether its
+    values increase are noted in ``npz.stats[key]`` (the validator's checks, without
+    another pass over the array). ``layout`` is the member's
     :func:`_stored_layout` where it was read before; ``out`` a 1-D array of the result's
     dtype and element count to read into (a part of one buffer for all the members
     :func:`_read_in_file_order` reads: one allocation, not one per channel)."""
@@ -834,9 +835,12 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
                 np.copyto(arr[i:j], part.view(dtype), casting="unsafe")
             if stats:
                 vals = arr[i:j]
-                total += float(np.add.reduce(vals))
                 if rising and not convert:  # time stamps and angles are stored as float64
                     rising = bool(np.greater(vals[1:], vals[:-1]).all()) and (i == 0 or vals[0] > arr[i - 1])
+                    if not rising:  # the chunks before, not summed while they rose
+                        total += float(np.add.reduce(arr[:i]))
+                if convert or not rising:
+                    total += float(np.add.reduce(vals))
     except DataError:
         raise
     except Exception as e:  # struct.error, ValueError ... from a damaged member
@@ -848,7 +852,11 @@ def _read_stored(npz: _Archive, info: zipfile.ZipInfo, key: str, path: Path, lim
         raise DataError(path, key, "cannot be read: corrupt (its CRC-32 does not match the zip "
                                    "directory's)")
     if stats:
-        npz.stats[key] = {"finite": math.isfinite(total), "increasing": rising and not convert}
+        if rising and not convert:  # strictly increasing: no NaN, an infinity only at an end
+            finite = count == 0 or (math.isfinite(arr[0]) and math.isfinite(arr[-1]))
+        else:
+            finite = math.isfinite(total)
+        npz.stats[key] = {"finite": bool(finite), "increasing": rising and not convert}
     if fortran and not convert:
         return arr.reshape(shape[::-1]).transpose().copy()
     return arr.reshape(shape)

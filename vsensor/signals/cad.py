@@ -671,7 +671,16 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     za, zb = zm[:first.size], zm[first.size:]
     den = (b[first] - a[first])[:, None] / 2 * m[None, :]
     F0 = np.hstack([(zb.imag - za.imag) / den, -(zb.real - za.real) / den])  # cos, sin means per position
-    gram_d = drift @ drift.T  # the drift's own block, its diagonal the columns' squared norms
+    # the drift's own block, its diagonal the columns' squared norms; row 0 of the drift is 1,
+    # so its products are the other rows' sums (summed per position already) and u's sum
+    gram_d = np.empty((d, d))
+    gram_d[0] = sum_drift.sum(axis=1)
+    gram_d[:, 0] = gram_d[0]
+    drift_u = np.empty(d)
+    drift_u[0] = sum_u.sum()
+    if d > 1:
+        gram_d[1:, 1:] = drift[1:] @ drift[1:].T
+        drift_u[1:] = drift[1:] @ u
     scale = np.sqrt(np.concatenate([np.diag(gram_d), count @ (F0 * F0)]))
     Fn = F0 / scale[d:]
     sum_dn = sum_drift / scale[:d, None]
@@ -681,7 +690,7 @@ def cycle_speed_harmonics(edge_angle, edge_times, n_harm: int, first_cycle: int,
     gram[d:, :d] = gram[:d, d:].T
     gram[d:, d:] = Fn.T @ (count[:, None] * Fn)
     g_inv = np.linalg.pinv(gram)  # normal equations: the columns are few, the intervals many
-    coef = g_inv @ np.concatenate([(drift @ u) / scale[:d], Fn.T @ sum_u])
+    coef = g_inv @ np.concatenate([drift_u / scale[:d], Fn.T @ sum_u])
     res = (coef[:d] / scale[:d]) @ drift  # the drift's part of the fit, then the residual in place
     np.subtract(u, res, out=res)
     per_position = Fn @ coef[d:]
