@@ -948,7 +948,7 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
     spec = bench.spec
     w, name, th, om, quality, te, ang = _wheel_speed(bench, wheel)
     # the complete cycles of vsensor.conventions.per_cycle (only which: the speed is not resampled)
-    cycles = complete_cycles(np.degrees(th))
+    cycles = complete_cycles(np.degrees(th[[0, -1]]))  # only the record's ends decide
     if cycles.size == 0:
         raise VsensorError("record too short: no complete cycle left after dropping the edges")
     grid = np.arange(0.0, 720.0 - 1e-9, step_deg)
