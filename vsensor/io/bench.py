@@ -1078,7 +1078,9 @@ def load_bench(path) -> BenchData:
     Returns
     -------
     BenchData
-        The validated channels in SI units (s, Pa, N m, °C) and the metadata.
+        The validated channels in SI units (s, Pa, N m, °C) and the metadata. The channels
+        of an uncompressed file are read into one buffer: each is a writable part of it of
+        its own, and the buffer is freed when the last of them is.
 
     Raises
     ------
