@@ -24,8 +24,10 @@ current one in the same run (imported by ``bench_record.py`` and its child proce
   channel in ``bench_cycle_channels`` and the plausibility check's IMEP, instead of one
   ``average_plan`` per angle axis and averages without a copy), the samples check over
   all cycles at once (no blocks);
-* ``measure`` finding the complete cycles by resampling the whole speed record;
-* the inductive-gap check's edge positions by ``np.interp`` with an index array;
+* ``measure`` finding the complete cycles by resampling the whole speed record
+  (``_speed_cycles``);
+* the inductive-gap check's edge positions by ``np.interp`` with an index array, the
+  offset-drift check's window medians by ``np.median``;
 * the mean fit's ``pressure_traces`` (the Wiebe function over the whole closed part, the
   grid's pieces made anew each call), ``Problem.residual`` keeping nothing,
   ``Problem.jacobian`` evaluating the traces at ``x`` again and filling its columns one
@@ -105,12 +107,12 @@ class _PerChannel:
         return cycle_average(values, self.angle_deg, self.grid_deg)[0]
 
 
-def _cycles_by_resampling(theta_deg):
-    """The complete cycles as ``measure`` found them before: by resampling the record on the
-    0.5° grid (:func:`vsensor.conventions.per_cycle`, its values unused)."""
+def _cycles_by_resampling(theta):
+    """The complete cycles as ``measure`` found them before: by resampling the speed record
+    on the 0.5° grid (:func:`vsensor.conventions.per_cycle`, its values unused)."""
     from vsensor import conventions
 
-    return conventions._per_cycle_deg(np.asarray(theta_deg, float), theta_deg, 0.5, 1, 1)[1]
+    return conventions.per_cycle(theta, theta, step_deg=0.5)[1]
 
 
 def _detect_misfires_loop(res, sigmas=None, fraction=None):
@@ -296,8 +298,9 @@ def previous_implementation():
                (channels, "average_plan", _PerChannel),
                (plausibility, "average_plan", _PerChannel),
                (plausibility, "_edge_position", _edge_position_interp),
+               (plausibility, "_window_medians", lambda windows, w: np.median(windows, axis=1)),
                (conventions, "_BLOCK_CYCLES", 1 << 30),
-               (combustion, "complete_cycles", _cycles_by_resampling),
+               (combustion, "_speed_cycles", _cycles_by_resampling),
                (combustion, "pressure_traces", _pressure_traces),
                (cyclefit, "pressure_traces", _pressure_traces),
                (combustion.Problem, "residual", _residual),

@@ -948,7 +948,7 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
     spec = bench.spec
     w, name, th, om, quality, te, ang = _wheel_speed(bench, wheel)
     # the complete cycles of vsensor.conventions.per_cycle (only which: the speed is not resampled)
-    cycles = complete_cycles(np.degrees(th[[0, -1]]))  # only the record's ends decide
+    cycles = _speed_cycles(th)
     if cycles.size == 0:
         raise VsensorError("record too short: no complete cycle left after dropping the edges")
     grid = np.arange(0.0, 720.0 - 1e-9, step_deg)
@@ -967,6 +967,13 @@ def measure(bench, n_harm: int = 24, wheel="optical", step_deg: float = 0.5) -> 
                        oil_degC=float(np.mean(bench.oil_temp_degC)), grid_deg=grid, p_meas=dict(ch.pressure),
                        n_cycles=int(cycles.size), wheel=name, channels=ch, quality=quality,
                        speed=(th, om, float(w.pitch_deg)), speed_harm_sigma=c_sigma)
+
+
+def _speed_cycles(theta) -> np.ndarray:
+    """The complete cycles of the speed record at the tooth intervals' angles ``theta``
+    [rad] that :func:`vsensor.conventions.per_cycle` keeps, from the record's two ends (the
+    speed itself is not resampled)."""
+    return complete_cycles(np.degrees(np.asarray(theta, float)[[0, -1]]))
 
 
 def _with_unknown_teeth(c_sigma, omega_mean: float, meta) -> np.ndarray:

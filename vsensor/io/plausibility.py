@@ -538,8 +538,8 @@ def _check_cylinder_pressure(p, key, grid, spec, file, warnings, lim, plan=None)
         w = max(1, int(round(10.0 / step)))
         inner = (idx >= w) & (idx + w < n)  # whole windows: one median over all of them
         lows = np.empty(idx.size)
-        if inner.any():  # the median of 2w + 1 finite samples: the middle one of each window
-            lows[inner] = np.partition(p[idx[inner, None] + np.arange(-w, w + 1)], w, axis=1)[:, w]
+        if inner.any():
+            lows[inner] = _window_medians(p[idx[inner, None] + np.arange(-w, w + 1)], w)
         for j in np.flatnonzero(~inner):
             lows[j] = np.median(p[max(0, idx[j] - w): idx[j] + w + 1])
         trend = np.polyfit(np.arange(lows.size), lows, 1)[0] * (lows.size - 1)
@@ -634,6 +634,12 @@ def _check_inductive(ind_t, opt_t, first_deg, epr, meta, file, warnings, cam=Non
     if cover < 0.9:
         warnings.append(f"optical_edge_times: the optical edges cover {max(cover, 0) * 100:.0f} % "
                         "of the inductive record")
+
+
+def _window_medians(windows, w: int) -> np.ndarray:
+    """The median of each row of ``windows`` (rows of 2w + 1 finite samples): its middle
+    value, by one partition (``np.median(windows, axis=1)``)."""
+    return np.partition(windows, w, axis=1)[:, w]
 
 
 def _edge_position(t, edges) -> np.ndarray:
