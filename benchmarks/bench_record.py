@@ -21,7 +21,11 @@ the same records written deflated, as ``simulate`` wrote them before (the reader
 them), with the functions ``previous.py`` swaps back in (the dense least-squares speed
 harmonics, a recorded cylinder's metrics one cycle at a time, its 0.1° channel resampled a
 second time, every cycle resampled by interpolation, the file read again for its SHA-256,
-every wheel record through all of the repair's checks, the loader's full-pass checks).
+every wheel record through all of the repair's checks, the loader's full-pass checks, each
+channel in an allocation of its own, each 0.1° channel's cycles found and copied on its
+own, the speed record resampled to find its cycles, the mean fit's previous traces,
+residual and Jacobian, the misfire medians one cycle at a time; the list is in
+``previous.py``).
 ``load_bench`` alone is printed for both files: reading a stored member and checking its CRC
 against inflating it; and reading with hashing: ``load_bench_sha256``'s one pass against
 ``load_bench`` followed by a second pass for the SHA-256. One core:
