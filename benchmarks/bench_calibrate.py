@@ -14,7 +14,11 @@ stalled and fell back to it). One core:
 ``OPENBLAS_NUM_THREADS=1`` (set here before numpy is imported; with threaded BLAS on a busy
 machine the dense solve's SVD costs far more). Run:
 
-    PYTHONPATH=. python benchmarks/bench_calibrate.py [--points 2,4,8] [--no-transducers]
+    PYTHONPATH=. python benchmarks/bench_calibrate.py [--points 2,4,8] [--no-transducers] [--no-engine]
+
+Then (with the transducers, unless ``--no-engine``) the whole engine calibration
+(:func:`engine_calibration`) on 2 and 4 points, beside the previous one without the learned
+priors, harmonic limit and 1-σ factors.
 """
 
 from __future__ import annotations
@@ -106,10 +110,56 @@ def main(counts=(2, 4, 8), transducers: bool = True, data_dir=None) -> list:
     return rows
 
 
+def engine_calibration(counts=(2, 4), data_dir=None) -> list:
+    """Measure and print the whole engine calibration's CPU time per working point.
+
+    :func:`vsensor.pipeline.calibrate.calibrate_engine` is what ``vsensor calibrate`` runs:
+    the wheel's teach-in and the mechanics as before, and now also, on the recordings'
+    transducers, the learned combustion priors, the harmonic limit and the crank-only 1-σ
+    factors (each a few crank-only estimates of every calibration point). Beside it the
+    same call without those three (``learn_priors``, ``select_harmonics`` and
+    ``measure_sigma_scale`` off: the previous calibration) in the same run.
+
+    Parameters
+    ----------
+    counts : sequence of int
+        Numbers of working points (at most ``len(POINTS)``).
+    data_dir : str, optional
+        A folder of test-cell files (default the test cell's cache).
+
+    Returns
+    -------
+    list of dict
+        Per count: ``points``, ``now_s``, ``previous_s`` [s CPU].
+    """
+    from vsensor.pipeline.calibrate import calibrate_engine
+    from vsensor.testcell.grid import bench_path
+
+    benches = [load_bench(bench_path(r, l, data_dir=data_dir)) for r, l in POINTS[:max(counts)]]
+    rows = []
+    for n in counts:
+        t0 = time.process_time()
+        calibrate_engine(benches[:n])
+        now = time.process_time() - t0
+        t0 = time.process_time()
+        calibrate_engine(benches[:n], learn_priors=False, select_harmonics=False, measure_sigma_scale=False)
+        rows.append({"points": n, "now_s": now, "previous_s": time.process_time() - t0})
+    print("engine calibration (calibrate_engine = vsensor calibrate: wheel, mechanics, learned priors, harmonic "
+          "limit, 1-sigma factors), CPU time on one core; target <= 5 s per working point, linear")
+    print(f"  {'points':>6} {'s/point':>8} {'previous s/point':>17} {'now/previous':>13}")
+    for r in rows:
+        n = r["points"]
+        print(f"  {n:6d} {r['now_s'] / n:8.3f} {r['previous_s'] / n:17.3f} {r['now_s'] / r['previous_s']:13.1f}")
+    return rows
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", default="2,4,8", help="comma-separated numbers of working points")
     ap.add_argument("--no-transducers", action="store_true")
+    ap.add_argument("--no-engine", action="store_true", help="skip the whole engine calibration's timing")
     ap.add_argument("--data-dir", default=None, help="folder of test-cell files (default: the cache)")
     a = ap.parse_args()
     main(tuple(int(x) for x in a.points.split(",")), not a.no_transducers, a.data_dir)
+    if not a.no_transducers and not a.no_engine:
+        engine_calibration(tuple(n for n in (2, 4) if n <= len(POINTS)), a.data_dir)
