@@ -14,7 +14,8 @@ core, the streaming path ≥ 100× with results no later than one cycle after th
   inversion alone with its model given, and the model's setup (made once per working point
   and record length) at 12 cycles as a per-record cost; (b) the total per cycle of the whole
   record, setup included. Each beside the previous implementation in the same run
-  (``_per_cycle_combustion_reference`` / ``_ReferenceCycleModel``: every record's normal
+  (``_per_cycle_combustion_reference`` / ``_ReferenceCycleModel`` with the flywheel
+  response's previous frequency-major Thomas sweeps, ``_tridiagonal_response_columns``: every record's normal
   equations formed bin by bin from its equations, the metrics linearised key by key);
 * the streaming path (:class:`vsensor.pipeline.streaming.StreamingCombustion`, blocks of 8
   cycles, the edges delivered in chunks of ``chunk_ms`` ms (0.5 and 5) as a DAQ would): CPU time
@@ -37,6 +38,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from vsensor.estimators import combustion  # noqa: E402
 from vsensor.estimators.combustion import (  # noqa: E402
     FitOptions,
     fit_working_point,
@@ -58,6 +60,8 @@ from vsensor.pipeline.streaming import StreamingCombustion  # noqa: E402
 from vsensor.signals.wheel import OPTICAL, edge_angles_from_times  # noqa: E402
 from vsensor.spec import engine_with_load  # noqa: E402
 from vsensor.testcell.grid import bench_path  # noqa: E402
+
+_ROWS = combustion._tridiagonal_response  # the flywheel response's sweeps over node-major rows (now)
 
 
 def _best(fn, repeat):
@@ -85,6 +89,8 @@ def _record_costs(meas, fit, spec, repeat: int, sizes=(12, 48)) -> dict:
     out = {}
     for name, whole, model_cls in (("now", per_cycle_combustion, CycleModel),
                                    ("previous", _per_cycle_combustion_reference, _ReferenceCycleModel)):
+        # previous: the flywheel response's Thomas sweeps over strided columns too
+        combustion._tridiagonal_response = _ROWS if name == "now" else combustion._tridiagonal_response_columns
         for n in sizes:
             sub = _sub_record(meas.speed, n, opt.offset_deg)
             cycles, per, pitch = record_cycles(sub, meas.wheel, opt.step_deg, opt.offset_deg)
@@ -94,6 +100,7 @@ def _record_costs(meas, fit, spec, repeat: int, sizes=(12, 48)) -> dict:
             t_inv, _ = _best(lambda: (record_cycles(sub, meas.wheel, opt.step_deg, opt.offset_deg),
                                       model.estimate(cycles, per)), repeat)
             out[name, n] = {"whole": t_whole, "setup": t_setup, "inversion": t_inv}
+    combustion._tridiagonal_response = _ROWS
     return out
 
 

@@ -223,3 +223,24 @@ def test_flywheel_response_chain_solve_equals_a_dense_solve():
     e[:, spec.n_cyl + 2, 0] = 1.0
     dense = (1j * w[:, None] * np.linalg.solve(Z, e)[..., 0][:, 2:2 + spec.n_cyl]).T
     np.testing.assert_allclose(flywheel_response(spec, f), dense, rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("node", [0, 4, 10])
+def test_tridiagonal_response_rows_equal_the_dense_solve_and_the_previous_layout(node):
+    """The flywheel response's Thomas sweeps over node-major rows: x = Z⁻¹ e_node of the
+    chain's impedance at every frequency, whichever node is driven (the first, one inside,
+    the last), equal to a dense solve and to the previous frequency-major sweeps."""
+    from vsensor.estimators.combustion import _tridiagonal_response, _tridiagonal_response_columns
+    from vsensor.models.crankshaft import torsional_matrices
+
+    J, C, K = torsional_matrices(SPEC, with_load=True)
+    w = 2 * np.pi * np.linspace(2.0, 600.0, 257)
+    Z = -w[:, None, None] ** 2 * J[None] + 1j * w[:, None, None] * C[None] + K[None]
+    e = np.zeros((w.size, J.shape[0], 1))
+    e[:, node, 0] = 1.0
+    dense = np.linalg.solve(Z, e)[..., 0]
+    rows = _tridiagonal_response(J, C, K, w, node)
+    assert rows.shape == dense.shape
+    np.testing.assert_allclose(rows, dense, rtol=1e-9, atol=1e-12 * np.abs(dense).max())
+    np.testing.assert_allclose(rows, _tridiagonal_response_columns(J, C, K, w, node), rtol=1e-12,
+                               atol=1e-14 * np.abs(dense).max())

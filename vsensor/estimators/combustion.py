@@ -221,7 +221,38 @@ def _tridiagonal_response(J, C, K, w, node: int) -> np.ndarray:
     """x(ω) = Z(ω)⁻¹ e_node for a tridiagonal impedance Z = −ω²J + jωC + K (a chain of
     inertias), every ω at once by the Thomas algorithm: (len(w), n) complex. Without
     pivoting; the damping keeps the pivots away from zero (checked against a dense solve in
-    the tests)."""
+    the tests). The sweeps run node by node over rows of all frequencies (node-major
+    arrays, each row contiguous)."""
+    n = J.shape[0]
+    w = np.asarray(w, float)[None, :]
+    d = -w**2 * np.diag(J)[:, None] + 1j * w * np.diag(C)[:, None] + np.diag(K)[:, None]  # (n, F)
+    off = -w**2 * np.diag(J, 1)[:, None] + 1j * w * np.diag(C, 1)[:, None] + np.diag(K, 1)[:, None]  # (n-1, F)
+    cp = np.empty((max(n - 1, 1), w.shape[1]), complex)
+    bp = np.zeros((n, w.shape[1]), complex)  # e_node: zero before the node, so is its sweep
+    piv = d[0]
+    if n > 1:
+        cp[0] = off[0] / piv
+    if node == 0:
+        bp[0] = 1.0 / piv
+    for i in range(1, n):
+        piv = d[i] - off[i - 1] * cp[i - 1]
+        if i < n - 1:
+            cp[i] = off[i] / piv
+        if i >= node:
+            bp[i] = ((1.0 if i == node else 0.0) - off[i - 1] * bp[i - 1]) / piv
+    x = np.empty_like(bp)
+    x[-1] = bp[-1]
+    for i in range(n - 2, -1, -1):
+        x[i] = bp[i] - cp[i] * x[i + 1]
+    return x.T
+
+
+def _tridiagonal_response_columns(J, C, K, w, node: int) -> np.ndarray:
+    """x(ω) = Z(ω)⁻¹ e_node for a tridiagonal impedance Z = −ω²J + jωC + K (a chain of
+    inertias), every ω at once by the Thomas algorithm: (len(w), n) complex. Without
+    pivoting; the damping keeps the pivots away from zero (checked against a dense solve in
+    the tests). The previous layout (frequency-major, each node a strided column), kept for
+    the benchmarks' same-run comparison and the tests."""
     n = J.shape[0]
     w = np.asarray(w, float)[:, None]
     d = -w**2 * np.diag(J)[None] + 1j * w * np.diag(C)[None] + np.diag(K)[None]  # (F, n)
