@@ -421,14 +421,35 @@ HARMONIC_SCORE_UNITS = {"imep_rel": 0.03, "ca50_deg": 1.5, "p_max_rel": 0.06, "t
 HARMONIC_LIMIT_RATIOS = (0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2, 1.4, None)
 
 
-def _recording_errors(est, bench, spec) -> list:
-    """Per instrumented cylinder of ``bench``, the estimate's errors against its pegged
-    recording in the units of :data:`HARMONIC_SCORE_UNITS` [-]."""
+class _Recordings:
+    """The calibration points' pegged recordings, analysed once each and reused for every
+    estimate set against them: {cylinder: metrics} per bench (the usable recordings only,
+    :func:`vsensor.estimators.builtin.recorded_cylinder`) on the estimates' grid."""
+
+    def __init__(self, benches, spec):
+        self.benches, self.spec, self._got = list(benches), spec, {}
+
+    def of(self, i: int, grid_deg) -> dict:
+        grid, rec = self._got.get(i, (None, None))
+        if grid is None or not np.array_equal(grid, grid_deg):
+            b = self.benches[i]
+            rec = {}
+            for c in sorted(int(k) for k in b.pressure):
+                _, rm, why = recorded_cylinder(b, self.spec, c, grid_deg)
+                if why is None and rm is not None:
+                    rec[c] = rm
+            self._got[i] = (np.asarray(grid_deg), rec)
+        return rec
+
+
+def _recording_errors(est, recorded: dict) -> list:
+    """Per instrumented cylinder (``recorded``: {cylinder: its recording's metrics}), the
+    estimate's errors against its pegged recording in the units of
+    :data:`HARMONIC_SCORE_UNITS` [-]."""
     out = []
-    for c in sorted(int(k) for k in bench.pressure):
+    for c, rm in recorded.items():
         row = est.summary.get(c)
-        _, rm, why = recorded_cylinder(bench, spec, c, est.grid_deg)
-        if row is None or why is not None or rm is None:
+        if row is None:
             continue
         e = {"imep_rel": row["imep_pa"] / rm["imep_net_pa"] - 1.0 if rm["imep_net_pa"] else float("nan"),
              "ca50_deg": row["ca50_deg"] - rm["ca50_deg"],
@@ -480,6 +501,7 @@ def select_harmonic_limit(benches, engine: EngineFile, wheel: str, ratios=HARMON
         return None
     n_harm = FitOptions().n_harm if n_harm is None else int(n_harm)
     f1 = first_elastic_mode_hz(engine.spec)
+    recordings = _Recordings(benches, engine.spec)
     rows, seen = [], {}
     for r in ratios:
         f = None if r is None else float(r) * f1
@@ -487,10 +509,10 @@ def select_harmonic_limit(benches, engine: EngineFile, wheel: str, ratios=HARMON
         if key in seen:
             continue
         errs = []
-        for b in benches:
+        for i, b in enumerate(benches):
             est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine,
                                  fit_options=FitOptions(f_max_hz=f))  # the engine file's loss map added
-            errs += _recording_errors(est, b, engine.spec)
+            errs += _recording_errors(est, recordings.of(i, est.grid_deg))
         e = np.array(errs, float)
         score = float(np.nanmean(e)) if e.size else float("nan")
         seen[key] = len(rows)
@@ -553,18 +575,18 @@ def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), m
     """
     benches = [b for b in benches if b.pressure]
     rec_key = {"imep_pa": "imep_net_pa"}
+    recordings = _Recordings(benches, engine.spec)
     out = {}
     for wheel in wheels:
-        have = [b for b in benches if len(b.optical_edge_times if wheel == "optical" else b.inductive_edge_times)]
-        if len(have) != len(benches) or not benches:
+        if not benches or not all(len(b.optical_edge_times if wheel == "optical" else b.inductive_edge_times)
+                                   for b in benches):
             continue
         ratios = {k: [] for k in SIGMA_SCALE_KEYS}
-        for b in have:
+        for i, b in enumerate(benches):
             est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine)
-            for c in sorted(int(k) for k in b.pressure):
+            for c, rm in recordings.of(i, est.grid_deg).items():
                 row = est.summary.get(c)
-                _, rm, why = recorded_cylinder(b, engine.spec, c, est.grid_deg)
-                if row is None or why is not None or rm is None:
+                if row is None:
                     continue
                 for k in SIGMA_SCALE_KEYS:
                     v, s, t = row.get(k), (row.get("sigma") or {}).get(k), rm.get(rec_key.get(k, k))
@@ -575,7 +597,7 @@ def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), m
         if scale:
             out[wheel] = {"scale": scale, "ratios": {k: [round(x, 4) for x in r] for k, r in ratios.items()},
                           "n": max(len(r) for r in ratios.values()),
-                          "points": [f"{b.rpm:g} RPM {100 * b.load:g} %" for b in have],
+                          "points": [f"{b.rpm:g} RPM {100 * b.load:g} %" for b in benches],
                           "rule": "max(1, median(|crank-only estimate - pegged recording| / its 1-sigma) / 0.6745) "
                                   "over the calibration points' instrumented cylinders "
                                   "(vsensor.pipeline.calibrate.sigma_scales)"}
@@ -742,11 +764,12 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     cal = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
                             sources=sources, wheel_reference=reference)
     prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
-    if learn_priors and transducers and all(b.pressure for b in raw):
+    instrumented = transducers and all(b.pressure for b in raw)  # each step adds to the engine file the next uses
+    if learn_priors and instrumented:
         cal.priors = learn_combustion_priors(raw, cal.engine_file(raw), prod)
-    if select_harmonics and transducers and all(b.pressure for b in raw):
+    if select_harmonics and instrumented:
         cal.harmonics = select_harmonic_limit(raw, cal.engine_file(raw), prod)
-    if measure_sigma_scale and transducers and all(b.pressure for b in raw):
+    if measure_sigma_scale and instrumented:
         cal.sigma_scale = sigma_scales(raw, cal.engine_file(raw)) or None
     cal.time_s = time.perf_counter() - t0
     return cal
