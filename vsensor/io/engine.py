@@ -559,6 +559,16 @@ def _identified(engine: EngineFile, name: str):
     return ident.get(name) if isinstance(ident, dict) else None
 
 
+def _identified_table(engine: EngineFile, name: str, what: str = "a table"):
+    """``(identified.<name>, where)``: the table (None where absent) and its place for
+    error messages; a value that is not a table raises, naming the file."""
+    tab = _identified(engine, name)
+    where = f"{engine.source}: identified.{name}"
+    if tab is not None and not isinstance(tab, dict):
+        raise VsensorError(f"{where} must be {what}, got {type(tab).__name__}")
+    return tab, where
+
+
 def learned_wheel(engine: EngineFile) -> dict | None:
     """The inductive wheel an engine file says was learned (``identified.wheel``), if it
     holds tooth offsets.
@@ -616,12 +626,9 @@ def loss_map(engine: EngineFile) -> dict | None:
         ``identified.loss_map`` is not a table, names an unknown term, lacks a term's
         coefficient, or gives a non-finite number.
     """
-    lmap = _identified(engine, "loss_map")
+    lmap, where = _identified_table(engine, "loss_map")
     if lmap is None:
         return None
-    where = f"{engine.source}: identified.loss_map"
-    if not isinstance(lmap, dict):
-        raise VsensorError(f"{where} must be a table, got {type(lmap).__name__}")
     terms, coefs = lmap.get("terms"), lmap.get("coefficients")
     known = ("1", "omega", "omega2", "brake_torque")
     if not isinstance(terms, list) or not terms or any(t not in known for t in terms):
@@ -674,12 +681,9 @@ def sigma_scale(engine: EngineFile, wheel: str) -> dict | None:
     VsensorError
         ``identified.sigma_scale`` is not a table, or a factor is not a finite number ≥ 1.
     """
-    tab = _identified(engine, "sigma_scale")
+    tab, where = _identified_table(engine, "sigma_scale", "a table of wheels")
     if tab is None:
         return None
-    where = f"{engine.source}: identified.sigma_scale"
-    if not isinstance(tab, dict):
-        raise VsensorError(f"{where} must be a table of wheels, got {type(tab).__name__}")
     entry = tab.get(wheel)
     if entry is None:
         return None
@@ -715,12 +719,9 @@ def harmonic_limit(engine: EngineFile) -> dict | None:
         ``identified.harmonics`` is not a table, or its ``f_max_hz`` is neither None nor a
         positive finite number.
     """
-    tab = _identified(engine, "harmonics")
+    tab, where = _identified_table(engine, "harmonics")
     if tab is None:
         return None
-    where = f"{engine.source}: identified.harmonics"
-    if not isinstance(tab, dict):
-        raise VsensorError(f"{where} must be a table, got {type(tab).__name__}")
     f = tab.get("f_max_hz")
     if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) or f <= 0):
         raise VsensorError(f"{where}.f_max_hz must be a positive number of Hz or null, got {f!r}")
