@@ -63,9 +63,10 @@ from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import LOSS_MAP_TERMS, FitOptions, Problem, nominal_loss_torque
 from vsensor.models.crankshaft import TorsionalModel
 from vsensor.models.torques import friction_torque
-from vsensor.spec import EngineSpec, engine_with_load
+from vsensor.spec import EngineSpec, LoadSide, engine_with_load
 
 __all__ = ["MECH_PARAMS", "LOAD_PARAMS", "LOSS_MAP_ORDER", "MechanicsCalibration", "apply_factors", "calibrate_mechanics",
+           "minimal_load_side",
            "fit_loss_map", "loss_map_size", "CalibrationWarning", "STALL_COSINE", "STALL_DECREASE",
            "STALL_EVALUATIONS"]
 
@@ -89,6 +90,66 @@ STALL_EVALUATIONS = 6
 
 class CalibrationWarning(UserWarning):
     """The joint calibration fell back to the dense solver (the result says why)."""
+
+
+def minimal_load_side(spec: EngineSpec, coupling_hz: float, inertia_ratio: float = 1.0,
+                      damping_ratio: float = 0.1, absolute_hz: float = 1.0) -> LoadSide:
+    """A minimal load side for an engine described without one, scaled to the engine (beyond
+    the thesis): a flexible coupling and one driven inertia, the start of its identification.
+
+    Whatever the flywheel drives — a dynamometer through a rubber coupling, a gearbox, a
+    generator — its lowest mode is the engine's rigid rotation against the driven inertia
+    through the coupling. The half and low integer orders that separate the cylinders sit
+    near it at some speed, so the shaft ending at the flywheel misreads them there. The
+    minimal description of that mode: the driven inertia J_d = ``inertia_ratio`` · J_e (J_e
+    the engine's rigid inertia, :attr:`vsensor.spec.EngineSpec.rotating_inertia`), the
+    coupling stiffness that puts the two-inertia mode at ``coupling_hz``,
+
+        k = (2π f_c)² J_e J_d / (J_e + J_d),
+
+    its damping c = 2 ζ √(k J_eq) (ζ = ``damping_ratio``, J_eq = J_e J_d / (J_e + J_d)), an
+    absolute damping J_d · 2π ``absolute_hz`` on the driven inertia (a speed controller's or
+    a driveline's, no integral action), and an intermediate flange of 5 % of the flywheel's
+    inertia on a shaft 50 × stiffer than the coupling (far above the coupling mode, so that
+    flange and driven inertia move as one there). Every value is a start for
+    :func:`calibrate_mechanics`, which identifies the coupling's stiffness and damping and
+    the driven inertia (:data:`LOAD_PARAMS`); none comes from a particular test cell.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (inertias [kg m²]).
+    coupling_hz : float
+        The coupling mode's start frequency f_c [Hz], > 0.
+    inertia_ratio : float
+        Driven inertia over the engine's rigid inertia [-], > 0.
+    damping_ratio : float
+        The coupling mode's damping ratio ζ [-], ≥ 0.
+    absolute_hz : float
+        Absolute damping of the driven inertia as a corner frequency [Hz], ≥ 0.
+
+    Returns
+    -------
+    vsensor.spec.LoadSide
+        Stiffnesses [N m/rad], dampings [N m s/rad], inertias [kg m²]; ``kp = ki = 0``.
+
+    Raises
+    ------
+    vsensor.errors.VsensorError
+        A frequency or ratio out of its range.
+    """
+    if not (coupling_hz > 0 and inertia_ratio > 0 and damping_ratio >= 0 and absolute_hz >= 0) or not all(
+            math.isfinite(x) for x in (coupling_hz, inertia_ratio, damping_ratio, absolute_hz)):
+        raise VsensorError(f"minimal_load_side: coupling_hz {coupling_hz!r} and inertia_ratio {inertia_ratio!r} "
+                           f"must be > 0, damping_ratio {damping_ratio!r} and absolute_hz {absolute_hz!r} >= 0")
+    je = float(spec.rotating_inertia)
+    jd = float(inertia_ratio) * je
+    jeq = je * jd / (je + jd)
+    k = (2.0 * math.pi * float(coupling_hz)) ** 2 * jeq
+    return LoadSide(coupling_stiffness=k, coupling_damping=2.0 * float(damping_ratio) * math.sqrt(k * jeq),
+                    coupling_inertia=0.05 * float(spec.flywheel_inertia), shaft_stiffness=50.0 * k,
+                    shaft_damping=0.0, dyno_inertia=jd, dyno_damping=2.0 * math.pi * float(absolute_hz) * jd,
+                    kp=0.0, ki=0.0)
 
 
 def apply_factors(spec: EngineSpec, names, v) -> EngineSpec:

@@ -78,6 +78,7 @@ __all__ = [
     "sigma_scale",
     "SIGMA_SCALE_KEYS",
     "harmonic_limit",
+    "identified_load_side",
     "combustion_priors",
     "with_learned_wheel",
     "apply_learned_wheel",
@@ -725,6 +726,38 @@ def harmonic_limit(engine: EngineFile) -> dict | None:
     f = tab.get("f_max_hz")
     if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) or f <= 0):
         raise VsensorError(f"{where}.f_max_hz must be a positive number of Hz or null, got {f!r}")
+    return tab
+
+
+def identified_load_side(engine: EngineFile) -> dict | None:
+    """What ``vsensor calibrate`` found of the load side of an engine described without one
+    (``identified.load_side``, :func:`vsensor.pipeline.calibrate.calibrate_engine`).
+
+    Parameters
+    ----------
+    engine : EngineFile
+        A loaded engine (:func:`load_engine`).
+
+    Returns
+    -------
+    dict or None
+        ``{"identified": bool, "start_hz", "coupling_mode_hz" [Hz], "values" (the load
+        side, SI units), "candidates", "rule"}``, or None when the engine file has none.
+
+    Raises
+    ------
+    VsensorError
+        ``identified.load_side`` is not a table, its ``identified`` is not true or false,
+        or it says a load side was identified where the engine has none.
+    """
+    tab, where = _identified_table(engine, "load_side")
+    if tab is None:
+        return None
+    if not isinstance(tab.get("identified"), bool):
+        raise VsensorError(f"{where}.identified must be true or false, got {tab.get('identified')!r}")
+    if tab["identified"] and engine.spec.load is None:
+        raise VsensorError(f"{where} says a load side was identified, but the file's engine has none "
+                           "(its 'load' entry is missing): rerun vsensor calibrate or remove identified.load_side")
     return tab
 
 

@@ -20,7 +20,8 @@ from vsensor.errors import VsensorError
 from vsensor.estimators import registry
 from vsensor.estimators.combustion import FitOptions, loss_map_prior, with_learned_priors
 from vsensor.estimators.registry import BenchEstimate, EstimateContext, assumed_entry, summarize, uncertainty_flags
-from vsensor.io.engine import EngineFile, combustion_priors, harmonic_limit, loss_map, sigma_scale, with_learned_wheel
+from vsensor.io.engine import (EngineFile, combustion_priors, harmonic_limit, identified_load_side, loss_map,
+                               sigma_scale, with_learned_wheel)
 from vsensor.signals.cad import default_wheel
 from vsensor.signals.channels import complete_channels
 from vsensor.spec import EngineSpec
@@ -224,9 +225,28 @@ def estimate_bench(bench, cylinders=None, method: str | None = None, others=None
             "combustion priors", {k: [float(x) for x in v] for k, v in learned["priors"].items()}, "-",
             f"the engine file {engine_file.source} (identified.combustion_priors): (mean, 1-sigma) learned on the "
             f"transducers of the calibration points ({', '.join(learned.get('points', []))}) in place of the defaults"))
+    found = None if engine_file is None else identified_load_side(engine_file)
+    if found is not None and found["identified"] and res.measurement is not None:
+        _state_load_side(res, found, engine_file.source)
     if engine_file is not None and res.combustion is not None and res.measurement is not None:
         _widen_sigma(res, engine_file)
     return res
+
+
+def _state_load_side(res: BenchEstimate, found: dict, source: str) -> None:
+    """State among the result's inputs and assumptions that its load side is the minimal one
+    ``vsensor calibrate`` identified (``identified.load_side``), not a described one;
+    ``res`` is modified in place."""
+    f = found.get("coupling_mode_hz")
+    detail = (f"identified by vsensor calibrate (the engine file {source}, identified.load_side): a coupling and one "
+              f"driven inertia, coupling mode {f:.3g} Hz" if isinstance(f, (int, float)) else
+              f"identified by vsensor calibrate (the engine file {source}, identified.load_side)")
+    used = (res.assumptions.get("inputs_used") or {}).get("load_side")
+    if isinstance(used, dict):
+        used.update({"used": True, "source": "identified", "detail": detail})
+    res.assumptions.setdefault("assumed", []).append(assumed_entry(
+        "load side", "minimal (coupling + driven inertia)", "", detail + "; chosen on the calibration points' "
+        "transducers over the shaft ending at the flywheel"))
 
 
 def _widen_sigma(res: BenchEstimate, engine: EngineFile) -> None:

@@ -44,20 +44,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, calibrate_mechanics
+from vsensor.calibration.mechanics import MECH_PARAMS, MechanicsCalibration, calibrate_mechanics, minimal_load_side
 from vsensor.calibration.teeth import ToothCalibration, learn_wheel_from_benches, unidentified_order_amplitude
 from vsensor.calibration.wheel import calibrate_inductive
 from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import LEARNABLE_PRIORS, FitOptions, Problem, first_elastic_mode_hz, measure
 from vsensor.estimators.builtin import recorded_cylinder
 from vsensor.io.engine import SIGMA_SCALE_KEYS, EngineFile, apply_learned_wheel, load_engine
+from vsensor.models.crankshaft import TorsionalModel
 from vsensor.pipeline.bench import estimate_bench
 from vsensor.spec import engine_with_load
 from vsensor.signals.cad import default_wheel
 
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
            "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN",
-           "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS"]
+           "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS", "LOAD_SIDE_MODES_HZ"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
@@ -93,6 +94,10 @@ class EngineCalibration:
     priors : dict or None
         The combustion fit's priors learned on the recordings' transducers
         (:func:`learn_combustion_priors`), or None (not learned: the defaults).
+    load_side : dict or None
+        For an engine described without a load side, whether one was identified
+        (``identified``), its start and calibrated coupling mode [Hz], its values (SI units)
+        and every candidate's score [-]; None where not tried.
     """
 
     mechanics: MechanicsCalibration
@@ -105,6 +110,7 @@ class EngineCalibration:
     sigma_scale: dict | None = None
     harmonics: dict | None = None
     priors: dict | None = None
+    load_side: dict | None = None
 
     def learned_wheel(self) -> dict | None:
         """The learned wheel as an engine file stores it (``identified.wheel``).
@@ -157,6 +163,7 @@ class EngineCalibration:
             from two working points on; ``identified.harmonics`` — :func:`select_harmonic_limit` —
             and ``identified.sigma_scale`` — :func:`sigma_scales` — where measured;
             ``identified.combustion_priors`` — :func:`learn_combustion_priors` — where learned;
+            ``identified.load_side`` where a load side was sought (:func:`calibrate_engine`);
             ``identified`` only when any is there).
         """
         cal = self.mechanics
@@ -181,6 +188,8 @@ class EngineCalibration:
             ident["sigma_scale"] = self.sigma_scale
         if self.priors:
             ident["combustion_priors"] = self.priors
+        if self.load_side:
+            ident["load_side"] = self.load_side
         if ident:
             doc["identified"] = ident
         return doc
@@ -687,10 +696,69 @@ def learn_combustion_priors(benches, engine: EngineFile, wheel: str, min_points:
                     "mean(fit's own 1-sigma^2), at most the default's (vsensor.pipeline.calibrate.learn_combustion_priors)"}
 
 
+#: Start frequencies [Hz] of the coupling mode of the minimal load sides
+#: (:func:`vsensor.calibration.mechanics.minimal_load_side`) tried for an engine described
+#: without one: octaves over the range of flexible couplings and drivelines (a vehicle
+#: driveline's shuffle mode at a few hertz, a dynamometer's rubber coupling at 5–30 Hz).
+LOAD_SIDE_MODES_HZ = (4.0, 8.0, 16.0, 32.0)
+
+
+def _score(cal: "EngineCalibration") -> float:
+    """The best harmonic-limit score [-] of a calibration (its crank-only estimates of the
+    calibration points' instrumented cylinders against their recordings)."""
+    return min(float(r["score"]) for r in cal.harmonics["scores"] if math.isfinite(r["score"]))
+
+
+def _coupling_mode_hz(spec) -> float | None:
+    """The lowest elastic mode [Hz] of an engine with its load side (the coupling mode), or
+    None without one."""
+    if spec.load is None:
+        return None
+    f = TorsionalModel(spec, with_load=True).modes().frequencies_hz
+    f = f[f > 0]
+    return float(f[0]) if f.size else None
+
+
+def _identify_load_side(cal: "EngineCalibration", spec, calibrated) -> "EngineCalibration":
+    """The calibration ``cal`` of ``spec`` (no load side) or, where it scores better, the
+    calibration with the best minimal load side (:data:`LOAD_SIDE_MODES_HZ`); the result's
+    ``load_side`` says which, and every candidate's score."""
+    rows = [{"start_hz": None, "score": round(_score(cal), 5), "coupling_mode_hz": None,
+             "cost": round(cal.mechanics.cost, 3)}]
+    cands = [cal]
+    for f in LOAD_SIDE_MODES_HZ:
+        try:
+            c = calibrated(spec.replace(load=minimal_load_side(spec, f)))
+        except VsensorError:  # a start the joint fit cannot take: reported, not used
+            rows.append({"start_hz": f, "score": None, "coupling_mode_hz": None, "cost": None})
+            continue
+        rows.append({"start_hz": f, "score": round(_score(c), 5),
+                     "coupling_mode_hz": round(_coupling_mode_hz(c.mechanics.engine), 3),
+                     "cost": round(c.mechanics.cost, 3)})
+        cands.append(c)
+    scored = [r for r in rows if r["score"] is not None]
+    best = min(range(len(scored)), key=lambda i: (scored[i]["score"], i))  # a tie keeps the flywheel end
+    out = cands[best]
+    chosen = scored[best]
+    load = out.mechanics.engine.load
+    out.load_side = {
+        "identified": chosen["start_hz"] is not None,
+        "start_hz": chosen["start_hz"], "coupling_mode_hz": chosen["coupling_mode_hz"],
+        "values": None if load is None else {k: float(v) for k, v in dataclasses.asdict(load).items()},
+        "candidates": rows,
+        "rule": "the engine description has no load side: minimal load sides (a coupling and one driven inertia, "
+                "vsensor.calibration.mechanics.minimal_load_side) from coupling-mode starts of "
+                + ", ".join(f"{x:g}" for x in LOAD_SIDE_MODES_HZ) + " Hz, each calibrated with the mechanics; the "
+                "one whose crank-only estimates of the calibration points' instrumented cylinders come closest to "
+                "their pegged recordings (the harmonic limit's score) is kept where it beats the shaft ending at "
+                "the flywheel (vsensor.pipeline.calibrate.calibrate_engine)"}
+    return out
+
+
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
                      names=MECH_PARAMS, learn_wheel: bool = True, sources=None,
                      measure_sigma_scale: bool = True, select_harmonics: bool = True,
-                     learn_priors: bool = True) -> EngineCalibration:
+                     learn_priors: bool = True, identify_load: bool = True) -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
 
     Parameters
@@ -722,6 +790,14 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         on the recordings' transducers (:func:`learn_combustion_priors`, before the harmonic
         limit and the 1-σ scale are chosen with them; with ``transducers`` and recorded
         pressures only).
+    identify_load : bool
+        For an engine described without a load side, identify a minimal one from the
+        recordings where it brings the calibration points' crank-only estimates closer to
+        their transducers (the minimal load sides of
+        :func:`vsensor.calibration.mechanics.minimal_load_side` from each start of
+        :data:`LOAD_SIDE_MODES_HZ`, each calibrated and scored as the harmonic limit is, the
+        best kept when it beats the shaft ending at the flywheel; with ``transducers`` and
+        recorded pressures only); else the shaft ends at the flywheel.
 
     Returns
     -------
@@ -758,17 +834,29 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
             reference = "crank, balanced orders through the combustion model"
         benches = [apply_learned_wheel(b, _as_learned(teeth), "the recordings") for b in benches]
     meas = [measure(b, wheel=wheel) for b in benches]
-    mech = calibrate_mechanics(meas, spec, FitOptions(use_transducers=transducers), names=tuple(names))
-    if not all(math.isfinite(f) for f, _ in mech.factors().values()):
-        raise VsensorError("the mechanical calibration did not converge to finite factors")
-    cal = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
-                            sources=sources, wheel_reference=reference)
     prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
     instrumented = transducers and all(b.pressure for b in raw)  # each step adds to the engine file the next uses
-    if learn_priors and instrumented:
-        cal.priors = learn_combustion_priors(raw, cal.engine_file(raw), prod)
-    if select_harmonics and instrumented:
-        cal.harmonics = select_harmonic_limit(raw, cal.engine_file(raw), prod)
+
+    def calibrated(base) -> EngineCalibration:
+        """The mechanics, priors and harmonic limit on the base engine ``base``."""
+        mech = calibrate_mechanics(meas, base, FitOptions(use_transducers=transducers), names=tuple(names))
+        if not all(math.isfinite(f) for f, _ in mech.factors().values()):
+            raise VsensorError("the mechanical calibration did not converge to finite factors")
+        c = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
+                              sources=sources, wheel_reference=reference)
+        if learn_priors and instrumented:
+            c.priors = learn_combustion_priors(raw, c.engine_file(raw), prod)
+        if (select_harmonics or need_load) and instrumented:
+            c.harmonics = select_harmonic_limit(raw, c.engine_file(raw), prod,
+                                                ratios=HARMONIC_LIMIT_RATIOS if select_harmonics else (None,))
+        return c
+
+    need_load = identify_load and instrumented and engine_with_load(spec)[0].load is None
+    cal = calibrated(spec)
+    if need_load and cal.harmonics:
+        cal = _identify_load_side(cal, spec, calibrated)
+    if not select_harmonics:
+        cal.harmonics = None
     if measure_sigma_scale and instrumented:
         cal.sigma_scale = sigma_scales(raw, cal.engine_file(raw)) or None
     cal.time_s = time.perf_counter() - t0
