@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from vsensor.calibration.mechanics import apply_factors, calibrate_mechanics
+from vsensor.errors import VsensorError
 from vsensor.estimators.combustion import FitOptions
 from vsensor.spec import dc13
 
@@ -122,3 +123,36 @@ def test_schur_solver_matches_the_dense_fit_on_the_test_cell():
     assert _agreement(dense, schur) < 1.0
     assert _agreement(dense, schur) < 0.05
     np.testing.assert_allclose(schur.sigma_log, dense.sigma_log, rtol=0.02)
+
+
+@pytest.mark.parametrize("f_c, ratio", [(4.0, 1.0), (8.0, 0.5), (16.0, 1.0), (32.0, 3.0)])
+def test_a_minimal_load_side_puts_the_coupling_mode_where_asked(f_c, ratio):
+    """The minimal load side's two-inertia mode: k = (2π f_c)² J_e J_d / (J_e + J_d) with the
+    engine's rigid inertia J_e and the driven inertia J_d with its flange. The engine's own shaft (first elastic mode near 200 Hz) and
+    the stiff flange move the chain's lowest elastic mode by under 3 %; the chain keeps its
+    rigid rotation (no speed controller's integral action)."""
+    from vsensor.calibration.mechanics import minimal_load_side
+    from vsensor.models.crankshaft import TorsionalModel
+    from vsensor.spec import dc13
+
+    spec = dc13().without_load()
+    load = minimal_load_side(spec, f_c, inertia_ratio=ratio)
+    je, jd = spec.rotating_inertia, load.dyno_inertia
+    assert jd == pytest.approx(ratio * je)
+    jd += load.coupling_inertia  # the flange moves with the driven inertia at the coupling mode
+    jeq = je * jd / (je + jd)
+    assert math.sqrt(load.coupling_stiffness / jeq) / (2 * math.pi) == pytest.approx(f_c, rel=1e-12)
+    assert load.coupling_damping == pytest.approx(2 * 0.1 * math.sqrt(load.coupling_stiffness * jeq))
+    f = TorsionalModel(spec.replace(load=load), with_load=True).modes().frequencies_hz
+    assert f[0] == 0.0 and f[1] == pytest.approx(f_c, rel=0.03)
+    assert load.kp == load.ki == 0.0
+
+
+@pytest.mark.parametrize("kw", [{"coupling_hz": 0.0}, {"coupling_hz": float("nan")}, {"coupling_hz": 8.0, "inertia_ratio": -1.0},
+                                {"coupling_hz": 8.0, "damping_ratio": -0.1}])
+def test_a_minimal_load_side_refuses_values_out_of_range(kw):
+    from vsensor.calibration.mechanics import minimal_load_side
+    from vsensor.spec import dc13
+
+    with pytest.raises(VsensorError, match="minimal_load_side"):
+        minimal_load_side(dc13().without_load(), **kw)

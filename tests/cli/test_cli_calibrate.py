@@ -49,3 +49,30 @@ def test_calibrated_stiffness_is_near_the_test_cells_equivalent_stiffness(tmp_pa
     nominal = dc13()
     true_k = float(np.mean(np.array(true_engine(nominal).stiffness[1:]) / np.array(nominal.stiffness[1:])))
     assert doc["calibration"]["factors"]["stiffness_scale"]["factor"] == pytest.approx(true_k, rel=0.03)
+
+
+def test_calibrate_says_what_it_found_of_a_missing_load_side(tmp_path, capsys):
+    """An engine file without a load side (the four-cylinder test-cell engine's bench files):
+    `calibrate` seeks a minimal one, prints what it found and every start's score, and writes
+    it where it was kept; `estimate --engine` then names the load side's source."""
+    from vsensor.io.bench import save_bench
+    from vsensor.testcell import simulate_working_point
+
+    files = []
+    for r, l, s in ((1200, 1.0, 1), (2600, 0.25, 2)):
+        b, _ = simulate_working_point(r, l, n_cycles=8, seed=s, engine="four-cylinder")
+        files.append(str(save_bench(b, tmp_path / f"p{r}.npz")))
+    out = tmp_path / "engine.json"
+    assert main(["calibrate", *files, "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    tab = doc["identified"]["load_side"]
+    assert len(tab["candidates"]) == 5 and "load side" in text
+    if tab["identified"]:
+        assert doc["engine"]["load"] is not None and f"coupling mode {tab['coupling_mode_hz']:.1f} Hz" in text
+    else:
+        assert doc["engine"].get("load") is None and "the shaft ends at the flywheel" in text
+    est = tmp_path / "e.npz"
+    assert main(["estimate", files[1], "-o", str(est), "--engine", str(out), "--no-transducers", "-q"]) == 0
+    used = load_estimate(est)["meta"]["inputs_used"]["load_side"]
+    assert used["source"] == ("identified" if tab["identified"] else "not described")

@@ -79,9 +79,10 @@ def test_production_configuration_meets_its_targets_on_held_out_points():
 
 def test_an_engine_without_a_load_side_is_calibrated_and_its_wheel_applied(tmp_path):
     """The four-cylinder test-cell engine is described without a load side: `calibrate`
-    identifies only the engine's own mechanics (the shaft ends at the flywheel), and the engine
-    file it writes carries the taught wheel to the crank-only estimate — which then follows the
-    engine far better than the nominal wheel does."""
+    identifies the engine's own mechanics and a load side only where one was identified (the
+    shaft else ends at the flywheel), and the engine file it writes carries the taught wheel to
+    the crank-only estimate — which then follows the engine far better than the nominal wheel
+    does."""
     from vsensor.calibration.mechanics import LOAD_PARAMS
     from vsensor.evaluation.metrics import combustion_errors
     from vsensor.evaluation.scoring import true_cycle_averages
@@ -92,7 +93,9 @@ def test_an_engine_without_a_load_side_is_calibrated_and_its_wheel_applied(tmp_p
     (b1, _), (b2, _), (field, truth) = benches
     assert b1.spec.load is None
     cal = calibrate_engine([b1, b2])
-    assert cal.mechanics.names and not set(cal.mechanics.names) & set(LOAD_PARAMS)
+    assert cal.mechanics.names and cal.load_side is not None
+    found = cal.load_side["identified"]
+    assert bool(set(cal.mechanics.names) & set(LOAD_PARAMS)) == found == (cal.mechanics.engine.load is not None)
     path = tmp_path / "engine.json"
     path.write_text(json.dumps(cal.document([b1, b2])))
     ef = load_engine(path)
@@ -137,3 +140,52 @@ def test_a_bench_without_an_optical_disk_learns_the_balanced_orders_through_the_
     assert set(sig) == {3, 6, 9, 12} and all(0 < s < 0.01 for s in sig.values())
     doc = cal.document()
     assert doc["identified"]["wheel"]["order_sigma_deg"].keys() == {"3", "6", "9", "12"}
+
+
+def test_an_engine_without_a_load_side_gets_one_identified_and_the_held_out_points_follow_better():
+    """The four-cylinder test-cell engine's description has no load side, but its test cell
+    drives a dynamometer through a rubber coupling whose mode sits among the half and low
+    integer orders. `calibrate` tries minimal load sides (a coupling and one driven inertia)
+    from octave-spaced starts, keeps the one whose crank-only estimates of the calibration
+    points' instrumented cylinders come closest to their recordings, and on held-out points the
+    crank-only estimate (60-2 wheel) then misses the worst cylinder's IMEP and CA50 by less than
+    with the shaft ending at the flywheel."""
+    from vsensor.calibration.mechanics import LOAD_PARAMS
+    from vsensor.evaluation.metrics import combustion_errors
+    from vsensor.evaluation.scoring import true_cycle_averages
+    from vsensor.io.engine import identified_load_side
+    from vsensor.pipeline.calibrate import LOAD_SIDE_MODES_HZ
+    from vsensor.testcell import simulate_working_point
+
+    cal_b = [simulate_working_point(r, l, n_cycles=12, seed=s, engine="four-cylinder")[0]
+             for r, l, s in ((1200, 1.0, 1), (2000, 0.1, 2), (3000, 1.0, 3))]
+    held = [simulate_working_point(r, l, n_cycles=12, seed=s, engine="four-cylinder")
+            for r, l, s in ((1400, 0.5, 4), (2400, 0.25, 5))]
+    found = calibrate_engine(cal_b)
+    flywheel_end = calibrate_engine(cal_b, identify_load=False)
+    tab = found.load_side
+    assert tab["identified"] and flywheel_end.load_side is None and flywheel_end.mechanics.engine.load is None
+    assert [r["start_hz"] for r in tab["candidates"]] == [None, *LOAD_SIDE_MODES_HZ]
+    best = min(r["score"] for r in tab["candidates"] if r["score"] is not None)
+    none = tab["candidates"][0]["score"]
+    assert best < none and next(r for r in tab["candidates"] if r["score"] == best)["start_hz"] == tab["start_hz"]
+    assert set(LOAD_PARAMS) & set(found.mechanics.names)
+    # a rubber coupling's mode, where the calibration put it (a few to a few tens of hertz)
+    assert 3.0 < tab["coupling_mode_hz"] < 45.0
+    ef = found.engine_file(cal_b)
+    assert identified_load_side(ef)["identified"] and ef.spec.load is not None
+
+    def worst(engine, b, truth):
+        res = estimate_bench(b, engine=engine, wheel="inductive", transducers=False)
+        p_true = true_cycle_averages(truth, res.grid_deg)[0]
+        errs = [combustion_errors(res.grid_deg, est.pressure, p_true[c - 1], b.spec, b.spec.tdc_deg[c - 1])
+                for c, est in res.estimates.items()]
+        return res, [max(abs(e[k]) for e in errs) for k in ("imep_error_pct", "ca50_error_deg")]
+
+    for b, truth in held:
+        res, with_load = worst(ef, b, truth)
+        _, without = worst(flywheel_end.engine_file(cal_b), b, truth)
+        assert with_load[0] < 0.9 * without[0] and with_load[1] < 0.9 * without[1], (b.rpm, with_load, without)
+        used = res.assumptions["inputs_used"]["load_side"]
+        assert used["used"] and used["source"] == "identified"
+        assert any(a["what"] == "load side" for a in res.assumptions["assumed"])

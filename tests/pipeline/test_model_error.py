@@ -171,3 +171,22 @@ def test_no_transducers_no_harmonic_limit_and_a_bad_one_is_refused(calibration):
     doc["identified"]["harmonics"] = "all"
     with pytest.raises(VsensorError, match="identified.harmonics must be a table"):
         harmonic_limit(load_engine(doc))
+
+
+def test_an_engine_with_a_load_side_seeks_none_and_a_bad_load_side_entry_is_refused(calibration):
+    from vsensor.io.engine import identified_load_side
+
+    cal, benches = calibration
+    assert cal.load_side is None and "load_side" not in cal.document(benches)["identified"]
+    doc = copy.deepcopy(cal.document(benches))
+    assert identified_load_side(load_engine(doc)) is None
+    doc["identified"]["load_side"] = {"identified": "yes"}
+    with pytest.raises(VsensorError, match=r"identified.load_side.identified must be true or false"):
+        identified_load_side(load_engine(doc))
+    doc["identified"]["load_side"] = {"identified": True}
+    doc["engine"].pop("load")
+    with pytest.raises(VsensorError, match=r"identified.load_side says a load side was identified, but the file's "
+                                           r"engine has none"):
+        identified_load_side(load_engine(doc))
+    doc["identified"]["load_side"] = {"identified": False}
+    assert identified_load_side(load_engine(doc)) == {"identified": False}

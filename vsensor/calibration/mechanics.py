@@ -103,15 +103,15 @@ def minimal_load_side(spec: EngineSpec, coupling_hz: float, inertia_ratio: float
     near it at some speed, so the shaft ending at the flywheel misreads them there. The
     minimal description of that mode: the driven inertia J_d = ``inertia_ratio`` · J_e (J_e
     the engine's rigid inertia, :attr:`vsensor.spec.EngineSpec.rotating_inertia`), the
-    coupling stiffness that puts the two-inertia mode at ``coupling_hz``,
+    intermediate flange J_f of 5 % of the flywheel's inertia on a shaft 50 × stiffer than the
+    coupling (far above the coupling mode, so that flange and driven inertia move as one
+    there), the coupling stiffness that puts the two-inertia mode at ``coupling_hz``,
 
-        k = (2π f_c)² J_e J_d / (J_e + J_d),
+        k = (2π f_c)² J_eq,   J_eq = J_e (J_d + J_f) / (J_e + J_d + J_f),
 
-    its damping c = 2 ζ √(k J_eq) (ζ = ``damping_ratio``, J_eq = J_e J_d / (J_e + J_d)), an
-    absolute damping J_d · 2π ``absolute_hz`` on the driven inertia (a speed controller's or
-    a driveline's, no integral action), and an intermediate flange of 5 % of the flywheel's
-    inertia on a shaft 50 × stiffer than the coupling (far above the coupling mode, so that
-    flange and driven inertia move as one there). Every value is a start for
+    its damping c = 2 ζ √(k J_eq) (ζ = ``damping_ratio``), and an absolute damping
+    J_d · 2π ``absolute_hz`` on the driven inertia (a speed controller's or a driveline's,
+    no integral action). Every value is a start for
     :func:`calibrate_mechanics`, which identifies the coupling's stiffness and damping and
     the driven inertia (:data:`LOAD_PARAMS`); none comes from a particular test cell.
 
@@ -144,10 +144,11 @@ def minimal_load_side(spec: EngineSpec, coupling_hz: float, inertia_ratio: float
                            f"must be > 0, damping_ratio {damping_ratio!r} and absolute_hz {absolute_hz!r} >= 0")
     je = float(spec.rotating_inertia)
     jd = float(inertia_ratio) * je
-    jeq = je * jd / (je + jd)
+    jf = 0.05 * float(spec.flywheel_inertia)
+    jeq = je * (jd + jf) / (je + jd + jf)
     k = (2.0 * math.pi * float(coupling_hz)) ** 2 * jeq
     return LoadSide(coupling_stiffness=k, coupling_damping=2.0 * float(damping_ratio) * math.sqrt(k * jeq),
-                    coupling_inertia=0.05 * float(spec.flywheel_inertia), shaft_stiffness=50.0 * k,
+                    coupling_inertia=jf, shaft_stiffness=50.0 * k,
                     shaft_damping=0.0, dyno_inertia=jd, dyno_damping=2.0 * math.pi * float(absolute_hz) * jd,
                     kp=0.0, ki=0.0)
 

@@ -14,7 +14,10 @@ harmonic limit up to which the calibrated shaft is trusted is chosen on them
 (``"identified"."harmonics"``, :func:`vsensor.pipeline.calibrate.select_harmonic_limit`), and the
 factors by which a crank-only estimate's 1-σ falls short of its error there are measured too
 (``"identified"."sigma_scale"``, :func:`vsensor.pipeline.calibrate.sigma_scales`), and
-``estimate --engine`` widens the crank-only 1-σ by them. The files must be at least two
+``estimate --engine`` widens the crank-only 1-σ by them. For an engine described without a load
+side, a minimal one (a coupling and one driven inertia) is identified where it brings the
+crank-only estimates closer to the transducers (``"identified"."load_side"`` and the engine's
+``load`` entry); else the shaft ends at the flywheel. The files must be at least two
 different working points of one engine (and ``--engine`` of the same layout). The engine
 file is written by the rule of every output: atomically, never over an input, an input's
 truth file or the ``--engine`` file, never over an existing file without ``--force``, never
@@ -142,8 +145,21 @@ def cmd_calibrate(args) -> int:
         if hl:
             lim = "every harmonic" if hl["f_max_hz"] is None else \
                 f"harmonics up to {hl['f_max_hz']:.0f} Hz ({hl['ratio']:g} x the first mode, {hl['first_mode_hz']:.0f} Hz)"
-            print(f"  harmonic limit       {lim}: score {min(r['score'] for r in hl['scores']):.3f} against "
-                  f"{next(r['score'] for r in hl['scores'] if r['ratio'] is None):.3f} with every harmonic")
+            every = next((r for r in hl["scores"] if r["ratio"] is None), None)  # a lower limit may fit them all
+            against = "" if every is None else f" against {every['score']:.3f} with every harmonic"
+            print(f"  harmonic limit       {lim}: score {min(r['score'] for r in hl['scores']):.3f}{against}")
+        ls = (doc.get("identified") or {}).get("load_side")
+        if ls:
+            tried = ", ".join(f"{r['start_hz']:g} Hz {r['score']:.3f}" for r in ls["candidates"]
+                              if r["start_hz"] is not None and r["score"] is not None)
+            none = ls["candidates"][0]["score"]
+            if ls["identified"]:
+                print(f"  load side            identified (the engine file had none): a coupling and one driven "
+                      f"inertia, coupling mode {ls['coupling_mode_hz']:.1f} Hz; score {min(r['score'] for r in ls['candidates'] if r['score'] is not None):.3f} "
+                      f"against {none:.3f} with the shaft ending at the flywheel (starts: {tried})")
+            else:
+                print(f"  load side            none identified: the shaft ends at the flywheel (score {none:.3f}; "
+                      f"minimal load sides from the starts scored {tried})")
         scales = (doc.get("identified") or {}).get("sigma_scale") or {}
         for wheel, entry in scales.items():
             fac = ", ".join(f"{k} x {f:.2f}" for k, f in entry["scale"].items())

@@ -58,7 +58,8 @@ from vsensor.signals.cad import default_wheel
 
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
            "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN",
-           "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS", "LOAD_SIDE_MODES_HZ"]
+           "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS", "LOAD_SIDE_MODES_HZ",
+           "LOAD_SIDE_PARAMS"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
@@ -702,6 +703,10 @@ def learn_combustion_priors(benches, engine: EngineFile, wheel: str, min_points:
 #: driveline's shuffle mode at a few hertz, a dynamometer's rubber coupling at 5–30 Hz).
 LOAD_SIDE_MODES_HZ = (4.0, 8.0, 16.0, 32.0)
 
+#: The minimal load side's parameters identified with the mechanics (whatever ``names`` asks):
+#: the coupling's stiffness and damping and the driven inertia.
+LOAD_SIDE_PARAMS = ("coupling_stiffness", "coupling_damping", "dyno_inertia")
+
 
 def _score(cal: "EngineCalibration") -> float:
     """The best harmonic-limit score [-] of a calibration (its crank-only estimates of the
@@ -795,7 +800,8 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         recordings where it brings the calibration points' crank-only estimates closer to
         their transducers (the minimal load sides of
         :func:`vsensor.calibration.mechanics.minimal_load_side` from each start of
-        :data:`LOAD_SIDE_MODES_HZ`, each calibrated and scored as the harmonic limit is, the
+        :data:`LOAD_SIDE_MODES_HZ`, its :data:`LOAD_SIDE_PARAMS` identified with ``names``,
+        each calibrated and scored as the harmonic limit is, the
         best kept when it beats the shaft ending at the flywheel; with ``transducers`` and
         recorded pressures only); else the shaft ends at the flywheel.
 
@@ -838,8 +844,11 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     instrumented = transducers and all(b.pressure for b in raw)  # each step adds to the engine file the next uses
 
     def calibrated(base) -> EngineCalibration:
-        """The mechanics, priors and harmonic limit on the base engine ``base``."""
-        mech = calibrate_mechanics(meas, base, FitOptions(use_transducers=transducers), names=tuple(names))
+        """The mechanics, priors and harmonic limit on the base engine ``base`` (a minimal load
+        side's own parameters identified with ``names``)."""
+        own = tuple(names) + (tuple(k for k in LOAD_SIDE_PARAMS if k not in names) if base.load is not None
+                              and engine_with_load(spec)[0].load is None else ())
+        mech = calibrate_mechanics(meas, base, FitOptions(use_transducers=transducers), names=own)
         if not all(math.isfinite(f) for f, _ in mech.factors().values()):
             raise VsensorError("the mechanical calibration did not converge to finite factors")
         c = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
