@@ -118,7 +118,9 @@ def engine_calibration(counts=(2, 4), data_dir=None) -> list:
     transducers, the learned combustion priors, the harmonic limit and the crank-only 1-σ
     factors (each a few crank-only estimates of every calibration point). Beside it the
     same call without those three (``learn_priors``, ``select_harmonics`` and
-    ``measure_sigma_scale`` off: the previous calibration) in the same run.
+    ``measure_sigma_scale`` off: the previous calibration) in the same run, and the same
+    files calibrated as an engine described without a load side (the minimal load sides of
+    :data:`vsensor.pipeline.calibrate.LOAD_SIDE_MODES_HZ` tried and scored too).
 
     Parameters
     ----------
@@ -130,12 +132,15 @@ def engine_calibration(counts=(2, 4), data_dir=None) -> list:
     Returns
     -------
     list of dict
-        Per count: ``points``, ``now_s``, ``previous_s`` [s CPU].
+        Per count: ``points``, ``now_s``, ``previous_s``, ``no_load_side_s`` [s CPU] and
+        ``load_side_identified``.
     """
     from vsensor.pipeline.calibrate import calibrate_engine
     from vsensor.testcell.grid import bench_path
 
     benches = [load_bench(bench_path(r, l, data_dir=data_dir)) for r, l in POINTS[:max(counts)]]
+    # the same engine as a description without its load side (not the preset, which has one)
+    bare = benches[0].spec.without_load().replace(name=benches[0].spec.name + " (no load side described)")
     rows = []
     for n in counts:
         t0 = time.process_time()
@@ -143,13 +148,21 @@ def engine_calibration(counts=(2, 4), data_dir=None) -> list:
         now = time.process_time() - t0
         t0 = time.process_time()
         calibrate_engine(benches[:n], learn_priors=False, select_harmonics=False, measure_sigma_scale=False)
-        rows.append({"points": n, "now_s": now, "previous_s": time.process_time() - t0})
+        previous = time.process_time() - t0
+        t0 = time.process_time()
+        found = calibrate_engine(benches[:n], engine=bare)
+        rows.append({"points": n, "now_s": now, "previous_s": previous, "no_load_side_s": time.process_time() - t0,
+                     "load_side_identified": bool(found.load_side and found.load_side["identified"])})
     print("engine calibration (calibrate_engine = vsensor calibrate: wheel, mechanics, learned priors, harmonic "
           "limit, 1-sigma factors), CPU time on one core; target <= 5 s per working point, linear")
-    print(f"  {'points':>6} {'s/point':>8} {'previous s/point':>17} {'now/previous':>13}")
+    print("  (no load side described: the same files with the engine described without its load side, so that "
+          "the minimal load sides are tried too)")
+    print(f"  {'points':>6} {'s/point':>8} {'previous s/point':>17} {'now/previous':>13} "
+          f"{'no load side described s/point':>31} {'identified':>10}")
     for r in rows:
         n = r["points"]
-        print(f"  {n:6d} {r['now_s'] / n:8.3f} {r['previous_s'] / n:17.3f} {r['now_s'] / r['previous_s']:13.1f}")
+        print(f"  {n:6d} {r['now_s'] / n:8.3f} {r['previous_s'] / n:17.3f} {r['now_s'] / r['previous_s']:13.1f} "
+              f"{r['no_load_side_s'] / n:31.3f} {str(r['load_side_identified']):>10}")
     return rows
 
 
