@@ -71,7 +71,7 @@ def test_calibrate_says_what_it_found_of_a_missing_load_side(tmp_path, capsys):
     if tab["identified"]:
         assert doc["engine"]["load"] is not None and f"coupling mode {tab['coupling_mode_hz']:.1f} Hz" in text
     else:
-        assert doc["engine"].get("load") is None and "the shaft ends at the flywheel" in text
+        assert doc["engine"].get("load") is None and "the shaft ending at the flywheel kept" in text
     est = tmp_path / "e.npz"
     assert main(["estimate", files[1], "-o", str(est), "--engine", str(out), "--no-transducers", "-q"]) == 0
     used = load_estimate(est)["meta"]["inputs_used"]["load_side"]

@@ -162,7 +162,7 @@ def test_an_engine_without_a_load_side_gets_one_identified_and_the_held_out_poin
     held = [simulate_working_point(r, l, n_cycles=12, seed=s, engine="four-cylinder")
             for r, l, s in ((1400, 0.5, 4), (2400, 0.25, 5))]
     found = calibrate_engine(cal_b)
-    flywheel_end = calibrate_engine(cal_b, identify_load=False)
+    flywheel_end = calibrate_engine(cal_b, identify_load="never")
     tab = found.load_side
     assert tab["identified"] and flywheel_end.load_side is None and flywheel_end.mechanics.engine.load is None
     assert [r["start_hz"] for r in tab["candidates"]] == [None, *LOAD_SIDE_MODES_HZ]

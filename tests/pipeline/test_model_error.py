@@ -173,12 +173,24 @@ def test_no_transducers_no_harmonic_limit_and_a_bad_one_is_refused(calibration):
         harmonic_limit(load_engine(doc))
 
 
-def test_an_engine_with_a_load_side_seeks_none_and_a_bad_load_side_entry_is_refused(calibration):
+def test_a_described_load_side_is_kept_where_it_scores_best_and_a_bad_load_side_entry_is_refused(calibration):
+    """The DC13-class six's data sheet describes its load side; the minimal load sides are
+    tried against it and lose on the calibration points' transducers, so the described one
+    (with its speed controller) stays, and the engine file says so."""
     from vsensor.io.engine import identified_load_side
+    from vsensor.pipeline.calibrate import LOAD_SIDE_MODES_HZ
 
     cal, benches = calibration
-    assert cal.load_side is None and "load_side" not in cal.document(benches)["identified"]
+    tab = cal.load_side
+    assert tab["described"] and [r["start_hz"] for r in tab["candidates"]] == [None, *LOAD_SIDE_MODES_HZ]
+    scores = [r["score"] for r in tab["candidates"] if r["score"] is not None]
+    assert tab["identified"] == (min(scores) < tab["candidates"][0]["score"])
+    assert not tab["identified"] and tab["start_hz"] is None and cal.mechanics.engine.load.kp > 0
+    # the described coupling's mode, the controller left out (a rubber coupling: 5-30 Hz)
+    assert 5.0 < tab["coupling_mode_hz"] < 30.0
     doc = copy.deepcopy(cal.document(benches))
+    assert identified_load_side(load_engine(doc))["described"] is True
+    doc["identified"].pop("load_side")
     assert identified_load_side(load_engine(doc)) is None
     doc["identified"]["load_side"] = {"identified": "yes"}
     with pytest.raises(VsensorError, match=r"identified.load_side.identified must be true or false"):

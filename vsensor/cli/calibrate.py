@@ -1,5 +1,6 @@
 """``vsensor calibrate FILES... -o ENGINE.json [--engine BASE.json] [--no-transducers]
-[--wheel optical|inductive] [--no-learn-wheel] [--params NAME,...] [--force]``: the mechanical self-calibration
+[--wheel optical|inductive] [--no-learn-wheel] [--params NAME,...] [--load-side always|missing|never]
+[--force]``: the mechanical self-calibration
 (:func:`vsensor.calibration.mechanics.calibrate_mechanics`) jointly over several bench
 files, written as an engine JSON file (``EngineSpec.to_dict`` under ``"engine"``, with the
 identified factors, their 1-σ and the inputs under ``"calibration"``) that
@@ -14,10 +15,11 @@ harmonic limit up to which the calibrated shaft is trusted is chosen on them
 (``"identified"."harmonics"``, :func:`vsensor.pipeline.calibrate.select_harmonic_limit`), and the
 factors by which a crank-only estimate's 1-σ falls short of its error there are measured too
 (``"identified"."sigma_scale"``, :func:`vsensor.pipeline.calibrate.sigma_scales`), and
-``estimate --engine`` widens the crank-only 1-σ by them. For an engine described without a load
-side, a minimal one (a coupling and one driven inertia) is identified where it brings the
-crank-only estimates closer to the transducers (``"identified"."load_side"`` and the engine's
-``load`` entry); else the shaft ends at the flywheel. The files must be at least two
+``estimate --engine`` widens the crank-only 1-σ by them. A minimal load side (a coupling and one
+driven inertia) is identified where it brings the crank-only estimates closer to the
+transducers than the described load side, or than the shaft ending at the flywheel where none
+is described (``"identified"."load_side"`` and the engine's ``load`` entry; ``--load-side
+missing`` seeks one only where none is described, ``never`` not at all). The files must be at least two
 different working points of one engine (and ``--engine`` of the same layout). The engine
 file is written by the rule of every output: atomically, never over an input, an input's
 truth file or the ``--engine`` file, never over an existing file without ``--force``, never
@@ -33,7 +35,7 @@ from vsensor.errors import VsensorError
 from vsensor.io.atomic import plan_outputs, save_json
 from vsensor.io.bench import load_bench
 from vsensor.io.engine import load_engine
-from vsensor.pipeline.calibrate import calibrate_engine
+from vsensor.pipeline.calibrate import IDENTIFY_LOAD, calibrate_engine
 
 __all__ = ["SAME_ENGINE", "check_inputs", "cmd_calibrate", "register"]
 
@@ -110,7 +112,8 @@ def cmd_calibrate(args) -> int:
     base = load_engine(args.engine) if args.engine else None
     check_inputs(srcs, benches, base)
     res = calibrate_engine(benches, engine=base, wheel=args.wheel, transducers=not args.no_transducers,
-                           names=names, learn_wheel=not args.no_learn_wheel, sources=srcs)
+                           names=names, learn_wheel=not args.no_learn_wheel, sources=srcs,
+                           identify_load=args.load_side)
     doc = res.document(benches)
     save_json(out, doc, overwrite=plan)
     cal, dt, identified = res.mechanics, res.time_s, res.learned_wheel()
@@ -153,13 +156,15 @@ def cmd_calibrate(args) -> int:
             tried = ", ".join(f"{r['start_hz']:g} Hz {r['score']:.3f}" for r in ls["candidates"]
                               if r["start_hz"] is not None and r["score"] is not None)
             none = ls["candidates"][0]["score"]
+            best = min(r["score"] for r in ls["candidates"] if r["score"] is not None)
+            base = "the described load side" if ls.get("described") else "the shaft ending at the flywheel"
             if ls["identified"]:
-                print(f"  load side            identified (the engine file had none): a coupling and one driven "
-                      f"inertia, coupling mode {ls['coupling_mode_hz']:.1f} Hz; score {min(r['score'] for r in ls['candidates'] if r['score'] is not None):.3f} "
-                      f"against {none:.3f} with the shaft ending at the flywheel (starts: {tried})")
+                print(f"  load side            identified: a coupling and one driven inertia, coupling mode "
+                      f"{ls['coupling_mode_hz']:.1f} Hz; score {best:.3f} against {none:.3f} with {base} "
+                      f"(starts: {tried})")
             else:
-                print(f"  load side            none identified: the shaft ends at the flywheel (score {none:.3f}; "
-                      f"minimal load sides from the starts scored {tried})")
+                print(f"  load side            {base} kept (score {none:.3f}; minimal load sides from the starts "
+                      f"scored {tried})")
         scales = (doc.get("identified") or {}).get("sigma_scale") or {}
         for wheel, entry in scales.items():
             fac = ", ".join(f"{k} x {f:.2f}" for k, f in entry["scale"].items())
@@ -182,6 +187,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-learn-wheel", action="store_true",
                    help="do not learn the inductive wheel's tooth angles from the files")
     p.add_argument("--params", default=None, help=f"comma-separated subset of {','.join(MECH_PARAMS)}")
+    p.add_argument("--load-side", default="always", choices=IDENTIFY_LOAD,
+                   help="seek a minimal load side (a coupling and one driven inertia) on the transducers: for every "
+                        "engine, also against a described one (always, the default), only where the engine file "
+                        "describes none (missing), or never")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_calibrate)

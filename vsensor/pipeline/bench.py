@@ -244,9 +244,10 @@ def _state_load_side(res: BenchEstimate, found: dict, source: str) -> None:
     used = (res.assumptions.get("inputs_used") or {}).get("load_side")
     if isinstance(used, dict):
         used.update({"used": True, "source": "identified", "detail": detail})
+    over = "the described load side" if found.get("described") else "the shaft ending at the flywheel"
     res.assumptions.setdefault("assumed", []).append(assumed_entry(
         "load side", "minimal (coupling + driven inertia)", "", detail + "; chosen on the calibration points' "
-        "transducers over the shaft ending at the flywheel"))
+        f"transducers over {over}"))
 
 
 def _widen_sigma(res: BenchEstimate, engine: EngineFile) -> None:

@@ -59,7 +59,7 @@ from vsensor.signals.cad import default_wheel
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
            "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN",
            "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS", "LOAD_SIDE_MODES_HZ",
-           "LOAD_SIDE_PARAMS"]
+           "LOAD_SIDE_PARAMS", "IDENTIFY_LOAD"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
@@ -96,9 +96,10 @@ class EngineCalibration:
         The combustion fit's priors learned on the recordings' transducers
         (:func:`learn_combustion_priors`), or None (not learned: the defaults).
     load_side : dict or None
-        For an engine described without a load side, whether one was identified
-        (``identified``), its start and calibrated coupling mode [Hz], its values (SI units)
-        and every candidate's score [-]; None where not tried.
+        Where a load side was sought (``calibrate_engine(identify_load=...)``): whether a
+        minimal one was identified (``identified``) and whether the engine described one
+        (``described``), its start and calibrated coupling mode [Hz], its values (SI units)
+        and every candidate's score [-]; None where not sought.
     """
 
     mechanics: MechanicsCalibration
@@ -703,6 +704,10 @@ def learn_combustion_priors(benches, engine: EngineFile, wheel: str, min_points:
 #: driveline's shuffle mode at a few hertz, a dynamometer's rubber coupling at 5–30 Hz).
 LOAD_SIDE_MODES_HZ = (4.0, 8.0, 16.0, 32.0)
 
+#: When :func:`calibrate_engine` seeks a minimal load side (``identify_load``): for every
+#: engine, only for one described without a load side, or never.
+IDENTIFY_LOAD = ("always", "missing", "never")
+
 #: The minimal load side's parameters identified with the mechanics (whatever ``names`` asks):
 #: the coupling's stiffness and damping and the driven inertia.
 LOAD_SIDE_PARAMS = ("coupling_stiffness", "coupling_damping", "dyno_inertia")
@@ -715,25 +720,27 @@ def _score(cal: "EngineCalibration") -> float:
 
 
 def _coupling_mode_hz(spec) -> float | None:
-    """The lowest elastic mode [Hz] of an engine with its load side (the coupling mode), or
-    None without one."""
+    """The lowest elastic mode [Hz] of an engine with its load side, its speed controller
+    left out (the coupling mode), or None without one."""
     if spec.load is None:
         return None
-    f = TorsionalModel(spec, with_load=True).modes().frequencies_hz
+    free = spec.replace(load=dataclasses.replace(spec.load, kp=0.0, ki=0.0))  # the controller's own mode left out
+    f = TorsionalModel(free, with_load=True).modes().frequencies_hz
     f = f[f > 0]
     return float(f[0]) if f.size else None
 
 
-def _identify_load_side(cal: "EngineCalibration", spec, calibrated) -> "EngineCalibration":
-    """The calibration ``cal`` of ``spec`` (no load side) or, where it scores better, the
-    calibration with the best minimal load side (:data:`LOAD_SIDE_MODES_HZ`); the result's
-    ``load_side`` says which, and every candidate's score."""
+def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: bool = False) -> "EngineCalibration":
+    """The calibration ``cal`` of ``spec`` (with its ``described`` load side, else none) or,
+    where it scores better, the calibration with the best minimal load side
+    (:data:`LOAD_SIDE_MODES_HZ`); the result's ``load_side`` says which, and every
+    candidate's score."""
     rows = [{"start_hz": None, "score": round(_score(cal), 5), "coupling_mode_hz": None,
              "cost": round(cal.mechanics.cost, 3)}]
     cands = [cal]
     for f in LOAD_SIDE_MODES_HZ:
         try:
-            c = calibrated(spec.replace(load=minimal_load_side(spec, f)))
+            c = calibrated(spec.replace(load=minimal_load_side(spec, f)), minimal=True)
         except VsensorError:  # a start the joint fit cannot take: reported, not used
             rows.append({"start_hz": f, "score": None, "coupling_mode_hz": None, "cost": None})
             continue
@@ -746,24 +753,28 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated) -> "EngineCa
     out = cands[best]
     chosen = scored[best]
     load = out.mechanics.engine.load
+    if described:
+        rows[0]["coupling_mode_hz"] = round(_coupling_mode_hz(cal.mechanics.engine), 3)
     out.load_side = {
-        "identified": chosen["start_hz"] is not None,
+        "identified": chosen["start_hz"] is not None, "described": bool(described),
         "start_hz": chosen["start_hz"], "coupling_mode_hz": chosen["coupling_mode_hz"],
         "values": None if load is None else {k: float(v) for k, v in dataclasses.asdict(load).items()},
         "candidates": rows,
-        "rule": "the engine description has no load side: minimal load sides (a coupling and one driven inertia, "
+        "rule": ("the described load side" if described else "the engine description has no load side")
+                + ": minimal load sides (a coupling and one driven inertia, "
                 "vsensor.calibration.mechanics.minimal_load_side) from coupling-mode starts of "
                 + ", ".join(f"{x:g}" for x in LOAD_SIDE_MODES_HZ) + " Hz, each calibrated with the mechanics; the "
                 "one whose crank-only estimates of the calibration points' instrumented cylinders come closest to "
-                "their pegged recordings (the harmonic limit's score) is kept where it beats the shaft ending at "
-                "the flywheel (vsensor.pipeline.calibrate.calibrate_engine)"}
+                "their pegged recordings (the harmonic limit's score) is kept where it beats "
+                + ("the described load side" if described else "the shaft ending at the flywheel")
+                + " (candidate start_hz null; vsensor.pipeline.calibrate.calibrate_engine)"}
     return out
 
 
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
                      names=MECH_PARAMS, learn_wheel: bool = True, sources=None,
                      measure_sigma_scale: bool = True, select_harmonics: bool = True,
-                     learn_priors: bool = True, identify_load: bool = True) -> EngineCalibration:
+                     learn_priors: bool = True, identify_load: str = "always") -> EngineCalibration:
     """Learn the production wheel and the mechanics from several recordings of one engine.
 
     Parameters
@@ -795,15 +806,17 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
         on the recordings' transducers (:func:`learn_combustion_priors`, before the harmonic
         limit and the 1-σ scale are chosen with them; with ``transducers`` and recorded
         pressures only).
-    identify_load : bool
-        For an engine described without a load side, identify a minimal one from the
-        recordings where it brings the calibration points' crank-only estimates closer to
-        their transducers (the minimal load sides of
+    identify_load : {"always", "missing", "never"}
+        Identify a minimal load side from the recordings — for every engine (``"always"``,
+        also against a described one) or only for an engine described without one
+        (``"missing"``) — where it brings the calibration points' crank-only estimates
+        closer to their transducers (the minimal load sides of
         :func:`vsensor.calibration.mechanics.minimal_load_side` from each start of
         :data:`LOAD_SIDE_MODES_HZ`, its :data:`LOAD_SIDE_PARAMS` identified with ``names``,
         each calibrated and scored as the harmonic limit is, the
-        best kept when it beats the shaft ending at the flywheel; with ``transducers`` and
-        recorded pressures only); else the shaft ends at the flywheel.
+        best kept when it beats the shaft ending at the flywheel or the described load side;
+        with ``transducers`` and recorded pressures only); else the shaft ends at the
+        flywheel and a described load side is used as it is.
 
     Returns
     -------
@@ -813,7 +826,8 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     Raises
     ------
     VsensorError
-        No recording, recordings of different engines, or an unknown parameter name.
+        No recording, recordings of different engines, an unknown parameter name or
+        ``identify_load`` value.
     """
     benches = list(benches)
     if not benches:
@@ -843,11 +857,10 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
     instrumented = transducers and all(b.pressure for b in raw)  # each step adds to the engine file the next uses
 
-    def calibrated(base) -> EngineCalibration:
-        """The mechanics, priors and harmonic limit on the base engine ``base`` (a minimal load
-        side's own parameters identified with ``names``)."""
-        own = tuple(names) + (tuple(k for k in LOAD_SIDE_PARAMS if k not in names) if base.load is not None
-                              and engine_with_load(spec)[0].load is None else ())
+    def calibrated(base, minimal: bool = False) -> EngineCalibration:
+        """The mechanics, priors and harmonic limit on the base engine ``base`` (with a
+        ``minimal`` load side, its own parameters identified with ``names``)."""
+        own = tuple(names) + (tuple(k for k in LOAD_SIDE_PARAMS if k not in names) if minimal else ())
         mech = calibrate_mechanics(meas, base, FitOptions(use_transducers=transducers), names=own)
         if not all(math.isfinite(f) for f, _ in mech.factors().values()):
             raise VsensorError("the mechanical calibration did not converge to finite factors")
@@ -860,10 +873,13 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
                                                 ratios=HARMONIC_LIMIT_RATIOS if select_harmonics else (None,))
         return c
 
-    need_load = identify_load and instrumented and engine_with_load(spec)[0].load is None
+    if identify_load not in IDENTIFY_LOAD:
+        raise VsensorError(f"identify_load must be one of {', '.join(map(repr, IDENTIFY_LOAD))}, got {identify_load!r}")
+    described = engine_with_load(spec)[0].load is not None
+    need_load = instrumented and (identify_load == "always" or (identify_load == "missing" and not described))
     cal = calibrated(spec)
     if need_load and cal.harmonics:
-        cal = _identify_load_side(cal, spec, calibrated)
+        cal = _identify_load_side(cal, spec, calibrated, described)
     if not select_harmonics:
         cal.harmonics = None
     if measure_sigma_scale and instrumented:
