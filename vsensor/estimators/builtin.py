@@ -477,6 +477,12 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
                    "phase_from": inputs["crank_wheel"]["phase_from"], "others": "combustion model (all cylinders fitted)",
                    "reference_cylinder": None, "inputs_used": inputs, "assumed": assumed}
     quality = list(meas.quality) + not_used
+    if spec.load is None:  # the consequence said, not only recorded
+        quality.append({"flag": "load_side_not_modelled", "count": 1,
+                        "detail": "the engine describes no load side, so the shaft ends at the flywheel: the speed "
+                                  "harmonics near the coupling or driveline mode are misread and the cylinders' "
+                                  "shares of the work (their IMEP) can be off by several per cent; describe the "
+                                  "load side, or let vsensor calibrate identify one from recordings with transducers"})
     if intake is not None and intake["identified"]:  # never a silent 1 bar (a throttled engine sits far below)
         assumptions["channels"]["intake_pressure"] = (
             f"intake pressure = {meas.p_int:.6g} Pa (1-sigma {intake['sigma_pa']:.3g} Pa) identified from the "
