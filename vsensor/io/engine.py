@@ -730,8 +730,9 @@ def harmonic_limit(engine: EngineFile) -> dict | None:
 
 
 def identified_load_side(engine: EngineFile) -> dict | None:
-    """What ``vsensor calibrate`` found of the load side of an engine described without one
-    (``identified.load_side``, :func:`vsensor.pipeline.calibrate.calibrate_engine`).
+    """What ``vsensor calibrate`` found when it sought a minimal load side, against the
+    described one or the shaft ending at the flywheel (``identified.load_side``,
+    :func:`vsensor.pipeline.calibrate.calibrate_engine`).
 
     Parameters
     ----------
@@ -741,8 +742,9 @@ def identified_load_side(engine: EngineFile) -> dict | None:
     Returns
     -------
     dict or None
-        ``{"identified": bool, "start_hz", "coupling_mode_hz" [Hz], "values" (the load
-        side, SI units), "candidates", "rule"}``, or None when the engine file has none.
+        ``{"identified": bool, "described": bool, "start_hz", "coupling_mode_hz" [Hz],
+        "values" (the kept load side, SI units), "candidates", "rule"}``, or None when the
+        engine file has none.
 
     Raises
     ------
