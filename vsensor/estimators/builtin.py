@@ -364,7 +364,7 @@ def run_combustion(bench, engine: EngineSpec, options: CombustionOptions, contex
     if "intake_pressure" in (bench.meta.get("assumed_channels") or {}):
         meas, opt, intake = _unrecorded_intake(meas, spec, opt)
     fit = fit_working_point(meas, spec, opt)
-    mode = below_mode_check(meas, spec, opt, fit) if not fit.transducers else None  # crank only
+    mode = below_mode_check(meas, spec, opt, fit) if not fit.transducers and opt.mode_check else None  # crank only
     if intake is not None and intake["from"] == "compression (crank speed)":
         intake.update(value_pa=fit.p_int, sigma_pa=fit.p_int_sigma, prior_pa=list(fit.p_int_prior))
         meas = dataclasses.replace(meas, p_int=float(fit.p_int))  # the traces' intake pressure (fit.glob's c_ivc = 1)

@@ -1197,6 +1197,10 @@ class FitOptions:
         energy-equivalent speed (exact at any swing), or the energy form where the mean
         cycle's swing is at least ``energy.LARGE_SWING`` (3 %) of the mean speed on an
         engine of at most ``energy.AUTO_MAX_CYLINDERS`` (3) cylinders.
+    mode_check : bool
+        After a crank-only fit, check it against the fit below the first torsional mode
+        (:func:`below_mode_check`, a second fit) and flag it where they disagree; off only
+        where nothing reads the flag (the calibration's own scoring).
     """
 
     n_harm: int = 24  # harmonics m = 1..n_harm of the 720 deg cycle (orders 0.5..12)
@@ -1237,6 +1241,7 @@ class FitOptions:
     start_soc_deg: float = -3.0  # deg, the solver's start of every Wiebe start
     identify_intake: bool = False  # intake pressure from the compression (no intake channel recorded)
     prior_intake_pa: tuple = (1.0e5, 0.8e5)  # Pa, mean, sigma of the identified intake pressure
+    mode_check: bool = True  # a crank-only result's below-mode self-check (below_mode_check)
 
 
 #: The Wiebe priors of a spark-ignition engine (:func:`ignition_priors`: Heywood 1988 §9.2–9.3).

@@ -521,8 +521,8 @@ def select_harmonic_limit(benches, engine: EngineFile, wheel: str, ratios=HARMON
             continue
         errs = []
         for i, b in enumerate(benches):
-            est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine,
-                                 fit_options=FitOptions(f_max_hz=f))  # the engine file's loss map added
+            est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine,  # the file's loss map added
+                                 fit_options=FitOptions(f_max_hz=f, mode_check=False))  # its flags unread here
             errs += _recording_errors(est, recordings.of(i, est.grid_deg))
         e = np.array(errs, float)
         score = float(np.nanmean(e)) if e.size else float("nan")
@@ -594,7 +594,8 @@ def sigma_scales(benches, engine: EngineFile, wheels=("inductive", "optical"), m
             continue
         ratios = {k: [] for k in SIGMA_SCALE_KEYS}
         for i, b in enumerate(benches):
-            est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine)
+            est = estimate_bench(b, wheel=wheel, transducers=False, engine=engine,
+                                 fit_options=FitOptions(mode_check=False))  # the flags are not read here
             for c, rm in recordings.of(i, est.grid_deg).items():
                 row = est.summary.get(c)
                 if row is None:
@@ -737,21 +738,23 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: b
     candidate's score."""
     rows = [{"start_hz": None, "score": round(_score(cal), 5), "coupling_mode_hz": None,
              "cost": round(cal.mechanics.cost, 3)}]
-    cands = [cal]
+    bases = [None]
     for f in LOAD_SIDE_MODES_HZ:
-        try:
-            c = calibrated(spec.replace(load=minimal_load_side(spec, f)), minimal=True)
+        base = spec.replace(load=minimal_load_side(spec, f))
+        try:  # scored with the base calibration's learned priors
+            c = calibrated(base, minimal=True, screen=cal)
         except VsensorError:  # a start the joint fit cannot take: reported, not used
             rows.append({"start_hz": f, "score": None, "coupling_mode_hz": None, "cost": None})
             continue
         rows.append({"start_hz": f, "score": round(_score(c), 5),
                      "coupling_mode_hz": round(_coupling_mode_hz(c.mechanics.engine), 3),
                      "cost": round(c.mechanics.cost, 3)})
-        cands.append(c)
+        bases.append(base)
     scored = [r for r in rows if r["score"] is not None]
-    best = min(range(len(scored)), key=lambda i: (scored[i]["score"], i))  # a tie keeps the flywheel end
-    out = cands[best]
+    best = min(range(len(scored)), key=lambda i: (scored[i]["score"], i))  # a tie keeps the base
     chosen = scored[best]
+    # the kept candidate calibrated in full: its own priors and harmonic limit
+    out = cal if bases[best] is None else calibrated(bases[best], minimal=True)
     load = out.mechanics.engine.load
     if described:
         rows[0]["coupling_mode_hz"] = round(_coupling_mode_hz(cal.mechanics.engine), 3)
@@ -765,7 +768,8 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: b
                 "vsensor.calibration.mechanics.minimal_load_side) from coupling-mode starts of "
                 + ", ".join(f"{x:g}" for x in LOAD_SIDE_MODES_HZ) + " Hz, each calibrated with the mechanics; the "
                 "one whose crank-only estimates of the calibration points' instrumented cylinders come closest to "
-                "their pegged recordings (the harmonic limit's score) is kept where it beats "
+                "their pegged recordings (the harmonic limit's score, with the base calibration's learned "
+                "priors; the kept one then calibrated in full) is kept where it beats "
                 + ("the described load side" if described else "the shaft ending at the flywheel")
                 + " (candidate start_hz null; vsensor.pipeline.calibrate.calibrate_engine)"}
     return out
@@ -857,15 +861,21 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     prod = "inductive" if all(len(b.inductive_edge_times) for b in raw) else wheel
     instrumented = transducers and all(b.pressure for b in raw)  # each step adds to the engine file the next uses
 
-    def calibrated(base, minimal: bool = False) -> EngineCalibration:
+    def calibrated(base, minimal: bool = False, screen: EngineCalibration | None = None) -> EngineCalibration:
         """The mechanics, priors and harmonic limit on the base engine ``base`` (with a
-        ``minimal`` load side, its own parameters identified with ``names``)."""
+        ``minimal`` load side, its own parameters identified with ``names``). A candidate
+        only to be scored (``screen``: the calibration it competes with) borrows that one's
+        learned priors."""
         own = tuple(names) + (tuple(k for k in LOAD_SIDE_PARAMS if k not in names) if minimal else ())
         mech = calibrate_mechanics(meas, base, FitOptions(use_transducers=transducers), names=own)
         if not all(math.isfinite(f) for f, _ in mech.factors().values()):
             raise VsensorError("the mechanical calibration did not converge to finite factors")
         c = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
                               sources=sources, wheel_reference=reference)
+        if screen is not None:
+            c.priors = screen.priors
+            c.harmonics = select_harmonic_limit(raw, c.engine_file(raw), prod)
+            return c
         if learn_priors and instrumented:
             c.priors = learn_combustion_priors(raw, c.engine_file(raw), prod)
         if (select_harmonics or need_load) and instrumented:
