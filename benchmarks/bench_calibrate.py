@@ -18,7 +18,7 @@ machine the dense solve's SVD costs far more). Run:
 
 Then (with the transducers, unless ``--no-engine``) the whole engine calibration
 (:func:`engine_calibration`) on 2 and 4 points, beside the previous one without the learned
-priors, harmonic limit and 1-σ factors.
+priors, harmonic limit, 1-σ factors and load-side search.
 """
 
 from __future__ import annotations
@@ -115,10 +115,12 @@ def engine_calibration(counts=(2, 4), data_dir=None) -> list:
 
     :func:`vsensor.pipeline.calibrate.calibrate_engine` is what ``vsensor calibrate`` runs:
     the wheel's teach-in and the mechanics as before, and now also, on the recordings'
-    transducers, the learned combustion priors, the harmonic limit and the crank-only 1-σ
-    factors (each a few crank-only estimates of every calibration point). Beside it the
-    same call without those three (``learn_priors``, ``select_harmonics`` and
-    ``measure_sigma_scale`` off: the previous calibration) in the same run, and the same
+    transducers, the learned combustion priors, the harmonic limit, the crank-only 1-σ
+    factors (each a few crank-only estimates of every calibration point) and the search for
+    a minimal load side against the described one (four more mechanical calibrations, each
+    scored like the harmonic limit). Beside it the same call without those four
+    (``learn_priors``, ``select_harmonics``, ``measure_sigma_scale`` off, ``identify_load``
+    ``"never"``: the previous calibration) in the same run, and the same
     files calibrated as an engine described without a load side (the minimal load sides of
     :data:`vsensor.pipeline.calibrate.LOAD_SIDE_MODES_HZ` tried and scored too).
 
@@ -147,14 +149,15 @@ def engine_calibration(counts=(2, 4), data_dir=None) -> list:
         calibrate_engine(benches[:n])
         now = time.process_time() - t0
         t0 = time.process_time()
-        calibrate_engine(benches[:n], learn_priors=False, select_harmonics=False, measure_sigma_scale=False)
+        calibrate_engine(benches[:n], learn_priors=False, select_harmonics=False, measure_sigma_scale=False,
+                         identify_load="never")
         previous = time.process_time() - t0
         t0 = time.process_time()
         found = calibrate_engine(benches[:n], engine=bare)
         rows.append({"points": n, "now_s": now, "previous_s": previous, "no_load_side_s": time.process_time() - t0,
                      "load_side_identified": bool(found.load_side and found.load_side["identified"])})
     print("engine calibration (calibrate_engine = vsensor calibrate: wheel, mechanics, learned priors, harmonic "
-          "limit, 1-sigma factors), CPU time on one core; target <= 5 s per working point, linear")
+          "limit, 1-sigma factors, load-side search), CPU time on one core; target <= 5 s per working point, linear")
     print("  (no load side described: the same files with the engine described without its load side, so that "
           "the minimal load sides are tried too)")
     print(f"  {'points':>6} {'s/point':>8} {'previous s/point':>17} {'now/previous':>13} "

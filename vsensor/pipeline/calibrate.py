@@ -13,6 +13,11 @@ of one engine it learns
   model, :func:`learn_balanced_orders`);
 * the mechanics of the engine + load-side chain (:func:`vsensor.calibration.mechanics.calibrate_mechanics`)
   from the speed of the wheel the files have, with or without their pressure transducers;
+  with them, minimal load sides (a coupling and one driven inertia,
+  :func:`vsensor.calibration.mechanics.minimal_load_side`, from the starts of
+  :data:`LOAD_SIDE_MODES_HZ`) are calibrated too and one is kept where it beats the
+  described load side, or the shaft ending at the flywheel where none is described, on
+  the same score as the harmonic limit (``identify_load``);
 * a loss map, the identified loss torque [N m] over speed and brake torque
   (:func:`vsensor.calibration.mechanics.fit_loss_map`), which the combustion fit of every
   later estimate with this engine file takes as its loss-torque prior;
