@@ -35,7 +35,7 @@ from vsensor.errors import VsensorError
 from vsensor.io.atomic import plan_outputs, save_json
 from vsensor.io.bench import load_bench
 from vsensor.io.engine import load_engine
-from vsensor.pipeline.calibrate import IDENTIFY_LOAD, calibrate_engine
+from vsensor.pipeline.calibrate import IDENTIFY_LOAD, calibrate_engine, load_side_text
 
 __all__ = ["SAME_ENGINE", "check_inputs", "cmd_calibrate", "register"]
 
@@ -153,18 +153,7 @@ def cmd_calibrate(args) -> int:
             print(f"  harmonic limit       {lim}: score {min(r['score'] for r in hl['scores']):.3f}{against}")
         ls = (doc.get("identified") or {}).get("load_side")
         if ls:
-            tried = ", ".join(f"{r['start_hz']:g} Hz {r['score']:.3f}" for r in ls["candidates"]
-                              if r["start_hz"] is not None and r["score"] is not None)
-            none = ls["candidates"][0]["score"]
-            best = min(r["score"] for r in ls["candidates"] if r["score"] is not None)
-            base = "the described load side" if ls.get("described") else "the shaft ending at the flywheel"
-            if ls["identified"]:
-                print(f"  load side            identified: a coupling and one driven inertia, coupling mode "
-                      f"{ls['coupling_mode_hz']:.1f} Hz; score {best:.3f} against {none:.3f} with {base} "
-                      f"(starts: {tried})")
-            else:
-                print(f"  load side            {base} kept (score {none:.3f}; minimal load sides from the starts "
-                      f"scored {tried})")
+            print(f"  load side            {load_side_text(ls)}")
         scales = (doc.get("identified") or {}).get("sigma_scale") or {}
         for wheel, entry in scales.items():
             fac = ", ".join(f"{k} x {f:.2f}" for k, f in entry["scale"].items())

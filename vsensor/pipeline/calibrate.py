@@ -64,7 +64,7 @@ from vsensor.signals.cad import default_wheel
 __all__ = ["EngineCalibration", "files_wheel", "learn_production_wheel", "learn_balanced_orders", "order_sigmas",
            "sigma_scales", "select_harmonic_limit", "learn_combustion_priors", "calibrate_engine", "spread_points", "HALF_NORMAL_MEDIAN",
            "HARMONIC_SCORE_UNITS", "HARMONIC_LIMIT_RATIOS", "LOAD_SIDE_MODES_HZ",
-           "LOAD_SIDE_PARAMS", "IDENTIFY_LOAD"]
+           "LOAD_SIDE_PARAMS", "IDENTIFY_LOAD", "load_side_text"]
 
 #: Median of abs(z) for a standard normal z [-]: the median of abs(error) / 1-σ of an honest
 #: 1-σ (Φ⁻¹(0.75)).
@@ -778,6 +778,34 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: b
                 + ("the described load side" if described else "the shaft ending at the flywheel")
                 + " (candidate start_hz null; vsensor.pipeline.calibrate.calibrate_engine)"}
     return out
+
+
+def load_side_text(tab: dict) -> str:
+    """One line saying what the load-side search decided (``EngineCalibration.load_side``,
+    an engine file's ``identified.load_side``).
+
+    Parameters
+    ----------
+    tab : dict
+        The search's table: ``identified``, ``described``, ``coupling_mode_hz`` [Hz] and
+        ``candidates`` (``start_hz`` [Hz] or None for the base, ``score`` [-]).
+
+    Returns
+    -------
+    str
+        E.g. ``"identified: a coupling and one driven inertia, coupling mode 12.3 Hz; score
+        0.363 against 0.489 with the shaft ending at the flywheel (starts: 4 Hz 0.484, ...)"``.
+    """
+    rows = tab["candidates"]
+    tried = ", ".join(f"{r['start_hz']:g} Hz {r['score']:.3f}" for r in rows
+                      if r["start_hz"] is not None and r["score"] is not None)
+    base = "the described load side" if tab.get("described") else "the shaft ending at the flywheel"
+    none = rows[0]["score"]
+    if tab["identified"]:
+        best = min(r["score"] for r in rows if r["score"] is not None)
+        return (f"identified: a coupling and one driven inertia, coupling mode {tab['coupling_mode_hz']:.1f} Hz; "
+                f"score {best:.3f} against {none:.3f} with {base} (starts: {tried})")
+    return f"{base} kept (score {none:.3f}; minimal load sides from the starts scored {tried})"
 
 
 def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers: bool = True,
