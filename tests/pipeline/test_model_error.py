@@ -202,3 +202,9 @@ def test_a_described_load_side_is_kept_where_it_scores_best_and_a_bad_load_side_
         identified_load_side(load_engine(doc))
     doc["identified"]["load_side"] = {"identified": False}
     assert identified_load_side(load_engine(doc)) == {"identified": False}
+
+
+def test_an_unknown_load_side_choice_is_refused_before_any_work():
+    benches = [load_bench(bench_path(r, l)) for r, l in CAL_POINTS[:2]]
+    with pytest.raises(VsensorError, match=r"identify_load must be one of 'always', 'missing', 'never', got 'sometimes'"):
+        calibrate_engine(benches, identify_load="sometimes")

@@ -749,6 +749,8 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: b
         try:  # scored with the base calibration's learned priors
             c = calibrated(base, minimal=True, screen=cal)
         except VsensorError:  # a start the joint fit cannot take: reported, not used
+            c = None
+        if c is None or c.harmonics is None:
             rows.append({"start_hz": f, "score": None, "coupling_mode_hz": None, "cost": None})
             continue
         rows.append({"start_hz": f, "score": round(_score(c), 5),
@@ -876,6 +878,8 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     bad = [n for n in names if n not in MECH_PARAMS]
     if bad:
         raise VsensorError(f"unknown mechanical parameters {bad}; choose from {', '.join(MECH_PARAMS)}")
+    if identify_load not in IDENTIFY_LOAD:
+        raise VsensorError(f"identify_load must be one of {', '.join(map(repr, IDENTIFY_LOAD))}, got {identify_load!r}")
     if isinstance(engine, EngineFile):
         engine = engine.spec
     spec = benches[0].spec if engine is None else engine
@@ -907,17 +911,13 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
                               sources=sources, wheel_reference=reference)
         if screen is not None:
             c.priors = screen.priors
-            c.harmonics = select_harmonic_limit(raw, c.engine_file(raw), prod)
-            return c
-        if learn_priors and instrumented:
+        elif learn_priors and instrumented:
             c.priors = learn_combustion_priors(raw, c.engine_file(raw), prod)
-        if (select_harmonics or need_load) and instrumented:
+        if (select_harmonics or need_load) and instrumented:  # the score of a load side, where not kept
             c.harmonics = select_harmonic_limit(raw, c.engine_file(raw), prod,
                                                 ratios=HARMONIC_LIMIT_RATIOS if select_harmonics else (None,))
         return c
 
-    if identify_load not in IDENTIFY_LOAD:
-        raise VsensorError(f"identify_load must be one of {', '.join(map(repr, IDENTIFY_LOAD))}, got {identify_load!r}")
     described = engine_with_load(spec)[0].load is not None
     need_load = instrumented and (identify_load == "always" or (identify_load == "missing" and not described))
     cal = calibrated(spec)
