@@ -736,14 +736,16 @@ def _coupling_mode_hz(spec) -> float | None:
     return float(f[0]) if f.size else None
 
 
-def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: bool = False) -> "EngineCalibration":
+def _identify_load_side(cal: "EngineCalibration", spec, calibrated, learned,
+                        described: bool = False) -> "EngineCalibration":
     """The calibration ``cal`` of ``spec`` (with its ``described`` load side, else none) or,
     where it scores better, the calibration with the best minimal load side
-    (:data:`LOAD_SIDE_MODES_HZ`); the result's ``load_side`` says which, and every
-    candidate's score."""
+    (:data:`LOAD_SIDE_MODES_HZ`; ``calibrated(base, minimal, screen)`` makes and scores
+    each, ``learned(c)`` gives the kept one its own priors and harmonic limit); the
+    result's ``load_side`` says which, and every candidate's score."""
     rows = [{"start_hz": None, "score": round(_score(cal), 5), "coupling_mode_hz": None,
              "cost": round(cal.mechanics.cost, 3)}]
-    bases = [None]
+    cands = [cal]
     for f in LOAD_SIDE_MODES_HZ:
         base = spec.replace(load=minimal_load_side(spec, f))
         try:  # scored with the base calibration's learned priors
@@ -756,12 +758,12 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: b
         rows.append({"start_hz": f, "score": round(_score(c), 5),
                      "coupling_mode_hz": round(_coupling_mode_hz(c.mechanics.engine), 3),
                      "cost": round(c.mechanics.cost, 3)})
-        bases.append(base)
+        cands.append(c)
     scored = [r for r in rows if r["score"] is not None]
     best = min(range(len(scored)), key=lambda i: (scored[i]["score"], i))  # a tie keeps the base
     chosen = scored[best]
-    # the kept candidate calibrated in full: its own priors and harmonic limit
-    out = cal if bases[best] is None else calibrated(bases[best], minimal=True)
+    # the kept candidate's mechanics as screened, with its own priors and harmonic limit
+    out = cal if best == 0 else learned(cands[best])
     load = out.mechanics.engine.load
     if described:
         rows[0]["coupling_mode_hz"] = round(_coupling_mode_hz(cal.mechanics.engine), 3)
@@ -776,7 +778,7 @@ def _identify_load_side(cal: "EngineCalibration", spec, calibrated, described: b
                 + ", ".join(f"{x:g}" for x in LOAD_SIDE_MODES_HZ) + " Hz, each calibrated with the mechanics; the "
                 "one whose crank-only estimates of the calibration points' instrumented cylinders come closest to "
                 "their pegged recordings (the harmonic limit's score, with the base calibration's learned "
-                "priors; the kept one then calibrated in full) is kept where it beats "
+                "priors; the kept one then learns its own) is kept where it beats "
                 + ("the described load side" if described else "the shaft ending at the flywheel")
                 + " (candidate start_hz null; vsensor.pipeline.calibrate.calibrate_engine)"}
     return out
@@ -909,6 +911,12 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
             raise VsensorError("the mechanical calibration did not converge to finite factors")
         c = EngineCalibration(mechanics=mech, teeth=teeth, wheel=wheel, transducers=transducers,
                               sources=sources, wheel_reference=reference)
+        return learned(c, screen)
+
+    def learned(c: EngineCalibration, screen: EngineCalibration | None = None) -> EngineCalibration:
+        """``c`` with its learned priors (``screen``'s where given) and its harmonic limit,
+        each learned on the engine file without what ``c`` had (a screened candidate's)."""
+        c.priors = c.harmonics = None
         if screen is not None:
             c.priors = screen.priors
         elif learn_priors and instrumented:
@@ -922,7 +930,7 @@ def calibrate_engine(benches, engine=None, wheel: str | None = None, transducers
     need_load = instrumented and (identify_load == "always" or (identify_load == "missing" and not described))
     cal = calibrated(spec)
     if need_load and cal.harmonics:
-        cal = _identify_load_side(cal, spec, calibrated, described)
+        cal = _identify_load_side(cal, spec, calibrated, learned, described)
     if not select_harmonics:
         cal.harmonics = None
     if measure_sigma_scale and instrumented:
